@@ -222,6 +222,44 @@ def test_parameter_change_takes_effect_at_the_next_episode(stack, sample):
 
 
 # ----------------------------- faults
+def _children(pid):
+    """Process ids whose parent is ``pid`` (from /proc: no procps needed)."""
+    out = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat", encoding="utf-8") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                out.append(int(entry))
+    return out
+
+
+def test_a_crashed_planning_worker_fails_one_request_and_is_replaced(stack, sample):
+    ws, start, goal = sample
+    workers = _children(stack.planner.pid)
+    assert len(workers) == 1, workers  # planning runs in a process of its own
+    t0 = time.monotonic()
+    fut = stack.mon.call_async(stack.mon.request(start, goal))
+    req = stack.mon.wait_for(lambda: [e for t, e in stack.mon.episodes
+                                      if t >= t0 and e["event"] == "request"], 30.0)
+    assert stack.mon.wait_for(lambda: len(stack.mon.samples(req[0]["episode_id"])) >= 2, 30.0)
+    os.kill(workers[0], signal.SIGKILL)  # as if OMPL had crashed mid-plan
+    assert stack.mon.wait_for(fut.done, CALL_TIMEOUT)
+    assert not fut.result().plan.poses
+    st = _failure(stack, t0, "PLANNER_CRASHED")
+    assert "exit code -9" in st.message
+    # the node lives on: the next request starts a new worker, rebuilds the map, plans
+    path, _, t1 = _plan(stack, start, goal)
+    assert path.poses
+    assert _end(stack, t1)["status"] == "solved"
+    assert stack.planner.poll() is None
+    new = _children(stack.planner.pid)
+    assert len(new) == 1 and new != workers
+
+
 # The killed meta-reasoner's DDS participant lingers until its lease expires (~20 s), so the
 # tests that do not need a meta-reasoner run next, and the one that needs none at all after them.
 def test_metareasoner_killed_mid_episode(stack, sample):

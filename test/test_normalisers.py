@@ -12,7 +12,7 @@ def test_geodesic_is_the_straight_line_on_an_empty_map():
     start, goal = (20.3, 30.0, 0.0), (270.0, 170.6, 1.0)
     expected = math.hypot(270.0 - 20.3, 170.6 - 30.0)
     assert math.isclose(StraightLine().predict(ws, start, goal), expected)
-    assert abs(Geodesic(clearance=5.0).predict(ws, start, goal) - expected) < 0.01 * expected
+    assert abs(Geodesic(clearance=5.0, max_cells=10**6).predict(ws, start, goal) - expected) < 0.01 * expected
 
 
 def test_geodesic_through_a_gap_is_the_two_segment_length():
@@ -23,10 +23,10 @@ def test_geodesic_through_a_gap_is_the_two_segment_length():
     start, goal = (20.0, 20.0, 0.0), (180.0, 20.0, 0.0)
     # Around the gap's lower corners (100, 90) and (101, 90):
     expected = 2 * math.hypot(80.0, 70.0) + 1.0
-    got = Geodesic(clearance=0.0).predict(ws, start, goal)
+    got = Geodesic(clearance=0.0, max_cells=10**6).predict(ws, start, goal)
     assert abs(got - expected) < 3.0, (got, expected)
     # With clearance the path keeps away from the corners and is a little longer.
-    assert got < Geodesic(clearance=4.0).predict(ws, start, goal) < expected + 15.0
+    assert got < Geodesic(clearance=4.0, max_cells=10**6).predict(ws, start, goal) < expected + 15.0
 
 
 def test_geodesic_falls_back_when_inflation_disconnects():
@@ -35,18 +35,19 @@ def test_geodesic_falls_back_when_inflation_disconnects():
     occ[48:52, 50] = False  # a 4 m gap: closed for a 6 m clearance
     ws = Workspace(occ, 1.0)
     start, goal = (10.0, 50.0, 0.0), (90.0, 50.0, 0.0)
-    assert math.isclose(Geodesic(clearance=6.0).predict(ws, start, goal), 80.0)
+    assert math.isclose(Geodesic(clearance=6.0, max_cells=10**6).predict(ws, start, goal), 80.0)
 
 
 def test_coarsened_march_agrees_with_the_full_grid_on_a_large_map():
     from metareason_ros.core import distributions
 
-    p = distributions.sample("two_passages", 7)  # 500 x 500: marched on 2 x 2 blocks
+    p = distributions.sample("two_passages", 7)  # 500 x 500: marched on 4 x 4 blocks
     coarse, full = Geodesic(), Geodesic(max_cells=10**7)
-    assert coarse.factor(p.workspace) == 2 and full.factor(p.workspace) == 1
+    assert coarse.factor(p.workspace) == 4 and full.factor(p.workspace) == 1
     a = coarse.predict(p.workspace, p.start, p.goal)
     b = full.predict(p.workspace, p.start, p.goal)
-    assert abs(a - b) < 0.01 * b, (a, b)
+    # coarse blocks keep up to a block (4 m) further off walls: a few per cent longer
+    assert b - 2.0 <= a < 1.05 * b, (a, b)
     assert a >= StraightLine().predict(p.workspace, p.start, p.goal) - 2.0
 
 
@@ -60,3 +61,25 @@ def test_load_normaliser_names_and_errors(tmp_path):
         load_normaliser("nope", str(tmp_path))
     with pytest.raises(FileNotFoundError, match="cnn"):
         load_normaliser("cnn", str(tmp_path))
+
+
+def test_compiled_march_matches_scipy_edt_mask_and_is_exact_on_a_grid_line():
+    """The compiled clearance mask equals the EDT threshold it replaces, on a random map."""
+    from scipy import ndimage
+
+    from metareason_ros.core._fmm import clear_cells, march
+
+    rng = np.random.default_rng(3)
+    occ = rng.random((97, 131)) < 0.02
+    radius = 4.3
+    dist = ndimage.distance_transform_edt(np.pad(~occ, 1, constant_values=False))[1:-1, 1:-1]
+    clear, coarse = clear_cells(occ, radius, 3)
+    assert np.array_equal(clear, dist > radius)
+    H, W = -(-97 // 3), -(-131 // 3)
+    pad = np.zeros((H * 3, W * 3), bool)
+    pad[:97, :131] = clear
+    assert np.array_equal(coarse, pad.reshape(H, 3, W, 3).all(axis=(1, 3)))
+    # along a grid line fast marching is exact; it stops once the target is final
+    free = np.ones((50, 60), bool)
+    field = march(free, 0.5, 10, 5, 10, 45)
+    assert math.isclose(field[10, 45], 20.0, rel_tol=1e-9)

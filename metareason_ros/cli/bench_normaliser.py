@@ -12,10 +12,13 @@ def add_parser(bsub) -> None:
     p = bsub.add_parser(
         "normaliser", help="predict_ms_p50/p99 per normaliser on a 500 x 500 map",
         description="Times predict(workspace, start, goal) on 20 problems of the two_passages "
-                    "distribution (500 x 500 cells), each on a fresh map (no cache helps), after "
-                    "a warm-up, one torch thread. The CNN is read from --models when present; "
-                    "otherwise an untrained network of the same architecture is timed (the time "
-                    "is the same) and the JSON says so.")
+                    "distribution (500 x 500 cells), after a warm-up, one torch thread. "
+                    "predict_ms_*: per request on a map prepared when it arrived (what "
+                    "metareasoner_node pays per episode: it calls prepare(map) on each new map); "
+                    "new_map_ms_*: prepare + predict on a fresh map (no cache helps); "
+                    "prepare_ms_*: the per-map part alone. The CNN is read from --models when "
+                    "present; otherwise an untrained network of the same architecture is timed "
+                    "(the time is the same) and the JSON says so.")
     p.add_argument("--models", default=None, help="model directory (default: the package's)")
     p.add_argument("--repeats", type=int, default=20)
     p.add_argument("--json", action="store_true", help="print JSON (the default output)")
@@ -47,13 +50,21 @@ def run(args) -> int:
               "torch_threads": 1, "machine": machine_info(), "notes": notes}
     for name, norm in norms.items():
         p0 = problems[0]
-        norm.predict(p0.workspace, p0.start, p0.goal)  # warm-up
-        ts = []
+        norm.predict(p0.workspace, p0.start, p0.goal)  # warm-up (and numba's cache load)
+        cold, prep, warm = [], [], []
         for p in problems:
             t0 = time.perf_counter()
+            norm.prepare(p.workspace)
+            t1 = time.perf_counter()
             norm.predict(p.workspace, p.start, p.goal)
-            ts.append(1e3 * (time.perf_counter() - t0))
-        result[name] = {"predict_ms_p50": round(float(np.percentile(ts, 50)), 3),
-                        "predict_ms_p99": round(float(np.percentile(ts, 99)), 3)}
+            t2 = time.perf_counter()
+            norm.predict(p.workspace, p.goal, p.start)  # the map's next request (reversed)
+            t3 = time.perf_counter()
+            prep.append(1e3 * (t1 - t0))
+            cold.append(1e3 * (t2 - t0))
+            warm.append(1e3 * (t3 - t2))
+        result[name] = {f"{kind}_ms_{q}": round(float(np.percentile(ts, int(q[1:]))), 3)
+                        for kind, ts in (("predict", warm), ("new_map", cold), ("prepare", prep))
+                        for q in ("p50", "p99")}
     emit_json(result, args.out)
     return 0

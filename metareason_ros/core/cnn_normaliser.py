@@ -38,26 +38,35 @@ class NormaliserFileError(ValueError):
     """A normaliser model file that cannot be used; the message names the file and why."""
 
 
-def encode(ws: Workspace, start, goal, size: int = INPUT) -> np.ndarray:
-    """(3, size, size) float32: occupancy (max-pooled), start blob, goal blob."""
+def occupancy_channel(ws: Workspace, size: int = INPUT) -> np.ndarray:
+    """(size, size) float32: the occupancy max-pooled to size x size (thin walls survive)."""
+    from ._fmm import max_pool
+
     occ = ws.occupied
     h, w = occ.shape
     ys = (np.arange(size + 1) * h) // size
     xs = (np.arange(size + 1) * w) // size
-    # max-pool by cumulative sums over the bin edges (works for any map size >= 1 cell)
-    c = np.pad(np.cumsum(np.cumsum(occ, 0), 1), ((1, 0), (1, 0)))
+    # bin i covers rows [ys[i], ys[i+1]), at least one row (maps smaller than the input repeat)
     y0, y1 = np.maximum(ys[:-1], 0), np.maximum(ys[1:], ys[:-1] + 1)
     x0, x1 = np.maximum(xs[:-1], 0), np.maximum(xs[1:], xs[:-1] + 1)
     y1, x1 = np.minimum(y1, h), np.minimum(x1, w)
-    counts = (c[y1][:, x1] - c[y0][:, x1] - c[y1][:, x0] + c[y0][:, x0])
+    return max_pool(occ, y0, y1, x0, x1)
+
+
+def encode(ws: Workspace, start, goal, size: int = INPUT,
+           occupancy: np.ndarray | None = None) -> np.ndarray:
+    """(3, size, size) float32: occupancy (max-pooled; pass ``occupancy`` to reuse a map's),
+    start blob, goal blob."""
     img = np.zeros((3, size, size), np.float32)
-    img[0] = counts > 0
+    img[0] = occupancy_channel(ws, size) if occupancy is None else occupancy
     xmin, ymin, xmax, ymax = ws.bounds
-    gy, gx = (np.mgrid[0:size, 0:size] + 0.5) / size
+    g = (np.arange(size) + 0.5) / size
     for ch, pose in ((1, start), (2, goal)):
         u = (pose[0] - xmin) / (xmax - xmin)
         v = (pose[1] - ymin) / (ymax - ymin)
-        img[ch] = np.exp(-((gx - u) ** 2 + (gy - v) ** 2) / (2 * (1.5 / size) ** 2))
+        k = 1.0 / (2 * (1.5 / size) ** 2)
+        # separable Gaussian: exp(-(dx^2 + dy^2) k) = outer(exp(-dy^2 k), exp(-dx^2 k))
+        img[ch] = np.outer(np.exp(-((g - v) ** 2) * k), np.exp(-((g - u) ** 2) * k))
     return img
 
 
@@ -103,6 +112,18 @@ class CNNNormaliser(Normaliser):
         self.name = f"cnn_{config.mode}"
         self.oof = dict(self.manifest.get("out_of_fold", {}))
         self._geodesic = Geodesic()
+        self._occupancy: tuple | None = None  # (fingerprint, occupancy channel): once per map
+
+    def prepare(self, workspace) -> None:
+        if self.config.mode == "hybrid":
+            self._geodesic.prepare(workspace)
+        self._occupancy_of(workspace)
+
+    def _occupancy_of(self, workspace) -> np.ndarray:
+        key = workspace.fingerprint()
+        if self._occupancy is None or self._occupancy[0] != key:
+            self._occupancy = (key, occupancy_channel(workspace))
+        return self._occupancy[1]
 
     def base_lengths(self, ws, start, goal):
         straight = max(StraightLine().predict(ws, start, goal), 1e-6)
@@ -119,7 +140,8 @@ class CNNNormaliser(Normaliser):
         import torch
 
         straight, base = self.base_lengths(workspace, start, goal)
-        img = torch.from_numpy(encode(workspace, start, goal))[None]
+        img = torch.from_numpy(encode(workspace, start, goal,
+                                      occupancy=self._occupancy_of(workspace)))[None]
         scal = torch.tensor([[math.log(base / straight), base / 1000.0]], dtype=torch.float32)
         with torch.no_grad():
             out = float(self.net(img, scal)[0])

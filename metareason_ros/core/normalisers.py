@@ -22,6 +22,10 @@ class Normaliser(abc.ABC):
     def predict(self, workspace: Workspace, start, goal) -> float:
         """Predicted optimal path cost from start to goal (x, y, yaw) on the workspace."""
 
+    def prepare(self, workspace: Workspace) -> None:
+        """Do the per-map part of ``predict`` now (a node calls this when a map arrives, so that
+        each request pays only for its start and goal). Nothing to do by default."""
+
 
 class StraightLine(Normaliser):
     """The paper's coarse baseline: the straight-line distance from start to goal."""
@@ -33,7 +37,8 @@ class StraightLine(Normaliser):
 
 
 class Geodesic(Normaliser):
-    """Shortest path for a disc of the robot's inscribed radius (fast marching on the grid).
+    """Shortest path for a disc of the robot's inscribed radius (fast marching on the grid,
+    compiled, stopped at the start: ``_fmm.py``).
 
     Any robot configuration along the true optimal path keeps at least its inscribed radius of
     clearance, so this is close to a lower bound of the translational length. Exact up to the
@@ -44,55 +49,56 @@ class Geodesic(Normaliser):
     name = "geodesic"
 
     def __init__(self, robot: Robot | None = None, clearance: float | None = None,
-                 max_cells: int = 65_536):
+                 max_cells: int = 16_384):
         robot = robot or Robot.l_shape()
         self.max_cells = int(max_cells)
         self.clearance = robot.inscribed_radius if clearance is None else float(clearance)
-        self._cache: tuple | None = None  # (fingerprint, free mask)
+        self._cache: tuple | None = None  # (fingerprint, free mask, coarse free mask, factor)
 
-    def free_mask(self, ws: Workspace) -> np.ndarray:
-        """Cells whose centre is more than the clearance from every obstacle and the edge."""
-        from scipy import ndimage
+    def _masks(self, ws: Workspace) -> tuple:
+        """(free mask, coarse free mask, factor) of ``ws``, computed once per map: a robot stack
+        plans many requests on one map, and only the march depends on start and goal."""
+        from ._fmm import clear_cells
 
         key = ws.fingerprint()
         if self._cache is not None and self._cache[0] == key:
-            return self._cache[1]
-        pad = np.pad(~ws.occupied, 1, constant_values=False)
-        dist = ndimage.distance_transform_edt(pad)[1:-1, 1:-1] * ws.resolution
-        # distance to the nearest occupied cell centre; its square's edge is half a cell nearer
-        free = dist - 0.5 * ws.resolution > self.clearance
-        self._cache = (key, free)
-        return free
+            return self._cache[1:]
+        # clear: the cell centre is more than the clearance from every obstacle cell's centre,
+        # less the half cell from that centre to the obstacle square's edge
+        f = self.factor(ws)
+        free, coarse = clear_cells(ws.occupied, self.clearance / ws.resolution + 0.5, f)
+        self._cache = (key, free, coarse, f)
+        return self._cache[1:]
+
+    def prepare(self, workspace: Workspace) -> None:
+        self._masks(workspace)
+
+    def free_mask(self, ws: Workspace) -> np.ndarray:
+        """Cells whose centre is more than the clearance from every obstacle and the edge."""
+        return self._masks(ws)[0]
 
     def factor(self, ws: Workspace) -> int:
-        """Coarsening of the march: at most ``max_cells`` cells (a 500 x 500 map marches on 2 x 2
-        blocks; the error stays under a cell of the coarse grid, ~0.5% of a typical path)."""
+        """Coarsening of the march: at most ``max_cells`` cells (a 500 x 500 map marches on 4 x 4
+        blocks). A block is free only if all its cells are, which keeps the path a block's width
+        off obstacles: on the committed datasets that is closer to the planners' optima (they
+        pay for turning) than 2 x 2 blocks (accuracy 95.2 vs 92.0% on forest, within 0.1 points
+        or better elsewhere), and the march is 4 x smaller."""
         return max(1, math.ceil(math.sqrt(ws.occupied.size / self.max_cells)))
 
-    def distance_field(self, ws: Workspace, goal):
+    def distance_field(self, ws: Workspace, goal, start=None):
         """(field, factor): geodesic distance (m) from the goal to every free block centre of
-        the coarsened grid (inf elsewhere); a block is free only if all its cells are."""
-        import skfmm
+        the coarsened grid (inf elsewhere). With ``start``, the march stops once the start's
+        block is final (the rest of the field is then incomplete)."""
+        from ._fmm import march
 
-        f = self.factor(ws)
-        free = self.free_mask(ws)
-        if f > 1:
-            H, W = -(-free.shape[0] // f), -(-free.shape[1] // f)
-            pad = np.zeros((H * f, W * f), bool)
-            pad[:free.shape[0], :free.shape[1]] = free
-            free = pad.reshape(H, f, W, f).all(axis=(1, 3))
+        _, free, f = self._masks(ws)
         res = ws.resolution * f
         col, row = self._block(ws, goal, f, free.shape)
-        phi = np.ones(free.shape)
-        phi[row, col] = -1.0
-        field = skfmm.distance(np.ma.MaskedArray(phi, ~free), dx=res)
-        out = np.full(free.shape, np.inf)
-        valid = ~np.ma.getmaskarray(field)
-        out[valid] = np.abs(np.asarray(field)[valid])
-        # the zero contour sits half a block from the goal block's centre; put the goal back
+        stop = self._block(ws, start, f, free.shape) if start is not None else (-1, -1)
+        field = march(free, res, row, col, stop[1], stop[0])
         gx, gy = self._centre(ws, col, row, f)
-        out += math.hypot(goal[0] - gx, goal[1] - gy) + 0.5 * res
-        return out, f
+        field += math.hypot(goal[0] - gx, goal[1] - gy)  # the goal itself, not its block centre
+        return field, f
 
     @staticmethod
     def _block(ws, pose, f, shape):
@@ -105,7 +111,7 @@ class Geodesic(Normaliser):
                 ws.origin_y + (row + 0.5) * f * ws.resolution)
 
     def predict(self, workspace, start, goal) -> float:
-        field, f = self.distance_field(workspace, goal)
+        field, f = self.distance_field(workspace, goal, start)
         col, row = self._block(workspace, start, f, field.shape)
         d = field[row, col]
         if not np.isfinite(d):

@@ -116,6 +116,7 @@ class StopHandle:
 
     def __init__(self):
         self._event = threading.Event()
+        self._callbacks = []
         self.requested_at: float | None = None
         self.reason = ""
 
@@ -124,6 +125,15 @@ class StopHandle:
             self.requested_at = time.monotonic()
             self.reason = reason
             self._event.set()
+            for fn in list(self._callbacks):
+                fn()
+
+    def add_callback(self, fn) -> None:
+        """Call ``fn()`` when the stop is requested (at once if it already was); e.g. to
+        forward it to a planning worker process."""
+        self._callbacks.append(fn)
+        if self._event.is_set():
+            fn()
 
     def is_set(self) -> bool:
         return self._event.is_set()

@@ -181,13 +181,18 @@ class Workspace:
         return (x >= xmin) & (x < xmax) & (y >= ymin) & (y < ymax)
 
     def fingerprint(self) -> str:
-        """A stable content hash: same grid, resolution and origin give the same string."""
-        import hashlib
-        h = hashlib.sha256()
-        h.update(np.packbits(self.occupied).tobytes())
-        h.update(np.asarray(self.occupied.shape, dtype=np.int64).tobytes())
-        h.update(np.asarray([self.resolution, self.origin_x, self.origin_y]).tobytes())
-        return h.hexdigest()[:16]
+        """A stable content hash: same grid, resolution and origin give the same string.
+        Computed once (the grid is read-only), since every per-map cache looks it up."""
+        fp = self.__dict__.get("_fingerprint")
+        if fp is None:
+            import hashlib
+            h = hashlib.sha256()
+            h.update(np.packbits(self.occupied).tobytes())
+            h.update(np.asarray(self.occupied.shape, dtype=np.int64).tobytes())
+            h.update(np.asarray([self.resolution, self.origin_x, self.origin_y]).tobytes())
+            fp = h.hexdigest()[:16]
+            object.__setattr__(self, "_fingerprint", fp)
+        return fp
 
 
 def _finite_positive(v) -> bool:

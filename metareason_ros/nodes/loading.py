@@ -141,12 +141,15 @@ def load_normaliser(name: str, *, model_dir: str) -> Loaded:
 
 
 def prepare_normaliser(obj, workspace) -> None:
-    """Do a normaliser's per-map work (the geodesic's clearance map) on map arrival, not inside
+    """Do a normaliser's per-map work (clearance map, image channel) on map arrival, not inside
     the first episode."""
-    if workspace is None:
-        return
-    for o in (obj, getattr(obj, "_geodesic", None)):
-        free_mask = getattr(o, "free_mask", None)
-        if free_mask is not None:
-            free_mask(workspace)
-            return
+    if workspace is not None:
+        obj.prepare(workspace)
+        # one throw-away prediction: the first call in a process loads compiled code and
+        # torch's kernels (~40 ms), which would otherwise land on the first episode
+        xmin, ymin, xmax, ymax = workspace.bounds
+        centre = (0.5 * (xmin + xmax), 0.5 * (ymin + ymax), 0.0)
+        try:
+            obj.predict(workspace, centre, centre)
+        except Exception:  # noqa: BLE001 - a real episode reports the normaliser's errors
+            pass

@@ -102,6 +102,11 @@ class MetareasonerNode(Node):
             self._normaliser = self._make_normaliser(v)
         except (ModelLoadError, ValueError) as exc:
             raise StartupError(str(exc)) from exc
+        if "torch" in sys.modules:
+            # One small inference per episode or step: a second intra-op thread only contends
+            # with the planner for the cores (measured: CNN 55-77 ms per episode with torch's
+            # default threads beside a planner, against ~9 ms with one).
+            sys.modules["torch"].set_num_threads(1)
         self._policy_cache = {self._policy_key(v): self._policy}
         self._config = v
         self._pending_config = None

@@ -1,12 +1,16 @@
 """planner_node: anytime OMPL planning on the robot's map, stopped by a meta-reasoner.
 
 Translation only: messages and parameters become calls of ``core.planning`` (the same
-``PlanningContext.plan`` that the CLI and dataset generation use).
+``PlanningContext.plan`` that the CLI and dataset generation use), run in a planning worker
+process (``core.planning_worker``): OMPL's ``solve()`` holds the GIL of the process it runs in,
+and this node's process must stay free to answer DDS traffic on time. A worker that crashes
+fails its request with PLANNER_CRASHED; the next request starts a fresh one.
 
 - ``map`` (nav_msgs/OccupancyGrid, reliable + transient-local) or ``map_image``
-  (sensor_msgs/Image, mono8/8UC1; resolution and origin from ``map_image.*``) -> one
-  PlanningContext per map, built in the map callback, before any request needs it. A request
-  arriving while the map is built waits for it (``map_wait_time``).
+  (sensor_msgs/Image, mono8/8UC1; resolution and origin from ``map_image.*``) -> the worker's
+  PlanningContext for that map, built in the map callback, before any request needs it (a map
+  that arrives during a plan is built when that plan has returned). A request arriving while the
+  map is built waits for it (``map_wait_time``).
 - ``make_plan`` (nav_msgs/srv/GetPlan) and ``goal_pose`` (start = last ``initialpose`` or the
   ``start`` parameter; result on ``plan``) run one episode each, one at a time: a request while
   another runs is answered at once with an empty path and code BUSY.
@@ -17,7 +21,7 @@ Translation only: messages and parameters become calls of ``core.planning`` (the
 - Failures: an empty path, a warning in the log and a ``diagnostics`` status with the code
   (NO_MAP, INVALID_MAP, WRONG_FRAME, START_INVALID / GOAL_INVALID (NaN), START_OUTSIDE_MAP,
   GOAL_OUTSIDE_MAP, START_OCCUPIED, GOAL_OCCUPIED, TIMEOUT (no path in phase1_time),
-  NO_VALID_PATH, BUSY, INVALID_PLANNER, CANCELED).
+  NO_VALID_PATH, BUSY, INVALID_PLANNER, PLANNER_CRASHED, CANCELED).
 """
 from __future__ import annotations
 
@@ -42,8 +46,8 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image
 from std_msgs.msg import Float64MultiArray
 
-from ..core.planning import (ANYTIME_PLANNERS, PlannerSpec, PlanningContext, PlanningError,
-                             RunConfig, StopHandle)
+from ..core.planning import ANYTIME_PLANNERS, PlannerSpec, PlanningError, RunConfig, StopHandle
+from ..core.planning_worker import PlanningWorker, WorkerCrashed
 from ..core.robot import L_SHAPE, FootprintError, Robot
 from . import conversions as conv
 from . import protocol as proto
@@ -214,7 +218,7 @@ class _Episode:
 @dataclass
 class _MapState:
     status: str = "none"  # none | building | ready | invalid
-    ctx: PlanningContext | None = None
+    workspace: object = None  # the map's Workspace (kept to rebuild a crashed worker)
     error: str = ""
     stamp: float = 0.0
     size: str = ""
@@ -235,6 +239,8 @@ class PlannerNode(Node):
         fp = self.get_parameter("footprint").value
         self.robot = Robot(np.asarray(fp, dtype=float).reshape(-1, 2))
 
+        self._worker_lock = threading.Lock()
+        self._worker = PlanningWorker(self.robot)  # starts now: its imports overlap ours
         self._map_cond = threading.Condition()
         self._map = _MapState()
         self._busy_lock = threading.Lock()
@@ -367,21 +373,47 @@ class PlannerNode(Node):
             self._map = _MapState("building", None, "", stamp, size, gen)
         t0 = time.monotonic()
         try:
-            ctx = PlanningContext(ws, self.robot)
-        except Exception as exc:  # noqa: BLE001 - any failure is the map's
+            self._live_worker().build(ws)
+        except WorkerCrashed as exc:
+            self._set_map_invalid(f"{source}: the planning worker failed while building the "
+                                  f"collision structures: {exc.message}", stamp)
+            return
+        except Exception as exc:  # noqa: BLE001 - any other failure is the map's
             self._set_map_invalid(f"{source}: collision structures failed: {exc}", stamp)
             return
         seconds = time.monotonic() - t0
         with self._map_cond:
             if self._map.generation != gen:
                 return  # superseded meanwhile
-            self._map = _MapState("ready", ctx, "", stamp, size, gen)
+            self._map = _MapState("ready", ws, "", stamp, size, gen)
             self._map_cond.notify_all()
         self.get_logger().info(f"map from '{source}' ready: {ws.width} x {ws.height} cells of "
                                f"{ws.resolution:g} m, collision structures in {seconds:.2f} s")
         self._diag("map", DiagnosticStatus.OK, f"ready: {size} from {source}",
                    {"source": source, "size": size, "stamp": repr(stamp),
                     "build_s": f"{seconds:.3f}"})
+
+    def _live_worker(self) -> PlanningWorker:
+        """The planning worker, started afresh if the last one died."""
+        with self._worker_lock:
+            if not self._worker.alive:
+                self.get_logger().error(f"planning worker (pid {self._worker.pid}) is gone; "
+                                        "starting a new one")
+                self._worker.close()
+                self._worker = PlanningWorker(self.robot)
+            return self._worker
+
+    def _ready_worker(self, state: _MapState) -> PlanningWorker:
+        """A worker that holds ``state``'s map (rebuilt there if the worker was restarted)."""
+        worker = self._worker
+        if worker.alive:
+            return worker
+        worker = self._live_worker()
+        t0 = time.monotonic()
+        worker.build(state.workspace)
+        self.get_logger().info(f"map rebuilt in the new planning worker in "
+                               f"{time.monotonic() - t0:.2f} s")
+        return worker
 
     def _wait_map(self) -> _MapState:
         timeout = self.get_parameter("map_wait_time").value
@@ -472,16 +504,17 @@ class PlannerNode(Node):
                               "when it has returned)", source, rid)
         try:
             state = self._wait_map()
-            for which, pose in zip(("start", "goal"), poses):
-                try:
-                    state.ctx.check_pose(pose, which)
-                except PlanningError as exc:
-                    raise PlanFailure(exc.code, exc.message) from None
+            try:
+                worker = self._ready_worker(state)
+                for which, pose in zip(("start", "goal"), poses):
+                    worker.check_pose(pose, which)
+            except PlanningError as exc:
+                raise PlanFailure(exc.code, exc.message) from None
             try:
                 spec, cfg = self._run_config()
             except (PlanningError, ValueError) as exc:
                 raise PlanFailure("INVALID_PLANNER", str(exc)) from None
-            return self._episode_run(state, poses[0], poses[1], spec, cfg, source, rid)
+            return self._episode_run(worker, state, poses[0], poses[1], spec, cfg, source, rid)
         except PlanFailure as exc:
             return self._fail(exc.code, exc.reason, source, rid)
         finally:
@@ -500,8 +533,8 @@ class PlannerNode(Node):
                 "full running time (start metareasoner_node to stop earlier)")
         return present
 
-    def _episode_run(self, state: _MapState, start, goal, spec: PlannerSpec, cfg: RunConfig,
-                     source: str, rid: int) -> Path:
+    def _episode_run(self, worker: PlanningWorker, state: _MapState, start, goal,
+                     spec: PlannerSpec, cfg: RunConfig, source: str, rid: int) -> Path:
         self._episode_count += 1
         ep = _Episode(self._episode_base + self._episode_count, cfg.steps, cfg.running_time,
                       time.monotonic())
@@ -536,15 +569,16 @@ class PlannerNode(Node):
             f"{goal[1]:.2f}, {goal[2]:.2f}), running time {cfg.running_time:g} s, "
             f"T = {cfg.steps}")
         try:
-            res = state.ctx.plan(start, goal, spec, cfg, stop=ep.stop, on_sample=on_sample,
-                                 on_first_solution=on_first_solution)
+            res = worker.plan(start, goal, spec, cfg, stop=ep.stop, on_sample=on_sample,
+                              on_first_solution=on_first_solution)
         except PlanningError as exc:
             ep.done = True
             self._episode = None
             info.update(status="failed", stop_reason=exc.code)
             self._pub_episode.publish(proto.episode_msg("end", info, DiagnosticStatus.ERROR))
-            raise PlanFailure("INVALID_PLANNER" if "PLANNER" in exc.code else exc.code,
-                              exc.message) from None
+            code = "INVALID_PLANNER" if exc.code.endswith(("PLANNER", "PLANNER_PARAM")) \
+                else exc.code
+            raise PlanFailure(code, exc.message) from None
         finally:
             ep.done = True
             self._episode = None
@@ -665,6 +699,8 @@ class PlannerNode(Node):
             self._listener.close()
             self._listener_node.destroy_node()
             self._listener = None
+        with self._worker_lock:
+            self._worker.close()
         self.get_logger().info("shutting down")
 
 
