@@ -12,24 +12,24 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT="${1:-data/published}"
-WS="${2:-16}"
+WS="${2:-24}"
 RUNS="${3:-4}"
 PWS="${4:-30}"
 RAY_ARGS=()
 if [ -n "${RAY:-}" ]; then RAY_ARGS=(--ray "$RAY"); fi
-# Workspaces per distribution: WS, except that this session's 2-core budget stopped maze, bugtrap
-# and rooms at 10 (datasets grow: rerun with a larger number to extend them, same problems first).
+# Workspaces per distribution: WS (datasets grow: rerun with a larger number to extend them, the
+# same problems first). WORKERS=N limits the local worker processes (default: all cores).
+WORKER_ARGS=()
+if [ -n "${WORKERS:-}" ]; then WORKER_ARGS=(--workers "$WORKERS"); fi
 for env in two_passages forest maze bugtrap rooms; do
-  n="$WS"
-  if [ -z "${2:-}" ] && [ "$env" != two_passages ] && [ "$env" != forest ]; then n=10; fi
   .venv/bin/metareason generate --env "$env" --planner RRTstar,PRMstar,LazyPRMstar \
-    --workspaces "$n" --runs-per-workspace "$RUNS" --running-time 1.0 --steps 200 \
+    --workspaces "$WS" --runs-per-workspace "$RUNS" --running-time 1.0 --steps 200 \
     --reference-planners RRTstar BITstar --reference-seeds 1 --reference-time 3.0 \
-    --seed 2021 --clock work --no-progress --out "$OUT/$env" "${RAY_ARGS[@]}"
+    --seed 2021 --clock work --no-progress --out "$OUT/$env" "${RAY_ARGS[@]}" "${WORKER_ARGS[@]}"
 done
 for env in predictor_1 predictor_2 predictor_3; do
   .venv/bin/metareason generate --env "$env" --planner RRTstar \
     --workspaces "$PWS" --runs-per-workspace 1 --running-time 0.25 --steps 50 \
     --reference-planners BITstar RRTstar --reference-seeds 1 --reference-time 1.5 \
-    --seed 2021 --clock work --no-progress --out "$OUT/$env" "${RAY_ARGS[@]}"
+    --seed 2021 --clock work --no-progress --out "$OUT/$env" "${RAY_ARGS[@]}" "${WORKER_ARGS[@]}"
 done

@@ -231,3 +231,34 @@ def test_model_based_rejects_episode_of_other_shape():
     pol = _policies(data)["model_based"]
     with pytest.raises(ValueError, match="T=20"):
         pol.reset(EpisodeContext(0.5, 1.0, 2.0, steps=200, levels=30))
+
+
+def test_dos_ensemble_decides_by_mean_margin_online_and_batched():
+    """A K-fold DOS ensemble: per-step decisions equal the batched ones, its file arrays round
+    trip, and a one-member ensemble is the single network."""
+    from metareason_ros.core.policies.neural import DOS_INPUTS, DOSPolicy
+
+    rng = np.random.default_rng(2)
+
+    def net():
+        d = len(DOS_INPUTS)
+        return {"l0_w": rng.normal(size=(8, d)), "l0_b": rng.normal(size=8),
+                "l1_w": rng.normal(size=(1, 8)), "l1_b": np.array([-0.5]),
+                "mean": np.zeros(d), "std": np.ones(d)}
+
+    members = [(net(), [0.4, 0.8], [0.3, -0.2]), (net(), [0.4, 0.8], [-0.1, 0.4]),
+               (net(), [0.2, 0.9], [0.0, 0.0])]
+    ens = DOSPolicy(None, members=members)
+    again = DOSPolicy.from_arrays({}, ens.arrays())
+    single = DOSPolicy(*members[0])
+    data = synthetic_profiles(6, 4, steps=40, seed=9)
+    stops = set()
+    for w in (0.8, 0.4):
+        ctx = data.contexts(w)
+        batched = ens.stop_steps(data.costs, ctx)
+        assert batched.tolist() == [ens.run_episode(c, x) for c, x in zip(data.costs, ctx)]
+        assert again.stop_steps(data.costs, ctx).tolist() == batched.tolist()
+        one = DOSPolicy.ensemble([single]).stop_steps(data.costs, ctx)
+        assert one.tolist() == single.stop_steps(data.costs, ctx).tolist()
+        stops |= set(batched.tolist())
+    assert len(stops) > 1  # the random networks do decide differently across profiles

@@ -31,9 +31,7 @@ WS = (0.8, 0.6, 0.4, 0.2)
 
 # Published sizes = scripts/generate_datasets.sh (same specs, so its datasets are reused).
 SIZES = {
-    # (this session's 2-core budget stopped maze, bugtrap and rooms at 10 workspaces)
-    "published": dict(workspaces=16, workspaces_per_env={"maze": 10, "bugtrap": 10, "rooms": 10},
-                      runs=4, running_time=1.0, steps=200, ref_time=3.0,
+    "published": dict(workspaces=24, runs=4, running_time=1.0, steps=200, ref_time=3.0,
                       ref_planners=("RRTstar", "BITstar"), pred_workspaces=30,
                       pred_ref_planners=("BITstar", "RRTstar"), pred_running_time=0.25,
                       pred_steps=50, pred_ref_time=1.5, seed=2021),

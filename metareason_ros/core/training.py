@@ -82,7 +82,8 @@ def train_method(method: str, data: ProfileSet, ws=DEFAULT_WS, seed: int = 0,
         policy, extra = train_rnn(fit, val, ws, seed=seed, progress=progress, **opts)
         info.update(extra)
     elif method == "dos":
-        policy, extra = train_dos(fit, val, ws, seed=seed, progress=progress, **opts)
+        policy, extra = train_dos_ensemble(data, ws, seed=seed, val_fraction=val_fraction,
+                                           progress=progress, **opts)
         info.update(extra)
     else:
         raise ValueError(f"--method: unknown method {method!r}")
@@ -90,7 +91,7 @@ def train_method(method: str, data: ProfileSet, ws=DEFAULT_WS, seed: int = 0,
         policy.name = method
     info["validation"].setdefault("utility", {str(w): policy_utility(policy, val, w)
                                               for w in ws})
-    info["validation"]["profiles"] = len(val)
+    info["validation"].setdefault("profiles", len(val))
     info["seconds"] = round(time.monotonic() - t0, 2)
     return policy, info
 
@@ -424,6 +425,40 @@ def train_dos(fit: ProfileSet, val: ProfileSet, ws, seed=0, hidden=(64, 64), epo
     return policy, {"features": list(DOS_INPUT_NAMES), "params": params,
                     "validation": {"G_vs_best_fixed_time": best_g,
                                    "offsets": dict(zip(map(str, ws), offsets))}}
+
+
+DOS_MEMBERS = 4
+
+
+def train_dos_ensemble(data: ProfileSet, ws, seed=0, members=DOS_MEMBERS, val_fraction=0.2,
+                       progress=False, **opts):
+    """DOS as a K-fold ensemble: member j is trained on the other folds' workspaces and
+    early-stopped and calibrated on fold j; the policy averages their margins. Validation
+    figures are each member's on its own (unseen) fold: out-of-fold, never in-sample."""
+    n_ws = len(np.unique(data.workspace_id))
+    k = min(int(members), n_ws)
+    if k < 2:  # too few workspaces to cross-validate: one network, the usual split
+        fit, val = validation_split(data, val_fraction, seed)
+        return train_dos(fit, val, ws, seed=seed, progress=progress, **opts)
+    pols, gs, utils, n_val = [], [], [], 0
+    for j, (fit, val) in enumerate(data.workspace_folds(k, seed)):
+        pol, info = train_dos(fit, val, ws, seed=seed + j, progress=progress, **opts)
+        pols.append(pol)
+        gs.append(info["validation"]["G_vs_best_fixed_time"])
+        utils.append([policy_utility(pol, val, w) * len(val) for w in ws])
+        n_val += len(val)
+        params = info["params"]
+    params = {**params, "members": k, "folds": "by workspace, seed " + str(seed)}
+    policy = DOSPolicy.ensemble(pols, params)
+    oof = np.sum(utils, axis=0) / max(n_val, 1)
+    return policy, {"features": list(DOS_INPUT_NAMES), "params": params,
+                    "validation": {"G_vs_best_fixed_time_members": gs,
+                                   "G_vs_best_fixed_time": float(np.mean(gs)),
+                                   "utility": {str(w): float(u) for w, u in zip(ws, oof)},
+                                   "utility_note": "members on their own folds (out of fold)",
+                                   "profiles": n_val,
+                                   "offsets": [dict(zip(map(str, p.ws.tolist()),
+                                                        p.offsets.tolist())) for p in pols]}}
 
 
 DOS_INPUT_NAMES = ("q", "t", "jump", "flat_frac", "log_flat", "improvements", "gain", "w", "U")

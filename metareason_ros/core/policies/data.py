@@ -118,6 +118,17 @@ class ProfileSet:
         second = np.isin(self.workspace_id, ws[:n_second])
         return self.subset(~second), self.subset(second)
 
+    def workspace_folds(self, k: int, seed: int = 0) -> list:
+        """k (fit, val) pairs: the workspaces dealt into k folds, each fold the validation set
+        once (cross-validation that never splits a workspace)."""
+        ws = np.unique(self.workspace_id)
+        np.random.default_rng(seed).shuffle(ws)
+        out = []
+        for fold in np.array_split(ws, k):
+            m = np.isin(self.workspace_id, fold)
+            out.append((self.subset(~m), self.subset(m)))
+        return out
+
     def with_predicted(self, predicted) -> "ProfileSet":
         out = self.subset(np.arange(len(self)))
         out.predicted = np.broadcast_to(np.asarray(predicted, dtype=float), (len(self),)).copy()

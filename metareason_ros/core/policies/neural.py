@@ -253,16 +253,116 @@ class DOSPolicy(Policy):
       so a decision is one small MLP evaluation and training is parallel over all steps.
     At run time it stops when z_i > offset(w) (the soft rule's coin made deterministic), with a
     per-w offset calibrated on validation profiles (``offsets``, interpolated between them).
+    Trained as a K-fold ensemble (``members``): K networks, each early-stopped and calibrated on
+    its own fold of the training workspaces, voting by mean margin.
     """
 
     name = "dos"
 
-    def __init__(self, net: dict, ws=(0.5,), offsets=(0.0,), params: dict | None = None):
+    def __init__(self, net: dict, ws=(0.5,), offsets=(0.0,), params: dict | None = None,
+                 members: list | None = None):
+        """One network (``net``, ``ws``, ``offsets``) or, with ``members``, an ensemble: a list
+        of (net, ws, offsets), one per cross-validation fold. The ensemble stops when the mean
+        over members of (z_m - offset_m(w)) is positive: each member keeps the calibration of
+        its own fold, and averaging their margins cuts the variance a small dataset leaves in
+        any single network's stopping rule."""
+        self.params_ = dict(params or {})
+        self.members = [_DOSMember(n, w_, o) for n, w_, o in (members or [(net, ws, offsets)])]
+        first = self.members[0]  # the single-network view (describe, old callers)
+        self.net, self.ws, self.offsets = first.net, first.ws, first.offsets
+
+    @classmethod
+    def ensemble(cls, policies: list, params: dict | None = None) -> "DOSPolicy":
+        return cls(None, params=params, members=[(m.net, m.ws, m.offsets)
+                                                 for p in policies for m in p.members])
+
+    def offset_for(self, w: float) -> float:
+        return self.members[0].offset_for(w)
+
+    def reset(self, context: EpisodeContext) -> None:
+        self.h = HistoryTracker(context)
+        self.w = float(context.w)
+        self.gain = gain_ratio(context)
+        self.offs = [m.offset_for(self.w) for m in self.members]
+
+    def decide(self, step: int, cost: float) -> bool:
+        self.h.update(step, cost)
+        if step >= self.h.steps:
+            return True
+        raw = dos_input_step(self.h, self.gain, self.w)[None, :]
+        margin = 0.0
+        for m, off in zip(self.members, self.offs):
+            margin += mlp_forward(m.layers, (raw - m.mean) / m.std)[0, 0] - off
+        return bool(margin > 0.0)
+
+    def margins(self, levels, gain, w, Q, T):
+        """Mean over members of logit - offset(w), per profile and step."""
+        raw = dos_inputs(levels, gain, w, Q, T)
+        out = 0.0
+        for m in self.members:
+            off = np.array([m.offset_for(x) for x in np.atleast_1d(w)])
+            out = out + mlp_forward(m.layers, (raw - m.mean) / m.std)[..., 0] - off[:, None]
+        return out / len(self.members)
+
+    def logits(self, levels, gain, w, Q, T):
+        m = self.members[0]
+        X = (dos_inputs(levels, gain, w, Q, T) - m.mean) / m.std
+        return mlp_forward(m.layers, X)[..., 0]
+
+    def stop_steps(self, costs, contexts) -> np.ndarray:
+        lv = levels_of(costs, contexts)
+        Q, T = contexts[0].levels, contexts[0].steps
+        w = np.array([c.w for c in contexts])
+        gain = np.array([gain_ratio(c) for c in contexts])
+        out = np.empty(len(lv), dtype=np.int64)
+        for s in range(0, len(lv), 2000):  # bounded memory
+            sl = slice(s, s + 2000)
+            out[sl] = first_stop(self.margins(lv[sl], gain[sl], w[sl], Q, T) > 0.0)
+        return out
+
+    def params(self) -> dict:
+        return dict(self.params_)
+
+    def arrays(self) -> dict:
+        if len(self.members) == 1:
+            m = self.members[0]
+            return {"ws": m.ws, "offsets": m.offsets,
+                    **{f"net_{k}": v for k, v in m.net.items()}}
+        out = {"members": np.array(len(self.members))}
+        for j, m in enumerate(self.members):
+            out.update({f"m{j}_ws": m.ws, f"m{j}_offsets": m.offsets,
+                        **{f"m{j}_net_{k}": v for k, v in m.net.items()}})
+        return out
+
+    @classmethod
+    def from_arrays(cls, params, arrays):
+        if "members" not in arrays:
+            return cls(_prefixed(arrays, "net_"), arrays["ws"], arrays["offsets"], params)
+        n = int(arrays["members"])
+        if n < 1:
+            raise ValueError("members must be >= 1")
+        return cls(None, params=params, members=[
+            (_prefixed(arrays, f"m{j}_net_"), arrays[f"m{j}_ws"], arrays[f"m{j}_offsets"])
+            for j in range(n)])
+
+    def describe(self) -> dict:
+        m = self.members[0]
+        return {"name": self.name, "members": len(self.members),
+                "layers": [int(W.shape[0]) for W, _ in m.layers],
+                "offsets": [dict(zip(x.ws.round(3).tolist(), x.offsets.round(3).tolist()))
+                            for x in self.members]}
+
+
+class _DOSMember:
+    """One network of a DOS policy: weights, input standardisation, per-w offsets."""
+
+    def __init__(self, net: dict, ws, offsets):
         self.net = {k: np.asarray(v, float) for k, v in net.items()}
         self.ws = np.asarray(ws, dtype=float)
         self.offsets = np.asarray(offsets, dtype=float)
-        self.params_ = dict(params or {})
         n = sum(1 for k in self.net if k.startswith("l") and k.endswith("_w"))
+        if n == 0:
+            raise ValueError("a DOS network needs layers l0_w, l0_b, ...")
         self.layers = _layers(self.net, n)
         self.mean = self.net.get("mean", np.zeros(len(DOS_INPUTS)))
         self.std = self.net.get("std", np.ones(len(DOS_INPUTS)))
@@ -271,50 +371,6 @@ class DOSPolicy(Policy):
         if not len(self.ws):
             return 0.0
         return float(np.interp(w, self.ws, self.offsets))
-
-    def reset(self, context: EpisodeContext) -> None:
-        self.h = HistoryTracker(context)
-        self.w = float(context.w)
-        self.gain = gain_ratio(context)
-        self.off = self.offset_for(self.w)
-
-    def decide(self, step: int, cost: float) -> bool:
-        self.h.update(step, cost)
-        if step >= self.h.steps:
-            return True
-        x = (dos_input_step(self.h, self.gain, self.w) - self.mean) / self.std
-        return bool(mlp_forward(self.layers, x[None, :])[0, 0] > self.off)
-
-    def logits(self, levels, gain, w, Q, T):
-        X = (dos_inputs(levels, gain, w, Q, T) - self.mean) / self.std
-        return mlp_forward(self.layers, X)[..., 0]
-
-    def stop_steps(self, costs, contexts) -> np.ndarray:
-        lv = levels_of(costs, contexts)
-        Q, T = contexts[0].levels, contexts[0].steps
-        w = np.array([c.w for c in contexts])
-        gain = np.array([gain_ratio(c) for c in contexts])
-        off = np.array([self.offset_for(x) for x in w])
-        out = np.empty(len(lv), dtype=np.int64)
-        for s in range(0, len(lv), 2000):  # bounded memory
-            sl = slice(s, s + 2000)
-            out[sl] = first_stop(self.logits(lv[sl], gain[sl], w[sl], Q, T) > off[sl, None])
-        return out
-
-    def params(self) -> dict:
-        return dict(self.params_)
-
-    def arrays(self) -> dict:
-        return {"ws": self.ws, "offsets": self.offsets,
-                **{f"net_{k}": v for k, v in self.net.items()}}
-
-    @classmethod
-    def from_arrays(cls, params, arrays):
-        return cls(_prefixed(arrays, "net_"), arrays["ws"], arrays["offsets"], params)
-
-    def describe(self) -> dict:
-        return {"name": self.name, "layers": [int(W.shape[0]) for W, _ in self.layers],
-                "offsets": dict(zip(self.ws.round(3).tolist(), self.offsets.round(3).tolist()))}
 
 
 def first_stop(stop) -> np.ndarray:
