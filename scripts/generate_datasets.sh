@@ -5,7 +5,7 @@
 #    each workspace and its reference runs (RRT* and BIT*, 3 s each, one seed).
 # 2. Normaliser labels: the three predictor distributions, reference runs plus one short RRT*
 #    run per workspace (the CNN learns from the workspaces' reference optima only).
-# Defaults fit a 2-core machine in about an hour and a half (~5,000 core-seconds); the paper's sizes (4,500 train / 500 test
+# Defaults: about 10,000 core-seconds (some 1.5 hours on 2 cores); the paper's sizes (4,500 train / 500 test
 # profiles, 20 runs per held-out workspace) are e.g. WORKSPACES=250 RUNS=20 on a cluster with
 # RAY=ADDRESS (every generate call then runs as Ray tasks).
 # Time is the deterministic work clock (--clock work): a seeded dataset is reproduced exactly.
@@ -14,7 +14,7 @@ cd "$(dirname "$0")/.."
 OUT="${1:-data/published}"
 WS="${2:-24}"
 RUNS="${3:-4}"
-PWS="${4:-30}"
+PWS="${4:-60}"
 RAY_ARGS=()
 if [ -n "${RAY:-}" ]; then RAY_ARGS=(--ray "$RAY"); fi
 # Workspaces per distribution: WS (datasets grow: rerun with a larger number to extend them, the

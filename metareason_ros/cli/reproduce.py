@@ -32,7 +32,7 @@ WS = (0.8, 0.6, 0.4, 0.2)
 # Published sizes = scripts/generate_datasets.sh (same specs, so its datasets are reused).
 SIZES = {
     "published": dict(workspaces=24, runs=4, running_time=1.0, steps=200, ref_time=3.0,
-                      ref_planners=("RRTstar", "BITstar"), pred_workspaces=30,
+                      ref_planners=("RRTstar", "BITstar"), pred_workspaces=60,
                       pred_ref_planners=("BITstar", "RRTstar"), pred_running_time=0.25,
                       pred_steps=50, pred_ref_time=1.5, seed=2021),
     "quick": dict(workspaces=3, runs=2, running_time=0.3, steps=50, ref_time=0.6,
