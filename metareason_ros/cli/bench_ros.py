@@ -4,7 +4,7 @@ planner_node and metareasoner_node run as processes (localhost DDS, a domain of 
 the two-passage sample map; the planner writes per-step timings (``timing_log`` parameter), and
 this command reads them:
 
-- ``decision_round_trip_ms_p50/p99``: a profile step published (solving thread) -> the decision
+- ``decision_round_trip_ms_p50/p99``: a profile step published (planner node) -> the decision
   for that step received by the planner (its decision thread), over every answered step;
 - ``stop_to_response_ms_p50/p99``: a stop decision received -> the make_plan response leaving
   the service callback (solve() returning, path verified and converted);

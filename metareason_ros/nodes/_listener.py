@@ -1,7 +1,9 @@
 """A subscription served by a thread of its own, with as little Python as possible per message.
 
-Why: while OMPL's ``solve()`` runs, the solving thread holds the GIL except between Python
-callbacks, so every Python bytecode another thread needs is a chance to wait for it. An
+Why: a decision should reach the planner's StopHandle with as little Python in between as
+possible. (This mattered most while planning ran in the node's own process, where OMPL's
+``solve()`` held the GIL except between Python callbacks; planning now runs in a worker process,
+and the node's remaining threads still share one GIL.) An
 executor's spin cycle (wait-set rebuild, task hand-off to a worker thread) runs thousands of
 bytecodes per message; this loop waits in C (GIL released) and runs a few dozen, so a stop
 decision reaches the planner's StopHandle within a few GIL hand-offs.

@@ -14,8 +14,9 @@ fails its request with PLANNER_CRASHED; the next request starts a fresh one.
 - ``make_plan`` (nav_msgs/srv/GetPlan) and ``goal_pose`` (start = last ``initialpose`` or the
   ``start`` parameter; result on ``plan``) run one episode each, one at a time: a request while
   another runs is answered at once with an empty path and code BUSY.
-- During phase 2 every decision step is published on ``metareason/profile`` from the solving
-  thread (inside OMPL's termination condition, so on time); ``metareason/episode`` carries the
+- During phase 2 every decision step is published on ``metareason/profile`` as soon as the
+  worker's sample arrives (the worker samples inside OMPL's termination condition, so on time;
+  this process is idle meanwhile, so it forwards at once); ``metareason/episode`` carries the
   episode's context at request, start (first solution) and end. A stop on ``metareason/stop``
   counts only for the current episode and a step already published.
 - Failures: an empty path, a warning in the log and a ``diagnostics`` status with the code
