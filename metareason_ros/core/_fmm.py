@@ -33,6 +33,35 @@ def _sift_up(hv, hi, pos, k, t, j):
 
 
 @numba.njit(cache=True, nogil=True)
+def _pop_min(hv, hi, pos, n):
+    """Remove the heap's root (its cell is hi[0]); the last entry sifts down. Returns the new
+    size."""
+    pos[hi[0]] = -1
+    n -= 1
+    if n == 0:
+        return 0
+    lv = hv[n]
+    li = hi[n]
+    k = 0
+    while True:
+        c = 2 * k + 1
+        if c >= n:
+            break
+        if c + 1 < n and hv[c + 1] < hv[c]:
+            c += 1
+        if lv <= hv[c]:
+            break
+        hv[k] = hv[c]
+        hi[k] = hi[c]
+        pos[hi[k]] = k
+        k = c
+    hv[k] = lv
+    hi[k] = li
+    pos[li] = k
+    return n
+
+
+@numba.njit(cache=True, nogil=True)
 def march(free, h, src_r, src_c, stop_r, stop_c):
     """Arrival distance (``h`` per cell) from cell (src_r, src_c) over the True cells of
     ``free``, inf where not reached. Stops once (stop_r, stop_c) is accepted (stop_r < 0: march
@@ -61,27 +90,7 @@ def march(free, h, src_r, src_c, stop_r, stop_c):
     offs = (1, -1, Wp, -Wp)
     while n > 0:
         idx = hi[0]
-        pos[idx] = -1
-        n -= 1
-        if n > 0:
-            lv = hv[n]
-            li = hi[n]
-            k = 0
-            while True:
-                c = 2 * k + 1
-                if c >= n:
-                    break
-                if c + 1 < n and hv[c + 1] < hv[c]:
-                    c += 1
-                if lv <= hv[c]:
-                    break
-                hv[k] = hv[c]
-                hi[k] = hi[c]
-                pos[hi[k]] = k
-                k = c
-            hv[k] = lv
-            hi[k] = li
-            pos[li] = k
+        n = _pop_min(hv, hi, pos, n)
         st[idx] = 2
         if idx == stop:
             break

@@ -61,10 +61,10 @@ def encode(ws: Workspace, start, goal, size: int = INPUT,
     img[0] = occupancy_channel(ws, size) if occupancy is None else occupancy
     xmin, ymin, xmax, ymax = ws.bounds
     g = (np.arange(size) + 0.5) / size
+    k = 1.0 / (2 * (1.5 / size) ** 2)
     for ch, pose in ((1, start), (2, goal)):
         u = (pose[0] - xmin) / (xmax - xmin)
         v = (pose[1] - ymin) / (ymax - ymin)
-        k = 1.0 / (2 * (1.5 / size) ** 2)
         # separable Gaussian: exp(-(dx^2 + dy^2) k) = outer(exp(-dy^2 k), exp(-dx^2 k))
         img[ch] = np.outer(np.exp(-((g - v) ** 2) * k), np.exp(-((g - u) ** 2) * k))
     return img

@@ -18,6 +18,7 @@ reaches ``solve()`` as fast as it does in-process.
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import json
 import math
 import mmap
@@ -286,9 +287,7 @@ class PlanningWorker:
         stop = stop or StopHandle()
         self._next_token += 1
         token = self._next_token
-        cfg = {k: getattr(config, k) for k in ("running_time", "steps", "phase1_time",
-                                               "goal_tolerance", "seed", "clock", "work_rate",
-                                               "record_profile")}
+        cfg = dataclasses.asdict(config)  # RunConfig(**cfg) rebuilds it in the worker
         self._run = (token, on_sample, on_first_solution, stop)
         stop.add_callback(lambda: self._stop(token))
         try:

@@ -178,6 +178,36 @@ def _calibrate(make_policy, net, val: ProfileSet, w: float) -> float:
     return best if sc[best] > sc[0.0] + 1e-4 else 0.0
 
 
+def _early_stopped(run_epoch, export, make_policy, val: ProfileSet, w: float, epochs: int,
+                   patience: int, calibrate: bool, progress: bool, desc: str,
+                   stored_threshold=float):
+    """The classifiers' shared loop: ``run_epoch()`` (returns its last loss), then keep the
+    exported weights with the best validation utility, stop after ``patience`` epochs without
+    improvement, and calibrate the stop threshold on validation (stored through
+    ``stored_threshold``). Returns (best weights, their validation utility, epochs run)."""
+    best, best_u, bad = export(), -math.inf, 0
+    bar = _progress(total=epochs, desc=desc, enabled=progress)
+    for ep in range(epochs):
+        loss = run_epoch()
+        cand = export()
+        u = policy_utility(make_policy(cand), val, w)
+        if u > best_u + 1e-9:
+            best, best_u, bad = cand, u, 0
+        else:
+            bad += 1
+        if progress:
+            bar.update(1)
+            bar.set_postfix(loss=float(loss), val_u=round(best_u, 4))
+        if bad >= patience:
+            break
+    if progress:
+        bar.close()
+    if calibrate:
+        best["thr"] = stored_threshold(_calibrate(make_policy, best, val, w))
+        best_u = policy_utility(make_policy(best), val, w)
+    return best, best_u, ep + 1
+
+
 # ----------------------------------------------------------------------------- MLP
 def train_mlp(fit: ProfileSet, val: ProfileSet, ws, seed=0, hidden=(128, 64, 32), epochs=30,
               batch=1024, lr=1e-3, patience=4, rows_per_epoch=150_000, calibrate=True,
@@ -204,9 +234,7 @@ def train_mlp(fit: ProfileSet, val: ProfileSet, ws, seed=0, hidden=(128, 64, 32)
             lin = [m for m in net if isinstance(m, nn.Linear)]
             return {"mean": mean, "std": std, "layers": [(_np(m.weight), _np(m.bias)) for m in lin]}
 
-        best, best_u, bad = export(), -math.inf, 0
-        bar = _progress(total=epochs, desc=f"mlp w={w}", enabled=progress)
-        for ep in range(epochs):
+        def run_epoch():
             idx = rng.choice(len(Xt), min(rows_per_epoch, len(Xt)), replace=False)
             for b in range(0, len(idx), batch):
                 sel = torch.from_numpy(idx[b:b + batch])
@@ -214,25 +242,14 @@ def train_mlp(fit: ProfileSet, val: ProfileSet, ws, seed=0, hidden=(128, 64, 32)
                 opt.zero_grad()
                 loss.backward()
                 opt.step()
-            cand = export()
-            u = policy_utility(MLPPolicy([w], [cand]), val, w)
-            if u > best_u + 1e-9:
-                best, best_u, bad = cand, u, 0
-            else:
-                bad += 1
-            if progress:
-                bar.update(1)
-                bar.set_postfix(loss=float(loss), val_u=round(best_u, 4))
-            if bad >= patience:
-                break
-        if progress:
-            bar.close()
-        if calibrate:
-            best["thr"] = _calibrate(lambda n: MLPPolicy([w], [n]), best, val, w)
-            best_u = policy_utility(MLPPolicy([w], [best]), val, w)
+            return loss
+
+        best, best_u, n_ep = _early_stopped(
+            run_epoch, export, lambda n, w=w: MLPPolicy([w], [n]), val, w, epochs, patience,
+            calibrate, progress, f"mlp w={w}")
         nets.append(best)
         val_u[str(w)] = best_u
-        epochs_run[str(w)] = ep + 1
+        epochs_run[str(w)] = n_ep
     params = {"hidden": list(hidden), "thresholds": [float(n.get("thr", 0.0)) for n in nets],
               "lr": lr, "batch": batch, "epochs_max": epochs,
               "epochs_run": epochs_run, "patience": patience}
@@ -262,10 +279,9 @@ def train_rnn(fit: ProfileSet, val: ProfileSet, ws, seed=0, hidden=300, epochs=2
                     "w_hh": _np(rnn.weight_hh_l0), "b_hh": _np(rnn.bias_hh_l0),
                     "out_w": _np(out.weight), "out_b": _np(out.bias)}
 
-        best, best_u, bad = export(), -math.inf, 0
-        bar = _progress(total=epochs, desc=f"rnn w={w}", enabled=progress)
         g = torch.Generator().manual_seed(seed)
-        for ep in range(epochs):
+
+        def run_epoch():
             perm = torch.randperm(len(u), generator=g)
             for b in range(0, len(perm), batch):
                 sel = perm[b:b + batch]
@@ -275,25 +291,14 @@ def train_rnn(fit: ProfileSet, val: ProfileSet, ws, seed=0, hidden=300, epochs=2
                 loss.backward()
                 torch.nn.utils.clip_grad_norm_(params, clip)
                 opt.step()
-            cand = export()
-            val_score = policy_utility(RNNPolicy([w], [cand]), val, w)
-            if val_score > best_u + 1e-9:
-                best, best_u, bad = cand, val_score, 0
-            else:
-                bad += 1
-            if progress:
-                bar.update(1)
-                bar.set_postfix(loss=float(loss), val_u=round(best_u, 4))
-            if bad >= patience:
-                break
-        if progress:
-            bar.close()
-        if calibrate:
-            best["thr"] = np.array([_calibrate(lambda n: RNNPolicy([w], [n]), best, val, w)])
-            best_u = policy_utility(RNNPolicy([w], [best]), val, w)
+            return loss
+
+        best, best_u, n_ep = _early_stopped(
+            run_epoch, export, lambda n, w=w: RNNPolicy([w], [n]), val, w, epochs, patience,
+            calibrate, progress, f"rnn w={w}", stored_threshold=lambda t: np.array([t]))
         nets.append(best)
         val_u[str(w)] = best_u
-        epochs_run[str(w)] = ep + 1
+        epochs_run[str(w)] = n_ep
     params = {"hidden": hidden, "thresholds": [float(n["thr"][0]) for n in nets],
               "lr": lr, "batch": batch, "epochs_max": epochs,
               "epochs_run": epochs_run, "patience": patience, "input": "U(q_i, t_i)"}
