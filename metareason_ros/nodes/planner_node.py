@@ -258,7 +258,13 @@ class PlannerNode(Node):
 
         plan_group = ReentrantCallbackGroup()  # make_plan + goal_pose: a second one gets BUSY
         stop_group = MutuallyExclusiveCallbackGroup()  # decisions, while solve() runs
-        map_group = MutuallyExclusiveCallbackGroup()  # map builds, one at a time
+        # Map builds run one at a time, in arrival order, under _build_lock rather than in one
+        # mutually exclusive callback group: a multi-threaded executor can leave a message of a
+        # busy group untaken until some later wake-up (rclcpp#832, #2012 describe the same
+        # mechanism); seen here as a map_image delivered 66 s late right after a map callback.
+        self._build_lock = threading.Lock()
+        map_group = MutuallyExclusiveCallbackGroup()  # each topic in order, its own group
+        image_group = MutuallyExclusiveCallbackGroup()
         self._pub_profile = self.create_publisher(Float64MultiArray, proto.TOPIC_PROFILE,
                                                   proto.PROFILE_QOS)
         self._pub_episode = self.create_publisher(DiagnosticStatus, proto.TOPIC_EPISODE,
@@ -269,7 +275,7 @@ class PlannerNode(Node):
         self.create_subscription(OccupancyGrid, proto.TOPIC_MAP, self._on_map, proto.MAP_QOS,
                                  callback_group=map_group)
         self.create_subscription(Image, proto.TOPIC_MAP_IMAGE, self._on_map_image,
-                                 proto.MAP_QOS, callback_group=map_group)
+                                 proto.MAP_QOS, callback_group=image_group)
         # Decisions: a thread of their own that runs while solve() holds the GIL (_listener.py);
         # an executor subscription in its own callback group where that is not possible.
         self._listener, self._listener_node = make_listener(
@@ -367,6 +373,10 @@ class PlannerNode(Node):
         self._build(ws, stamp, proto.TOPIC_MAP_IMAGE)
 
     def _build(self, ws, stamp: float, source: str) -> None:
+        with self._build_lock:
+            self._build_locked(ws, stamp, source)
+
+    def _build_locked(self, ws, stamp: float, source: str) -> None:
         size = f"{ws.width}x{ws.height}@{ws.resolution:g}"
         with self._map_cond:
             self._map.generation += 1
