@@ -6,7 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from metareason_ros.core.cnn_normaliser import (CNNConfig, CNNNormaliser, NormaliserFileError,
+from metareason_ros.core.cnn_normaliser import (ROUTE_CAP, CNNConfig, CNNNormaliser,
+                                                NormaliserFileError, RouteFeatures, _net,
                                                 accuracy, encode, fit, problem_arrays)
 from metareason_ros.core.normalisers import Geodesic, StraightLine
 from metareason_ros.core.workspace import Workspace
@@ -35,7 +36,7 @@ def trained():
     label = Geodesic(clearance=0.0)
     optimum = np.array([label.predict(*p) for p in problems])
     train, test = problems[:100], problems[100:]
-    imgs, scal, base = problem_arrays(train, "direct")
+    imgs, scal, base = problem_arrays(train, CNNConfig(mode="direct"))
     net, metrics = fit(imgs, scal, base, optimum[:100],
                        CNNConfig(mode="direct", epochs=25, patience=10, seed=0))
     return CNNNormaliser(net, CNNConfig(mode="direct")), test, optimum[100:], metrics
@@ -88,3 +89,32 @@ def test_file_round_trip_and_damaged_files(trained, tmp_path):
     (tmp_path / "cnn.json").unlink()
     with pytest.raises(NormaliserFileError, match="missing"):
         CNNNormaliser.load(stem)
+
+
+def test_route_features_see_a_gap_that_only_the_thin_disc_passes(tmp_path):
+    """A 23 m gap in a wall, and a long way round: the inscribed disc (6 m) goes through it,
+    1.5 x (9 m) still does, 2 x (12 m) must go round; with the way round closed too, 2 x has no
+    route at all (flag 1.0, capped ratio)."""
+    from metareason_ros.core.robot import Robot
+
+    occ = np.zeros((200, 200), bool)
+    occ[:160, 99:101] = True  # a wall from the bottom, open for y > 160 (40 m: the way round)
+    occ[78:101, 99:101] = False  # a 23 m gap near the middle
+    start, goal = (20.0, 90.0, 0.0), (180.0, 90.0, 0.0)
+    config = CNNConfig(mode="hybrid", hidden=16, clearances=(1.5, 2.0))
+    features = RouteFeatures(config, Robot.l_shape())
+    base, scal = features(Workspace(occ, 1.0), start, goal)
+    assert abs(base - 160.0) < 8.0 and len(scal) == config.n_scalars == 6
+    assert scal[2] < 0.05 and scal[3] == 0.0  # 9 m disc: through the gap, about as short
+    assert 0.3 < scal[4] <= ROUTE_CAP and scal[5] == 0.0  # 12 m disc: round the top, longer
+    occ[160:, 99:101] = True  # close the way round
+    _, scal = features(Workspace(occ, 1.0), start, goal)
+    assert scal[4:] == [ROUTE_CAP, 1.0]
+    # a hybrid network with these features round-trips through its files
+    model = CNNNormaliser(_net(config.hidden, config.n_scalars), config)
+    stem = str(tmp_path / "hybrid")
+    model.save(stem)
+    again = CNNNormaliser.load(stem)
+    assert again.config.clearances == (1.5, 2.0)
+    ws = Workspace(occ, 1.0)
+    assert again.predict(ws, start, goal) == pytest.approx(model.predict(ws, start, goal), rel=1e-6)

@@ -36,6 +36,7 @@ def test_geodesic_falls_back_when_inflation_disconnects():
     ws = Workspace(occ, 1.0)
     start, goal = (10.0, 50.0, 0.0), (90.0, 50.0, 0.0)
     assert math.isclose(Geodesic(clearance=6.0, max_cells=10**6).predict(ws, start, goal), 80.0)
+    assert Geodesic(clearance=6.0, max_cells=10**6).length(ws, start, goal) == math.inf
 
 
 def test_coarsened_march_agrees_with_the_full_grid_on_a_large_map():

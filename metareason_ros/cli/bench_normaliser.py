@@ -30,7 +30,7 @@ def run(args) -> int:
     import torch
 
     from ..core import distributions
-    from ..core.cnn_normaliser import CNNConfig, CNNNormaliser, _net
+    from ..core.cnn_normaliser import DEFAULT_CLEARANCES, CNNConfig, CNNNormaliser, _net
     from ..core.normalisers import CLASSICAL, load_normaliser
     from ..nodes.loading import default_model_dir
     from .bench import machine_info
@@ -44,7 +44,9 @@ def run(args) -> int:
         notes["cnn"] = f"trained ({norms['cnn'].config.mode}) from {models}"
     except FileNotFoundError:
         for mode in ("direct", "hybrid"):
-            norms[f"cnn_{mode}"] = CNNNormaliser(_net(128), CNNConfig(mode=mode))
+            config = CNNConfig(mode=mode,
+                               clearances=DEFAULT_CLEARANCES if mode == "hybrid" else ())
+            norms[f"cnn_{mode}"] = CNNNormaliser(_net(128, config.n_scalars), config)
             notes[f"cnn_{mode}"] = "untrained weights (no model file): same architecture"
     result = {"bench": "normaliser", "map_cells": [500, 500], "repeats": args.repeats,
               "torch_threads": 1, "machine": machine_info(), "notes": notes}

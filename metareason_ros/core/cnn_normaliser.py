@@ -70,7 +70,12 @@ def encode(ws: Workspace, start, goal, size: int = INPUT,
     return img
 
 
-def _net(hidden: int):
+def _net(hidden: int, n_scalars: int = 2):
+    """The paper's CNN. With more than the two base scalars (``CNNConfig.clearances``) it has a
+    second part: a small MLP on the scalars alone, trained first (``fit``), and the CNN then
+    learns what is left, weighted by ``image_weight`` (a buffer chosen on validation). Trained
+    jointly, the few route features were drowned among the 8,192 image features of the head and
+    the result varied with the seed (predictor_2 96.4-97.6%); in two stages 98.1-98.5%."""
     import torch.nn as nn
 
     class Net(nn.Module):
@@ -79,14 +84,27 @@ def _net(hidden: int):
             self.features = nn.Sequential(
                 nn.Conv2d(3, 16, 5, padding=2), nn.ReLU(), nn.MaxPool2d(2),
                 nn.Conv2d(16, 32, 5, padding=2), nn.ReLU(), nn.MaxPool2d(2))
-            self.head = nn.Sequential(nn.Linear(32 * (INPUT // 4) ** 2 + 2, hidden), nn.ReLU(),
-                                      nn.Linear(hidden, 1))
+            self.head = nn.Sequential(nn.Linear(32 * (INPUT // 4) ** 2 + n_scalars, hidden),
+                                      nn.ReLU(), nn.Linear(hidden, 1))
+            self.scalar_head = None
+            if n_scalars > 2:
+                import torch
 
-        def forward(self, img, scalars):
+                self.scalar_head = nn.Sequential(nn.Linear(n_scalars, 32), nn.ReLU(),
+                                                 nn.Linear(32, 1))
+                self.register_buffer("image_weight", torch.ones(()))
+
+        def image_part(self, img, scalars):
             import torch
 
             z = self.features(img).flatten(1)
             return self.head(torch.cat([z, scalars], 1)).squeeze(1)
+
+        def forward(self, img, scalars):
+            out = self.image_part(img, scalars)
+            if self.scalar_head is not None:
+                out = self.scalar_head(scalars).squeeze(1) + self.image_weight * out
+            return out
 
     return Net()
 
@@ -100,6 +118,54 @@ class CNNConfig:
     epochs: int = 150
     patience: int = 20
     seed: int = 0
+    # hybrid only: extra geodesic lengths for discs of these multiples of the robot's inscribed
+    # radius, as features. Where a wider disc has to go round, the short route runs through a
+    # gap the robot fits only at some headings, which the sampling planners often miss: the
+    # reference optimum is then the long way (geodesic accuracy 96.6 -> 99.2% on predictor_2
+    # in a study on the committed data). () is the original two-scalar network.
+    clearances: tuple = ()
+
+    @property
+    def n_scalars(self) -> int:
+        return 2 + 2 * len(self.clearances)
+
+
+#: the clearances of newly trained hybrid CNNs (see ``CNNConfig.clearances``)
+DEFAULT_CLEARANCES = (1.5, 2.0)
+# a route feature log(wide / base) is capped here: "much longer or no route" is one answer
+ROUTE_CAP = 0.5
+
+
+class RouteFeatures:
+    """The CNN's scalar inputs for a problem: (base length, scalars), per map cached.
+
+    base: the geodesic of the inscribed disc (hybrid) or the straight line (direct); scalars:
+    log(base / straight), base / 1000, then per extra clearance log(length / base) (capped at
+    ``ROUTE_CAP``) and 1.0 where that disc has no route at all."""
+
+    def __init__(self, config: "CNNConfig", robot=None):
+        from .robot import Robot
+
+        robot = robot or Robot.l_shape()
+        self.hybrid = config.mode == "hybrid"
+        self.geodesic = Geodesic(robot)
+        self.wide = [Geodesic(robot, clearance=k * robot.inscribed_radius)
+                     for k in (config.clearances if self.hybrid else ())]
+
+    def prepare(self, workspace) -> None:
+        if self.hybrid:
+            for g in [self.geodesic, *self.wide]:
+                g.prepare(workspace)
+
+    def __call__(self, ws, start, goal) -> tuple[float, list]:
+        straight = max(StraightLine().predict(ws, start, goal), 1e-6)
+        base = max(self.geodesic.predict(ws, start, goal), 1e-6) if self.hybrid else straight
+        scal = [math.log(base / straight), base / 1000.0]
+        for g in self.wide:
+            length = g.length(ws, start, goal)
+            scal += ([min(math.log(max(length, 1e-6) / base), ROUTE_CAP), 0.0]
+                     if math.isfinite(length) else [ROUTE_CAP, 1.0])
+        return base, scal
 
 
 class CNNNormaliser(Normaliser):
@@ -111,12 +177,11 @@ class CNNNormaliser(Normaliser):
         self.manifest = manifest or {}
         self.name = f"cnn_{config.mode}"
         self.oof = dict(self.manifest.get("out_of_fold", {}))
-        self._geodesic = Geodesic()
+        self._features = RouteFeatures(config)
         self._occupancy: tuple | None = None  # (fingerprint, occupancy channel): once per map
 
     def prepare(self, workspace) -> None:
-        if self.config.mode == "hybrid":
-            self._geodesic.prepare(workspace)
+        self._features.prepare(workspace)
         self._occupancy_of(workspace)
 
     def _occupancy_of(self, workspace) -> np.ndarray:
@@ -124,11 +189,6 @@ class CNNNormaliser(Normaliser):
         if self._occupancy is None or self._occupancy[0] != key:
             self._occupancy = (key, occupancy_channel(workspace))
         return self._occupancy[1]
-
-    def base_lengths(self, ws, start, goal):
-        straight = max(StraightLine().predict(ws, start, goal), 1e-6)
-        geo = self._geodesic.predict(ws, start, goal) if self.config.mode == "hybrid" else straight
-        return straight, max(geo, 1e-6)
 
     def predict(self, workspace, start, goal) -> float:
         """Predicted optimum; on a problem the network was trained on, the out-of-fold
@@ -139,10 +199,10 @@ class CNNNormaliser(Normaliser):
                 return float(v)
         import torch
 
-        straight, base = self.base_lengths(workspace, start, goal)
+        base, scalars = self._features(workspace, start, goal)
         img = torch.from_numpy(encode(workspace, start, goal,
                                       occupancy=self._occupancy_of(workspace)))[None]
-        scal = torch.tensor([[math.log(base / straight), base / 1000.0]], dtype=torch.float32)
+        scal = torch.tensor([scalars], dtype=torch.float32)
         with torch.no_grad():
             out = float(self.net(img, scal)[0])
         return float(base * math.exp(out))
@@ -191,8 +251,12 @@ class CNNNormaliser(Normaliser):
         if hashlib.sha256(data).hexdigest() != manifest.get("weights_sha256"):
             raise NormaliserFileError(f"{wpath}: does not match its manifest (truncated or "
                                       "replaced)")
-        config = CNNConfig(**manifest["config"])
-        net = _net(config.hidden)
+        try:
+            config = CNNConfig(**manifest["config"])
+            config.clearances = tuple(float(c) for c in config.clearances)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise NormaliserFileError(f"{mpath}: bad 'config' ({exc})") from exc
+        net = _net(config.hidden, config.n_scalars)
         try:
             state = torch.load(wpath, weights_only=True, map_location="cpu")
             net.load_state_dict(state)
@@ -202,16 +266,14 @@ class CNNNormaliser(Normaliser):
 
 
 # ----------------------------------------------------------------------------- training
-def problem_arrays(problems, mode: str):
+def problem_arrays(problems, config: "CNNConfig"):
     """Encoded images, scalar features and base lengths for (workspace, start, goal) triples."""
-    geo = Geodesic()
+    features = RouteFeatures(config)
     imgs, scal, base = [], [], []
     for ws, start, goal in problems:
-        straight = max(StraightLine().predict(ws, start, goal), 1e-6)
-        b = geo.predict(ws, start, goal) if mode == "hybrid" else straight
-        b = max(b, 1e-6)
+        b, s = features(ws, start, goal)
         imgs.append(encode(ws, start, goal))
-        scal.append([math.log(b / straight), b / 1000.0])
+        scal.append(s)
         base.append(b)
     return (np.stack(imgs), np.asarray(scal, np.float32), np.asarray(base, float))
 
@@ -229,8 +291,13 @@ def fit(imgs, scal, base, optimum, config: CNNConfig, val_fraction: float = 0.2,
     va, tr = idx[:n_val], idx[n_val:]
     y = np.log(np.asarray(optimum) / base).astype(np.float32)
     X, S, Y = torch.from_numpy(imgs), torch.from_numpy(scal), torch.from_numpy(y)
-    net = _net(config.hidden)
-    opt = torch.optim.Adam(net.parameters(), lr=config.lr, weight_decay=1e-5)
+    net = _net(config.hidden, config.n_scalars)
+    if net.scalar_head is not None:  # stage 1: the route features alone; then frozen
+        _fit_scalar_head(net.scalar_head, S, Y, tr, va)
+        for p in net.scalar_head.parameters():
+            p.requires_grad_(False)
+    opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], lr=config.lr,
+                           weight_decay=1e-5)
     best, best_state, bad = math.inf, None, 0
     epochs = range(config.epochs)
     if progress:
@@ -261,11 +328,49 @@ def fit(imgs, scal, base, optimum, config: CNNConfig, val_fraction: float = 0.2,
         raise ValueError(f"cnn ({config.mode}): the validation loss was never finite (lr "
                          f"{config.lr}); check the labels (optimum > 0) or lower the learning rate")
     net.load_state_dict(best_state)
+    if net.scalar_head is not None:  # how much of the image part to trust, on validation
+        with torch.no_grad():
+            s_va = net.scalar_head(S[va]).squeeze(1).numpy()
+            i_va = net.image_part(X[va], S[va]).numpy()
+        scores = [(accuracy(base[va] * np.exp(s_va + a * i_va), np.asarray(optimum)[va]), -a)
+                  for a in IMAGE_WEIGHTS]
+        net.image_weight.fill_(-max(scores)[1])
     with torch.no_grad():
         pred = base[va] * np.exp(net(X[va], S[va]).numpy())
     acc = accuracy(pred, np.asarray(optimum)[va])
-    return net.eval(), {"val_mse_log": best, "val_accuracy": acc, "n_train": int(len(tr)),
-                        "n_val": int(n_val), "train_s": round(time.monotonic() - t0, 1)}
+    metrics = {"val_mse_log": best, "val_accuracy": acc, "n_train": int(len(tr)),
+               "n_val": int(n_val), "train_s": round(time.monotonic() - t0, 1)}
+    if net.scalar_head is not None:
+        metrics["image_weight"] = float(net.image_weight)
+    return net.eval(), metrics
+
+
+#: the candidate weights of the CNN's image part after the route-feature stage (ties: smaller)
+IMAGE_WEIGHTS = (0.0, 0.25, 0.5, 0.75, 1.0)
+
+
+def _fit_scalar_head(mlp, S, Y, tr, va, steps: int = 3000, patience: int = 200):
+    """Stage 1 of ``fit``: full-batch Adam on the squared log error, early-stopped on ``va``."""
+    import torch
+
+    opt = torch.optim.Adam(mlp.parameters(), lr=3e-3, weight_decay=1e-4)
+    best, best_state, bad = math.inf, None, 0
+    for _ in range(steps):
+        opt.zero_grad()
+        loss = torch.mean((mlp(S[tr]).squeeze(1) - Y[tr]) ** 2)
+        loss.backward()
+        opt.step()
+        with torch.no_grad():
+            val = float(torch.mean((mlp(S[va]).squeeze(1) - Y[va]) ** 2))
+        if val < best - 1e-9:
+            best, bad = val, 0
+            best_state = {k: v.clone() for k, v in mlp.state_dict().items()}
+        else:
+            bad += 1
+            if bad >= patience:
+                break
+    if best_state is not None:
+        mlp.load_state_dict(best_state)
 
 
 def accuracy(predicted, optimal) -> float:
@@ -341,6 +446,7 @@ DEFAULT_GRID = (CNNConfig(lr=1e-3, hidden=128, batch=32), CNNConfig(lr=3e-4, hid
 
 
 def train_from_datasets(data_dirs, out_stem: str, mode: str = "hybrid", seed: int = 0,
+                        clearances: tuple = DEFAULT_CLEARANCES,
                         folds: int = 3, epochs: int = 150, grid=DEFAULT_GRID,
                         progress: bool = True, extra: dict | None = None,
                         oof_folds: int = 2) -> dict:
@@ -358,9 +464,10 @@ def train_from_datasets(data_dirs, out_stem: str, mode: str = "hybrid", seed: in
     if len(train) < 10:
         raise ValueError(f"--data: only {len(train)} training workspaces with a reference "
                          "optimum; the CNN needs at least 10")
-    imgs, scal, base = problem_arrays([p[:3] for p in train], mode)
+    clearances = tuple(clearances) if mode == "hybrid" else ()
+    grid = [replace(c, mode=mode, epochs=epochs, seed=seed, clearances=clearances) for c in grid]
+    imgs, scal, base = problem_arrays([p[:3] for p in train], grid[0])
     y = np.array([p[3] for p in train])
-    grid = [replace(c, mode=mode, epochs=epochs, seed=seed) for c in grid]
     if len(grid) > 1 and folds > 1:
         best, cv = cross_validate(imgs, scal, base, y, grid, folds=folds, seed=seed)
     else:

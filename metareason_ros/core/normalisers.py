@@ -110,14 +110,19 @@ class Geodesic(Normaliser):
         return (ws.origin_x + (col + 0.5) * f * ws.resolution,
                 ws.origin_y + (row + 0.5) * f * ws.resolution)
 
-    def predict(self, workspace, start, goal) -> float:
+    def length(self, workspace, start, goal) -> float:
+        """The disc's shortest path length; inf where the inflated map disconnects the two."""
         field, f = self.distance_field(workspace, goal, start)
         col, row = self._block(workspace, start, f, field.shape)
         d = field[row, col]
         if not np.isfinite(d):
-            return StraightLine().predict(workspace, start, goal)
+            return math.inf
         sx, sy = self._centre(workspace, col, row, f)
         return float(d + math.hypot(start[0] - sx, start[1] - sy))
+
+    def predict(self, workspace, start, goal) -> float:
+        d = self.length(workspace, start, goal)
+        return d if math.isfinite(d) else StraightLine().predict(workspace, start, goal)
 
 
 class GroundTruth(Normaliser):
