@@ -21,13 +21,17 @@ if [ -n "${RAY:-}" ]; then RAY_ARGS=(--ray "$RAY"); fi
 # same problems first). WORKERS=N limits the local worker processes (default: all cores).
 WORKER_ARGS=()
 if [ -n "${WORKERS:-}" ]; then WORKER_ARGS=(--workers "$WORKERS"); fi
+# ENVS="forest maze" limits a run to those distributions (grow them in turns, a few at a time).
+wanted() { [ -z "${ENVS:-}" ] || [[ " $ENVS " == *" $1 "* ]]; }
 for env in two_passages forest maze bugtrap rooms; do
+  wanted "$env" || continue
   .venv/bin/metareason generate --env "$env" --planner RRTstar,PRMstar,LazyPRMstar \
     --workspaces "$WS" --runs-per-workspace "$RUNS" --running-time 1.0 --steps 200 \
     --reference-planners RRTstar BITstar --reference-seeds 1 --reference-time 3.0 \
     --seed 2021 --clock work --no-progress --out "$OUT/$env" "${RAY_ARGS[@]}" "${WORKER_ARGS[@]}"
 done
 for env in predictor_1 predictor_2 predictor_3; do
+  wanted "$env" || continue
   .venv/bin/metareason generate --env "$env" --planner RRTstar \
     --workspaces "$PWS" --runs-per-workspace 1 --running-time 0.25 --steps 50 \
     --reference-planners BITstar RRTstar --reference-seeds 1 --reference-time 1.5 \

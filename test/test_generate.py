@@ -7,6 +7,7 @@ import sys
 import time
 
 import numpy as np
+import pyarrow.parquet as pq
 import pytest
 
 from metareason_ros.core.datasets import (DatasetError, GenerateSpec, ReferenceSpec, generate,
@@ -93,6 +94,44 @@ def test_kill_and_resume(local_dataset, tmp_path):
     ds = load_dataset(out)
     _assert_complete(ds)
     assert np.array_equal(ds.costs, load_dataset(local_dataset).costs)
+
+
+def test_ctrl_c_drops_the_queue_and_keeps_what_is_done(tmp_path):
+    """Ctrl-C (SIGINT to the command) on a long queue: the command stops its workers and exits
+    130 instead of running the queue to its end, what was accepted stays, and a rerun does
+    exactly one more workspace when asked for one more."""
+    out = str(tmp_path / "interrupted")
+    args = [a if a != "4" else "40" for a in ARGS]  # 40 workspaces on the pool: minutes
+    cmd = [sys.executable, "-m", "metareason_ros.cli.main", "generate", *args, "--out", out,
+           "--workers", "2", "--no-progress"]
+    # own session: whatever happens, the pool's workers go with the test (killpg below)
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            start_new_session=True)
+    try:
+        runs = os.path.join(out, "runs")
+        deadline = time.monotonic() + 180
+        while time.monotonic() < deadline and proc.poll() is None:
+            if os.path.isdir(runs) and any(f.endswith(".parquet") for f in os.listdir(runs)):
+                break
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=30) == 130, proc.stderr.read()[-2000:]
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    with pytest.raises(DatasetError, match="not complete"):
+        load_dataset(out)
+    done = len(set(pq.read_table(runs).column("workspace_id").to_pylist()))
+    assert 1 <= done < 30
+    more = [a if a != "40" else str(done + 1) for a in cmd]
+    again = subprocess.run(more + ["--json"], capture_output=True, text=True, timeout=300)
+    assert again.returncode == 0, again.stderr[-2000:]
+    assert json.loads(again.stdout.strip().splitlines()[-1])["runs_this_call"] == 2
+    ds = load_dataset(out)
+    assert sorted(set(ds.workspace_id.tolist())) == list(range(done + 1))
+    assert len(set(zip(ds.workspace_id.tolist(), ds.run_seed.tolist()))) == len(ds.costs)
 
 
 @pytest.mark.parametrize("change, message", [

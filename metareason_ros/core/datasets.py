@@ -395,9 +395,12 @@ def generate(spec: GenerateSpec, out: str, workers: int | None = None, ray: str 
                 accept(run_unit(spec.to_dict(), i))
         else:
             _run_pool(spec, todo, workers, accept)
-        writer.write(pending)
-        pending.clear()
     finally:
+        # also on Ctrl-C or a failed unit: the units accepted so far are kept, and a rerun
+        # resumes after them
+        if pending:
+            writer.write(pending)
+            pending.clear()
         if bar is not None:
             bar.close()
     ds = load_dataset(out, require_complete=False)
@@ -424,14 +427,23 @@ def _progress(total, enabled, desc):
 
 
 def _run_pool(spec, todo, workers, accept) -> None:
+    import functools
     import multiprocessing as mp
-    from concurrent.futures import ProcessPoolExecutor, as_completed
 
     ctx = mp.get_context("spawn")  # fresh interpreters: no inherited OMPL or thread state
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        futures = [pool.submit(run_unit, spec.to_dict(), i) for i in todo]
-        for fut in as_completed(futures):
-            accept(fut.result())
+    pool = ctx.Pool(workers)
+    try:
+        for unit in pool.imap_unordered(functools.partial(run_unit, spec.to_dict()), todo):
+            accept(unit)
+    except BaseException:
+        # Ctrl-C or a failed unit: stop the workers now (concurrent.futures would run the whole
+        # queue first); accepted units are kept and a rerun redoes only the rest
+        pool.terminate()
+        raise
+    else:
+        pool.close()
+    finally:
+        pool.join()
 
 
 def _run_ray(spec, todo, workers, address, accept) -> None:
