@@ -5,16 +5,20 @@
 #    each workspace and its reference runs (RRT* and BIT*, 3 s each, one seed).
 # 2. Normaliser labels: the three predictor distributions, reference runs plus one short RRT*
 #    run per workspace (the CNN learns from the workspaces' reference optima only).
-# Defaults: about 10,000 core-seconds (some 1.5 hours on 2 cores); the paper's sizes (4,500 train / 500 test
-# profiles, 20 runs per held-out workspace) are e.g. WORKSPACES=250 RUNS=20 on a cluster with
-# RAY=ADDRESS (every generate call then runs as Ray tasks).
+# Cost, measured here (2-core VM): about 86 core-seconds per workspace of the five training
+# distributions (3 planners x 4 runs of 1 s plus two 3 s references, on the work clock), about
+# 22 per predictor workspace. The committed data: two_passages 40 workspaces, the other four 32,
+# the predictors 80 (grown over three sessions); the defaults below extend
+# the four to 40. The paper's sizes (4,500 train / 500 test profiles, 20 runs per held-out
+# workspace) are e.g. WORKSPACES=250 RUNS=20 on a cluster with RAY=ADDRESS (every generate call
+# then runs as Ray tasks).
 # Time is the deterministic work clock (--clock work): a seeded dataset is reproduced exactly.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT="${1:-data/published}"
-WS="${2:-24}"
+WS="${2:-40}"
 RUNS="${3:-4}"
-PWS="${4:-60}"
+PWS="${4:-80}"
 RAY_ARGS=()
 if [ -n "${RAY:-}" ]; then RAY_ARGS=(--ray "$RAY"); fi
 # Workspaces per distribution: WS (datasets grow: rerun with a larger number to extend them, the

@@ -118,3 +118,11 @@ def test_route_features_see_a_gap_that_only_the_thin_disc_passes(tmp_path):
     assert again.config.clearances == (1.5, 2.0)
     ws = Workspace(occ, 1.0)
     assert again.predict(ws, start, goal) == pytest.approx(model.predict(ws, start, goal), rel=1e-6)
+    # predict (convolutions on its helper thread) is the plain forward pass
+    import torch
+
+    base, scalars = features(ws, start, goal)
+    with torch.no_grad():
+        out = float(model.net(torch.from_numpy(encode(ws, start, goal))[None],
+                              torch.tensor([scalars], dtype=torch.float32))[0])
+    assert model.predict(ws, start, goal) == pytest.approx(base * math.exp(out), rel=1e-6)

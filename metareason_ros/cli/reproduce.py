@@ -31,8 +31,11 @@ WS = (0.8, 0.6, 0.4, 0.2)
 
 # Published sizes = scripts/generate_datasets.sh (same specs, so its datasets are reused).
 SIZES = {
-    "published": dict(workspaces=24, runs=4, running_time=1.0, steps=200, ref_time=3.0,
-                      ref_planners=("RRTstar", "BITstar"), pred_workspaces=60,
+    # the committed datasets: 32 workspaces per distribution (two_passages 40: it grew first and
+    # the session's compute ran out), 80 per predictor distribution
+    "published": dict(workspaces=32, workspaces_per_env={"two_passages": 40}, runs=4,
+                      running_time=1.0, steps=200, ref_time=3.0,
+                      ref_planners=("RRTstar", "BITstar"), pred_workspaces=80,
                       pred_ref_planners=("BITstar", "RRTstar"), pred_running_time=0.25,
                       pred_steps=50, pred_ref_time=1.5, seed=2021),
     "quick": dict(workspaces=3, runs=2, running_time=0.3, steps=50, ref_time=0.6,

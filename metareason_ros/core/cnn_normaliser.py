@@ -94,14 +94,15 @@ def _net(hidden: int, n_scalars: int = 2):
                                                  nn.Linear(32, 1))
                 self.register_buffer("image_weight", torch.ones(()))
 
-        def image_part(self, img, scalars):
+        def image_part(self, img, scalars, z=None):
             import torch
 
-            z = self.features(img).flatten(1)
+            z = self.features(img).flatten(1) if z is None else z
             return self.head(torch.cat([z, scalars], 1)).squeeze(1)
 
-        def forward(self, img, scalars):
-            out = self.image_part(img, scalars)
+        def forward(self, img, scalars, z=None):
+            """``z``: the convolutional features of ``img``, if already computed."""
+            out = self.image_part(img, scalars, z)
             if self.scalar_head is not None:
                 out = self.scalar_head(scalars).squeeze(1) + self.image_weight * out
             return out
@@ -153,9 +154,16 @@ class RouteFeatures:
                      for k in (config.clearances if self.hybrid else ())]
 
     def prepare(self, workspace) -> None:
+        self.prepare_base(workspace)
+        self.prepare_wide(workspace)
+
+    def prepare_base(self, workspace) -> None:
         if self.hybrid:
-            for g in [self.geodesic, *self.wide]:
-                g.prepare(workspace)
+            self.geodesic.prepare(workspace)
+
+    def prepare_wide(self, workspace) -> None:
+        for g in self.wide:
+            g.prepare(workspace)
 
     def __call__(self, ws, start, goal) -> tuple[float, list]:
         straight = max(StraightLine().predict(ws, start, goal), 1e-6)
@@ -179,10 +187,15 @@ class CNNNormaliser(Normaliser):
         self.oof = dict(self.manifest.get("out_of_fold", {}))
         self._features = RouteFeatures(config)
         self._occupancy: tuple | None = None  # (fingerprint, occupancy channel): once per map
+        self._pool = None  # one helper thread for the convolutions (``predict``)
 
     def prepare(self, workspace) -> None:
-        self._features.prepare(workspace)
-        self._occupancy_of(workspace)
+        wide = self._helper().submit(self._features.prepare_wide, workspace)  # beside the rest
+        try:
+            self._features.prepare_base(workspace)
+            self._occupancy_of(workspace)
+        finally:
+            wide.result()
 
     def _occupancy_of(self, workspace) -> np.ndarray:
         key = workspace.fingerprint()
@@ -199,13 +212,32 @@ class CNNNormaliser(Normaliser):
                 return float(v)
         import torch
 
-        base, scalars = self._features(workspace, start, goal)
-        img = torch.from_numpy(encode(workspace, start, goal,
-                                      occupancy=self._occupancy_of(workspace)))[None]
+        occupancy = self._occupancy_of(workspace)
+        # the convolutions need only the image: they run on a helper thread while this one
+        # marches the geodesics (both release the GIL), about 6 ms off a request
+        conv = self._helper().submit(self._conv_features, workspace, start, goal, occupancy)
+        try:
+            base, scalars = self._features(workspace, start, goal)
+        finally:
+            img, z = conv.result()
         scal = torch.tensor([scalars], dtype=torch.float32)
         with torch.no_grad():
-            out = float(self.net(img, scal)[0])
+            out = float(self.net(img, scal, z)[0])
         return float(base * math.exp(out))
+
+    def _helper(self):
+        if self._pool is None:
+            from concurrent.futures import ThreadPoolExecutor
+
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="cnn")
+        return self._pool
+
+    def _conv_features(self, workspace, start, goal, occupancy):
+        import torch
+
+        img = torch.from_numpy(encode(workspace, start, goal, occupancy=occupancy))[None]
+        with torch.no_grad():
+            return img, self.net.features(img).flatten(1)
 
     def save(self, path_stem: str, extra: dict | None = None) -> str:
         import torch
