@@ -75,7 +75,8 @@ def _net(hidden: int, n_scalars: int = 2):
     second part: a small MLP on the scalars alone, trained first (``fit``), and the CNN then
     learns what is left, weighted by ``image_weight`` (a buffer chosen on validation). Trained
     jointly, the few route features were drowned among the 8,192 image features of the head and
-    the result varied with the seed (predictor_2 96.4-97.6%); in two stages 98.1-98.5%."""
+    the result varied with the seed (predictor_2 96.4-97.6%); in two stages 98.7-98.8% (same
+    data, two seeds)."""
     import torch.nn as nn
 
     class Net(nn.Module):
@@ -122,8 +123,9 @@ class CNNConfig:
     # hybrid only: extra geodesic lengths for discs of these multiples of the robot's inscribed
     # radius, as features. Where a wider disc has to go round, the short route runs through a
     # gap the robot fits only at some headings, which the sampling planners often miss: the
-    # reference optimum is then the long way (geodesic accuracy 96.6 -> 99.2% on predictor_2
-    # in a study on the committed data). () is the original two-scalar network.
+    # reference optimum is then the long way (on predictor_2, 96.6% for the geodesic alone,
+    # 99.2% for a small MLP on these features, in a study on the committed data). () is the
+    # original two-scalar network.
     clearances: tuple = ()
 
     @property
