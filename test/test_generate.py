@@ -68,17 +68,22 @@ def test_ray_matches_local_run(local_dataset, tmp_path):
     assert np.array_equal(a.optimum, b.optimum)
 
 
+def _wait_for_first_part(proc, runs: str, timeout: float) -> None:
+    """Until the running generate ``proc`` has written its first part file (or ended)."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and proc.poll() is None:
+        if os.path.isdir(runs) and any(f.endswith(".parquet") for f in os.listdir(runs)):
+            return
+        time.sleep(0.05)
+
+
 def test_kill_and_resume(local_dataset, tmp_path):
     out = str(tmp_path / "resume")
     cmd = [sys.executable, "-m", "metareason_ros.cli.main", "generate", *ARGS, "--out", out,
            "--workers", "1", "--no-progress"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     runs = os.path.join(out, "runs")
-    deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and proc.poll() is None:
-        if os.path.isdir(runs) and any(f.endswith(".parquet") for f in os.listdir(runs)):
-            break
-        time.sleep(0.05)
+    _wait_for_first_part(proc, runs, 120)
     assert proc.poll() is None, "should still be running when killed"
     proc.send_signal(signal.SIGKILL)
     proc.wait()
@@ -109,11 +114,7 @@ def test_ctrl_c_drops_the_queue_and_keeps_what_is_done(tmp_path):
                             start_new_session=True)
     try:
         runs = os.path.join(out, "runs")
-        deadline = time.monotonic() + 180
-        while time.monotonic() < deadline and proc.poll() is None:
-            if os.path.isdir(runs) and any(f.endswith(".parquet") for f in os.listdir(runs)):
-                break
-            time.sleep(0.05)
+        _wait_for_first_part(proc, runs, 180)
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=30) == 130, proc.stderr.read()[-2000:]
     finally:
