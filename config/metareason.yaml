@@ -1,5 +1,11 @@
 # Parameters of the two nodes (ros2 run ... --ros-args --params-file this file, or the launch
 # file). Every value here is the node's default; ranges and meanings: `ros2 param describe`.
+/**:  # both nodes
+  ros__parameters:
+    # read-only: the robot's footprint [x0, y0, x1, y1, ...] in metres, robot frame, every value
+    # a float (the paper's L shape): the planner plans for it, the normaliser predicts its optimum
+    footprint: [-6.0, -6.0, 34.0, -6.0, 34.0, 6.0, 6.0, 6.0, 6.0, 22.0, -6.0, 22.0]
+
 planner_node:
   ros__parameters:
     planner: RRTstar              # RRTstar InformedRRTstar SORRTstar PRMstar LazyPRMstar BITstar ABITstar AITstar EITstar
@@ -11,8 +17,6 @@ planner_node:
     clock: wall                   # wall (steady clock) or work (repeatable with a seed)
     seed: -1                      # OMPL seed; -1 = not seeded
     frame_id: map                 # read-only: frame of maps, requests and paths
-    # read-only: robot footprint [x0, y0, x1, y1, ...] in metres (the paper's L shape)
-    footprint: [-6.0, -6.0, 34.0, -6.0, 34.0, 6.0, 6.0, 6.0, 6.0, 22.0, -6.0, 22.0]
     unknown_is_occupied: true
     map_wait_time: 30.0           # s a request waits for a map that is being built
     timing_log: ""                # JSON lines of step timings per episode (benchmarking)
@@ -36,3 +40,4 @@ metareasoner_node:
     levels: 30                    # Q
     stop_fraction: 0.3            # the built-in 'fraction' policy's stop point
     unknown_is_occupied: true
+

@@ -5,9 +5,11 @@
     ros2 launch metareason_ros metareason.launch.py \
         map:=$(ros2 pkg prefix metareason_ros)/share/metareason_ros/maps/two_passages.yaml
     ros2 launch metareason_ros metareason.launch.py params_file:=my_params.yaml namespace:=robot1
+    ros2 launch metareason_ros metareason.launch.py footprint:="-0.25 -0.2 0.25 -0.2 0.25 0.2 -0.25 0.2"
 
 Parameters come from config/metareason.yaml (installed under share/metareason_ros/config) or
-``params_file``; ``w``, ``policy`` and ``planner`` given here override it. With ``map:=FILE`` a
+``params_file``; ``w``, ``policy``, ``planner`` and ``footprint`` (both nodes) given here
+override it. With ``map:=FILE`` a
 nav2_map_server map_server (and its lifecycle manager) publishes FILE on ``map``; without it the
 nodes wait for the robot's own map on ``map`` (or an image on ``map_image``).
 """
@@ -33,6 +35,10 @@ def _nodes(context):
             target[name] = float(value) if name == "w" else value
     if "planner" in overrides_planner:
         overrides_mr["planner"] = overrides_planner["planner"]
+    footprint = LaunchConfiguration("footprint").perform(context)
+    if footprint:  # one footprint for both nodes: "x0 y0 x1 y1 ..." (commas and brackets allowed)
+        values = footprint.replace(",", " ").replace("[", " ").replace("]", " ").split()
+        overrides_planner["footprint"] = overrides_mr["footprint"] = [float(v) for v in values]
     common = dict(namespace=namespace, output="screen", emulate_tty=True,
                   arguments=["--ros-args", "--log-level", log_level])
     return [
@@ -58,6 +64,9 @@ def generate_launch_description():
         DeclareLaunchArgument("w", default_value="", description="override w"),
         DeclareLaunchArgument("policy", default_value="", description="override the policy"),
         DeclareLaunchArgument("planner", default_value="", description="override the planner"),
+        DeclareLaunchArgument("footprint", default_value="",
+                              description="robot footprint for both nodes, 'x0 y0 x1 y1 ...' "
+                                          "in metres (default: the params file's)"),
         DeclareLaunchArgument("log_level", default_value="info"),
         OpaqueFunction(function=_nodes),
         Node(package="nav2_map_server", executable="map_server", name="map_server",

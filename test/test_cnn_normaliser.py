@@ -71,6 +71,11 @@ def test_file_round_trip_and_damaged_files(trained, tmp_path):
     again = CNNNormaliser.load(stem + ".pt")
     for p in test[:5]:
         assert again.predict(*p) == pytest.approx(model.predict(*p), rel=1e-6)
+    # the robot it learned for is in the manifest (files without one: the L shape)
+    from metareason_ros.core.robot import Robot, same_robot
+
+    assert json.load(open(stem + ".json"))["footprint"] == Robot.l_shape().footprint.tolist()
+    assert same_robot(again.robot, Robot.l_shape())
     # truncated weights
     data = open(stem + ".pt", "rb").read()
     open(stem + ".pt", "wb").write(data[: len(data) // 2])

@@ -381,10 +381,23 @@ def test_metareasoner_fails_fast_on_a_bad_model_file(stack, tmp_path):
     cases = [({"policy": "rnn", "model_dir": str(tmp_path)}, missing, "no such file"),
              ({"policy": "auto", "model_dir": str(tmp_path)}, str(corrupt), "corrupt"),
              ({"policy": "fraction", "model_dir": str(tmp_path), "normaliser": "cnn"},
-              str(tmp_path / "normaliser" / "cnn"), "no ")]
+              str(tmp_path / "normaliser" / "cnn"), "no "),
+             ({"policy": "fraction", "footprint": [0.0, 0.0, 1.0, 0.0]}, "footprint",
+              "at least 3"),
+             # the shipped CNN learned the L shape: refused by name for another robot
+             ({"policy": "fraction", "normaliser": "cnn",
+               "footprint": [-0.25, -0.2, 0.25, -0.2, 0.25, 0.2, -0.25, 0.2]},
+              "normaliser 'cnn'", "not of this robot's")]
     procs = [harness.start_node("metareasoner_node", stack.domain, params,
                                 log_path=str(tmp_path / f"mr_{i}.log"))
              for i, (params, _, _) in enumerate(cases)]  # in parallel: each imports torch
+    # the params file's wildcard section reaches the node (a bad footprint there stops it)
+    wildcard = tmp_path / "wildcard.yaml"
+    wildcard.write_text("/**:\n  ros__parameters:\n    footprint: [0.0, 0.0, 1.0, 0.0]\n")
+    procs.append(harness.start_node("metareasoner_node", stack.domain, {"policy": "fraction"},
+                                    params_file=str(wildcard),
+                                    log_path=str(tmp_path / "mr_wildcard.log")))
+    cases.append(({}, "footprint", "at least 3"))
     for proc, (params, path, text) in zip(procs, cases):
         assert proc.wait(90) == 2
         out = harness.read_log(proc)

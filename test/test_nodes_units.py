@@ -157,8 +157,10 @@ def test_shipped_config_matches_the_nodes_parameters():
             else:
                 yield f"{prefix}{k}", v
 
+    shared = dict(flat(cfg["/**"]["ros__parameters"]))  # the wildcard section: both nodes
+    assert "footprint" in shared
     for node, params in (("planner_node", pn.PARAMETERS), ("metareasoner_node", mn.PARAMETERS)):
-        values = dict(flat(cfg[node]["ros__parameters"]))
+        values = {**shared, **dict(flat(cfg[node]["ros__parameters"]))}
         assert set(values) <= set(params), set(values) - set(params)
         for k, v in values.items():
             default = params[k][0]

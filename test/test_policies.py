@@ -226,6 +226,41 @@ def test_fixed_time_is_mean_oracle_step_and_best_fixed_time_maximises_mean_utili
         assert b.target == int(np.argmax(data.utilities(w).mean(axis=0)))
 
 
+def test_fixed_times_keep_their_share_of_the_running_time_at_another_T(tmp_path):
+    from metareason_ros.core.policies.registry import load_policy, save_policy
+
+    data = synthetic_profiles(10, 5, steps=50, seed=2)
+    w = 0.8
+    ctx = data.contexts(w)[0]
+    other = EpisodeContext(w, ctx.predicted_optimum, ctx.first_cost, steps=200, levels=30)
+    ft = FixedTimePolicy.fit(data, [w])
+    ft.reset(ctx)
+    at_50 = ft.value
+    assert 0 < at_50 < 50
+    ft.reset(other)
+    assert ft.value == round(at_50 * 4)
+    again, _ = load_policy(save_policy(ft, str(tmp_path / "fixed_time.npz"), {"method": "fixed_time",
+                                                                          "planner": "X"}))
+    again.reset(other)
+    assert again.value == round(at_50 * 4)
+    # files made before the step's T was stored (the shipped ones): T from the manifest's data
+    import os
+
+    shipped = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                           "models", "policies", "RRTstar", "fixed_time.npz")
+    old, man = load_policy(shipped)
+    assert man["data"]["steps"] == 200 and old.steps == 200
+    old.reset(EpisodeContext(w, 1.0, 2.0, steps=200, levels=30))
+    at_200 = old.value
+    old.reset(EpisodeContext(w, 1.0, 2.0, steps=100, levels=30))
+    assert at_200 > 1 and old.value == round(at_200 / 2)
+    b = BestFixedTimePolicy.fit(data)
+    b.reset(ctx)
+    best_50 = b.target
+    b.reset(other)
+    assert b.target == round(best_50 * 4)
+
+
 def test_model_based_rejects_episode_of_other_shape():
     data = synthetic_profiles(4, 3, steps=20, seed=1)
     pol = _policies(data)["model_based"]

@@ -1,6 +1,7 @@
 """`metareason bench normaliser`: prediction time per normaliser on a 500 x 500 map."""
 from __future__ import annotations
 
+import os
 import time
 
 import numpy as np
@@ -31,7 +32,7 @@ def run(args) -> int:
 
     from ..core import distributions
     from ..core.cnn_normaliser import DEFAULT_CLEARANCES, CNNConfig, CNNNormaliser, _net
-    from ..core.normalisers import CLASSICAL, load_normaliser
+    from ..core.normalisers import CLASSICAL, CNN_FILE, NormaliserRobotError, load_normaliser
     from ..nodes.loading import default_model_dir
     from .bench import machine_info
 
@@ -40,8 +41,13 @@ def run(args) -> int:
     problems = [distributions.sample("two_passages", 1000 + i) for i in range(args.repeats)]
     norms, notes = {n: cls() for n, cls in CLASSICAL.items()}, {}
     try:
-        norms["cnn"] = load_normaliser("cnn", models)
-        notes["cnn"] = f"trained ({norms['cnn'].config.mode}) from {models}"
+        try:
+            norms["cnn"] = load_normaliser("cnn", models)
+            notes["cnn"] = f"trained ({norms['cnn'].config.mode}) from {models}"
+        except NormaliserRobotError:  # timing only: another robot's CNN costs the same
+            norms["cnn"] = CNNNormaliser.load(os.path.join(models, CNN_FILE))
+            notes["cnn"] = (f"trained ({norms['cnn'].config.mode}) from {models} for another "
+                            "footprint (timed on the L-shape maps)")
     except FileNotFoundError:
         for mode in ("direct", "hybrid"):
             config = CNNConfig(mode=mode,

@@ -37,6 +37,24 @@ def planner_from_args(args) -> tuple[PlannerSpec, RunConfig]:
                       phase1_time=args.phase1_time, seed=args.seed, clock=args.clock))
 
 
+FOOTPRINT_HELP = ("robot footprint polygon in metres, robot frame: x0 y0 x1 y1 ... (at least 3 "
+                  "vertices). Default: the paper's L shape (40 m x 28 m arms)")
+
+
+def add_footprint_arg(p: argparse.ArgumentParser, help_text: str = FOOTPRINT_HELP) -> None:
+    p.add_argument("--footprint", nargs="+", type=float, default=None, metavar="X Y",
+                   help=help_text)
+
+
+def robot_from_args(args):
+    """The --footprint robot, or the L shape; a bad polygon raises FootprintError naming it."""
+    from ..core.robot import Robot
+
+    if getattr(args, "footprint", None) is None:
+        return Robot.l_shape()
+    return Robot.from_flat(args.footprint, "--footprint")
+
+
 def pose(text_values) -> tuple[float, float, float]:
     vals = [float(v) for v in text_values]
     if len(vals) != 3 or not all(math.isfinite(v) for v in vals):

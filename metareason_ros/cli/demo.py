@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from .common import dump_json
+from .common import add_footprint_arg, dump_json, robot_from_args
 
 
 def add_parser(sub) -> None:
@@ -52,6 +52,8 @@ def add_parser(sub) -> None:
                    help="the built-in 'fraction' policy stops at this share of the running "
                         "time (default: %(default)s)")
     p.add_argument("--model-dir", default="", help="trained models (default: installed)")
+    add_footprint_arg(p, "robot footprint for both nodes, metres, robot frame: x0 y0 x1 y1 ... "
+                         "(default: the paper's L shape, what the shipped models learned)")
     p.add_argument("--out", default="metareason_demo.png", help="PNG to write")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--domain-id", type=int, default=None,
@@ -78,13 +80,13 @@ def _fail(msg: str, procs=(), logs=True) -> int:
 
 def run(args) -> int:
     from ..core.profile import Profile, quality, utility
-    from ..core.robot import Robot
     from ..nodes import harness
     from .plan import load_map_and_poses
 
     if not (0.0 <= args.w <= 1.0):
         raise ValueError(f"--w: must be in [0, 1], got {args.w}")
     ws, start, goal, map_path = load_map_and_poses(args.map, args.start, args.goal)
+    robot = robot_from_args(args)
     for item in args.param:
         if "=" not in item:
             raise ValueError(f"--param: expected KEY=VALUE, got {item!r}")
@@ -101,6 +103,8 @@ def run(args) -> int:
                  "stop_fraction": float(args.stop_fraction), "planner": args.planner}
     if args.model_dir:
         mr_params["model_dir"] = args.model_dir
+    if args.footprint is not None:
+        planner_params["footprint"] = mr_params["footprint"] = robot.flat()
     if not args.json:
         print(f"map {map_path} ({ws.width} x {ws.height} cells of {ws.resolution:g} m); "
               f"{args.planner}, running time {args.running_time:g} s, T = {args.steps}, "
@@ -216,7 +220,6 @@ def run(args) -> int:
         "profile_steps": [s.step for s in samples], "node_exit_codes": codes,
     }
     if len(path) and args.out:
-        robot = Robot.l_shape()
         prof = Profile(costs, times, args.running_time, end.get("first_solution_s", math.nan),
                        int(stop_step) if stop_step is not None else T, args.planner)
 

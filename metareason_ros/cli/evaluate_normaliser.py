@@ -43,16 +43,17 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _normaliser(name: str, models: str, optima: dict):
+def _normaliser(name: str, models: str, optima: dict, robot=None):
     from ..core.normalisers import GroundTruth, load_normaliser
 
     if name == "ground_truth":
         return GroundTruth(optima)
     if name.startswith("cnn:"):
         from ..core.cnn_normaliser import CNNNormaliser
+        from ..core.normalisers import check_robot
 
-        return CNNNormaliser.load(name[4:])
-    return load_normaliser(name, models)
+        return check_robot(CNNNormaliser.load(name[4:]), robot, name[4:])
+    return load_normaliser(name, models, robot=robot)
 
 
 def _problems(datasets, everything: bool):
@@ -188,7 +189,10 @@ def evaluate_normalisers(data_dirs, models: str, names, ws, planner="RRTstar",
         raise ValueError("--data: no held-out problem with a reference optimum in these "
                          "datasets (use --all for data no model was trained on)")
     optima = {GroundTruth.key(p[2], p[3], p[4]): p[5] for p in problems}
-    norms = {n: _normaliser(n, models, optima) for n in names}
+    from ..core.cnn_normaliser import common_robot
+
+    robot = common_robot(datasets, data_dirs)  # the normalisers predict this robot's optima
+    norms = {n: _normaliser(n, models, optima, robot) for n in names}
     t1 = table_one(problems, norms, progress)
     try:
         t2 = table_two(datasets, problems, t1, models, planner, method, ws)

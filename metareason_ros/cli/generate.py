@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import json
 
-from .common import dump_json
+from .common import FOOTPRINT_HELP, add_footprint_arg, dump_json, robot_from_args
 
 
 def add_parser(sub) -> None:
@@ -44,6 +44,9 @@ def add_parser(sub) -> None:
     p.add_argument("--reference-tolerance", type=float, default=0.01,
                    help="converged when the best two reference runs agree within this "
                         "relative gap (default: 0.01)")
+    add_footprint_arg(p, FOOTPRINT_HELP + ", sized for the built-in distributions; another "
+                         "footprint needs --env map:PATH.yaml. Give the nodes the same one "
+                         "(their `footprint` parameter)")
     p.add_argument("--out", required=True, help="dataset directory")
     p.add_argument("--workers", type=int, default=None,
                    help="local worker processes (default: all cores)")
@@ -64,7 +67,10 @@ def spec_from_args(args):
             raise ValueError(f"--param: expected KEY=VALUE, got {item!r}")
         params[k.strip()] = v.strip()
     ref_time = args.reference_time or 4.0 * args.running_time
-    return GenerateSpec(env=args.env, planner=args.planner, params=params,
+    footprint = None
+    if args.footprint is not None:
+        footprint = robot_from_args(args).footprint.tolist()
+    return GenerateSpec(footprint=footprint, env=args.env, planner=args.planner, params=params,
                         workspaces=args.workspaces, runs_per_workspace=args.runs_per_workspace,
                         running_time=args.running_time, steps=args.steps,
                         phase1_time=args.phase1_time, seed=args.seed, clock=args.clock,

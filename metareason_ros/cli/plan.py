@@ -6,14 +6,15 @@ import math
 import numpy as np
 import yaml
 
-from .common import add_planner_args, dump_json, planner_from_args, pose
+from .common import (add_footprint_arg, add_planner_args, dump_json, planner_from_args, pose,
+                     robot_from_args)
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser(
         "plan", help="run one anytime planning request and show its performance profile",
         description="Plan on a map_server map (default: the bundled two-passage sample) for the "
-                    "L-shaped robot, print the performance profile and write a PNG of the map, "
+                    "L-shaped robot (or --footprint), print the performance profile and write a PNG of the map, "
                     "the path and the profile.")
     p.add_argument("--map", default=None, help="map_server YAML (default: bundled sample)")
     p.add_argument("--start", nargs=3, metavar=("X", "Y", "YAW"), default=None,
@@ -21,6 +22,7 @@ def add_parser(sub) -> None:
     p.add_argument("--goal", nargs=3, metavar=("X", "Y", "YAW"), default=None,
                    help="goal pose in the map frame (default: the sample's)")
     add_planner_args(p)
+    add_footprint_arg(p)
     p.add_argument("--out", default="metareason_plan.png", help="PNG to write")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.set_defaults(func=run)
@@ -45,11 +47,10 @@ def load_map_and_poses(path, start, goal):
 def run(args) -> int:
     from ..core.planning import PlanningContext, PlanningError
     from ..core.plotting import plan_figure
-    from ..core.robot import Robot
 
     ws, start, goal, path = load_map_and_poses(args.map, args.start, args.goal)
     spec, cfg = planner_from_args(args)
-    robot = Robot.l_shape()
+    robot = robot_from_args(args)
     ctx = PlanningContext(ws, robot)
     try:
         res = ctx.plan(start, goal, spec, cfg)

@@ -60,6 +60,8 @@ def add_parser(sub) -> None:
                    help="where trained models go (default: <out>/models; pass models/ to "
                         "refresh the shipped defaults)")
     p.add_argument("--workspaces", type=int, default=None, help="workspaces per distribution")
+    p.add_argument("--predictor-workspaces", type=int, default=None,
+                   help="workspaces per predictor distribution (the CNN's labels)")
     p.add_argument("--runs", type=int, default=None, help="profile runs per workspace")
     p.add_argument("--workers", type=int, default=None, help="local worker processes")
     p.add_argument("--ray", default=None, metavar="auto|ADDRESS", help="generate on Ray")
@@ -95,7 +97,8 @@ def _generate(root: str, s: dict, args) -> tuple[list, list]:
     for env in PREDICTOR_ENVS:
         out = os.path.join(root, env)
         _cli(["generate", "--env", env, "--planner", "RRTstar", "--workspaces",
-              str(s["pred_workspaces"]), "--runs-per-workspace", "1", "--running-time",
+              str(args.predictor_workspaces or s["pred_workspaces"]), "--runs-per-workspace",
+              "1", "--running-time",
               str(s["pred_running_time"]), "--steps", str(s["pred_steps"]),
               "--reference-planners", *s["pred_ref_planners"], "--reference-seeds", "1",
               "--reference-time", str(s["pred_ref_time"]), "--seed", str(s["seed"]),

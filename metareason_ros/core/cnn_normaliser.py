@@ -181,13 +181,18 @@ class RouteFeatures:
 class CNNNormaliser(Normaliser):
     """A trained CNN normaliser (see the module docstring)."""
 
-    def __init__(self, net, config: CNNConfig, manifest: dict | None = None):
+    def __init__(self, net, config: CNNConfig, manifest: dict | None = None, robot=None):
+        from .robot import robot_of
+
         self.net = net.eval()
         self.config = config
         self.manifest = manifest or {}
         self.name = f"cnn_{config.mode}"
         self.oof = dict(self.manifest.get("out_of_fold", {}))
-        self._features = RouteFeatures(config)
+        # the robot it learned for: its route features are discs of that robot's radius, and
+        # its optima are that robot's (files without "footprint": the L shape)
+        self.robot = robot or robot_of(self.manifest.get("footprint"))
+        self._features = RouteFeatures(config, self.robot)
         self._occupancy: tuple | None = None  # (fingerprint, occupancy channel): once per map
         self._pool = None  # one helper thread for the convolutions (``predict``)
 
@@ -252,7 +257,7 @@ class CNNNormaliser(Normaliser):
         manifest = {"format_version": FORMAT_VERSION, "method": "cnn", "mode": self.config.mode,
                     "input": [3, INPUT, INPUT], "config": asdict(self.config),
                     "weights_sha256": digest, **self.manifest, **(extra or {}),
-                    "out_of_fold": self.oof}
+                    "footprint": self.robot.footprint.tolist(), "out_of_fold": self.oof}
         with open(path_stem + ".json", "w", encoding="utf-8") as f:
             json.dump(manifest, f, indent=2, default=str)
         return path_stem + ".json"
@@ -296,13 +301,19 @@ class CNNNormaliser(Normaliser):
             net.load_state_dict(state)
         except Exception as exc:  # noqa: BLE001 - torch raises many kinds
             raise NormaliserFileError(f"{wpath}: cannot load the weights ({exc})") from exc
-        return cls(net, config, manifest)
+        from .robot import robot_of
+
+        try:
+            robot = robot_of(manifest.get("footprint"))
+        except (TypeError, ValueError) as exc:
+            raise NormaliserFileError(f"{mpath}: bad 'footprint' ({exc})") from exc
+        return cls(net, config, manifest, robot)
 
 
 # ----------------------------------------------------------------------------- training
-def problem_arrays(problems, config: "CNNConfig"):
+def problem_arrays(problems, config: "CNNConfig", robot=None):
     """Encoded images, scalar features and base lengths for (workspace, start, goal) triples."""
-    features = RouteFeatures(config)
+    features = RouteFeatures(config, robot)
     imgs, scal, base = [], [], []
     for ws, start, goal in problems:
         b, s = features(ws, start, goal)
@@ -475,6 +486,20 @@ def out_of_fold(imgs, scal, base, optimum, problems, config: CNNConfig, folds: i
     return out
 
 
+def common_robot(datasets, data_dirs):
+    """The one robot all the datasets were planned for (a normaliser learns one robot's optima)."""
+    from .datasets import DatasetError, dataset_robot
+    from .robot import same_robot
+
+    robots = [dataset_robot(ds) for ds in datasets]
+    for r, d in zip(robots[1:], data_dirs[1:]):
+        if not same_robot(r, robots[0]):
+            raise DatasetError(f"--data: {d} was planned for the footprint {r.flat()}, "
+                               f"{data_dirs[0]} for {robots[0].flat()}; train one normaliser "
+                               "per robot")
+    return robots[0]
+
+
 DEFAULT_GRID = (CNNConfig(lr=1e-3, hidden=128, batch=32), CNNConfig(lr=3e-4, hidden=128, batch=16),
                 CNNConfig(lr=1e-3, hidden=64, batch=16))
 
@@ -493,6 +518,7 @@ def train_from_datasets(data_dirs, out_stem: str, mode: str = "hybrid", seed: in
     from .datasets import load_dataset
 
     datasets = [load_dataset(d) for d in data_dirs]
+    robot = common_robot(datasets, data_dirs)
     problems = workspace_problems(datasets)
     train, test = split_problems(problems)
     if len(train) < 10:
@@ -500,14 +526,14 @@ def train_from_datasets(data_dirs, out_stem: str, mode: str = "hybrid", seed: in
                          "optimum; the CNN needs at least 10")
     clearances = tuple(clearances) if mode == "hybrid" else ()
     grid = [replace(c, mode=mode, epochs=epochs, seed=seed, clearances=clearances) for c in grid]
-    imgs, scal, base = problem_arrays([p[:3] for p in train], grid[0])
+    imgs, scal, base = problem_arrays([p[:3] for p in train], grid[0], robot)
     y = np.array([p[3] for p in train])
     if len(grid) > 1 and folds > 1:
         best, cv = cross_validate(imgs, scal, base, y, grid, folds=folds, seed=seed)
     else:
         best, cv = grid[0], []
     net, metrics = fit(imgs, scal, base, y, best, progress=progress)
-    model = CNNNormaliser(net, best)
+    model = CNNNormaliser(net, best, robot=robot)
     if oof_folds > 1:
         model.oof = out_of_fold(imgs, scal, base, y, [p[:3] for p in train], best, oof_folds)
     metrics.update(cv=cv, n_held_out=len(test))

@@ -38,6 +38,7 @@ import numpy as np
 
 from . import distributions
 from .planning import ANYTIME_PLANNERS, PlannerSpec, PlanningContext, PlanningError, RunConfig
+from .robot import FootprintError, Robot, robot_of, same_robot
 
 FORMAT_VERSION = 1
 
@@ -71,6 +72,10 @@ class GenerateSpec:
     seed: int = 0
     clock: str = "work"  # reproducible by default; "wall" for real timing
     reference: ReferenceSpec = field(default_factory=ReferenceSpec)
+    # The robot: footprint vertices [[x, y], ...] in metres; None = the paper's L shape. Left out
+    # of the spec's dict when None, so datasets made before the field existed keep their
+    # fingerprint (and resume).
+    footprint: list | None = None
 
     @property
     def planners(self) -> list:
@@ -93,10 +98,25 @@ class GenerateSpec:
         RunConfig(running_time=self.running_time, steps=self.steps,
                   phase1_time=self.phase1_time, clock=self.clock)  # raises on bad values
         check_env_name(self.env)
+        if self.footprint is not None:
+            if not self.env.startswith(distributions.MAP_PREFIX):
+                raise DatasetError(
+                    f"footprint: the built-in distribution {self.env!r} is drawn for the "
+                    "paper's L-shaped robot (its passages are sized for it); give --footprint "
+                    "with --env map:PATH.yaml, or leave it out")
+            self.robot()  # raises DatasetError on a bad polygon
+
+    def robot(self) -> Robot:
+        """The robot the profiles are planned for (what a normaliser of this data must use)."""
+        return spec_robot(self.footprint)
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         d["reference"]["planners"] = list(self.reference.planners)
+        if d["footprint"] is None:
+            del d["footprint"]
+        else:
+            d["footprint"] = [[float(x), float(y)] for x, y in d["footprint"]]
         return d
 
     @classmethod
@@ -109,6 +129,33 @@ class GenerateSpec:
     def fingerprint(self) -> str:
         text = json.dumps(self.to_dict(), sort_keys=True)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def spec_robot(footprint) -> Robot:
+    """Robot of a footprint as a spec or a manifest stores it ([[x, y], ...]; None = L shape)."""
+    try:
+        return robot_of(footprint)
+    except (FootprintError, ValueError, TypeError) as exc:
+        why = str(exc).removeprefix("footprint: ")
+        raise DatasetError(f"footprint: {why} (e.g. --footprint -0.3 -0.2 0.3 -0.2 0.3 0.2 "
+                           "-0.3 0.2: x, y pairs in metres)") from exc
+
+
+def dataset_robot(ds) -> Robot:
+    """The robot a loaded ProfileDataset was planned for (its manifest's spec; for datasets
+    concatenated by ``concat``, the one robot of all the parts)."""
+    return _manifest_robot(getattr(ds, "spec", None) or {})
+
+
+def _manifest_robot(m: dict) -> Robot:
+    if "parts" in m:
+        robots = [_manifest_robot(p or {}) for p in m["parts"]] or [Robot.l_shape()]
+        for r in robots[1:]:
+            if not same_robot(r, robots[0]):
+                raise DatasetError(f"datasets of different robots together (footprints "
+                                   f"{robots[0].flat()} and {r.flat()}); use one robot's data")
+        return robots[0]
+    return spec_robot((m.get("spec") or m).get("footprint"))
 
 
 def check_env_name(env: str) -> None:
@@ -134,8 +181,9 @@ def run_unit(spec_dict: dict, index: int) -> dict:
     spec = GenerateSpec.from_dict(spec_dict)
     t_cpu, t_wall = time.process_time(), time.monotonic()
     wseed = derive_seed(spec.seed, index)
-    problem = distributions.sample(spec.env, wseed)
-    ctx = PlanningContext(problem.workspace)
+    robot = spec.robot()
+    problem = distributions.sample(spec.env, wseed, robot=robot)
+    ctx = PlanningContext(problem.workspace, robot)
     ref_costs, ref_runs = [], []
     for p in spec.reference.planners:
         for s in range(spec.reference.seeds):
@@ -363,7 +411,7 @@ def generate(spec: GenerateSpec, out: str, workers: int | None = None, ray: str 
              progress: bool = True, flush_every: int | None = None) -> GenerateSummary:
     """Generate (or complete) the dataset ``spec`` in ``out``; see the module docstring."""
     spec.validate()
-    distributions.sample(spec.env, derive_seed(spec.seed, 0))  # bad maps fail before any write
+    distributions.sample(spec.env, derive_seed(spec.seed, 0), robot=spec.robot())  # fail early
     writer = DatasetWriter(out, spec)
     done = writer.prepare()
     write_manifest(out, spec, "running")
@@ -553,6 +601,7 @@ class ProfileDataset:
         if len(times) != 1:
             raise DatasetError("cannot concatenate datasets with different running times "
                                f"({sorted(times)} s): their t would mean different things")
+        _manifest_robot({"parts": [p.spec for p in parts]})  # one robot, or a named error
         arrays, workspaces, offset = {}, {}, 0
         for p in parts:
             for f in dataclasses.fields(p):
@@ -604,6 +653,10 @@ def load_dataset(path: str, require_complete: bool = True) -> ProfileDataset:
         raise DatasetError(f"{path!r}: dataset is not complete (status "
                            f"{manifest.get('status')!r}); rerun the generate command to finish it")
     spec = GenerateSpec.from_dict(manifest["spec"])
+    try:
+        spec.robot()
+    except DatasetError as exc:
+        raise DatasetError(f"{os.path.join(path, 'manifest.json')}: {exc}") from exc
     steps = spec.steps
 
     def read_dir(sub, schema):

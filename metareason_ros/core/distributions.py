@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .robot import Robot, point_in_polygon
+from .robot import Robot, point_in_polygon, same_robot
 from .workspace import Workspace
 
 SIZE = 500  # cells (and metres at 1 m resolution)
@@ -808,11 +808,17 @@ def names() -> list[str]:
     return sorted(DISTRIBUTIONS) + [f"{MAP_PREFIX}PATH.yaml"]
 
 
-def sample(name: str, seed: int) -> Problem:
-    """Draw problem ``seed`` of distribution ``name`` (a key of DISTRIBUTIONS or map:PATH.yaml)."""
+def sample(name: str, seed: int, robot: Robot | None = None) -> Problem:
+    """Draw problem ``seed`` of distribution ``name`` (a key of DISTRIBUTIONS or map:PATH.yaml).
+
+    ``robot``: whose start and goal poses are drawn on a ``map:`` (default the L shape); the
+    built-in distributions are drawn for the L shape only (their passages are sized for it)."""
     if isinstance(name, str) and name.startswith(MAP_PREFIX):
-        return map_problem(name[len(MAP_PREFIX):], int(seed))
+        return map_problem(name[len(MAP_PREFIX):], int(seed), robot=robot)
     if name not in DISTRIBUTIONS:
         raise DistributionError(f"distribution: unknown name {name!r}; choose one of "
                                 f"{', '.join(names())}")
+    if robot is not None and not same_robot(robot, Robot.l_shape()):
+        raise DistributionError(f"distribution {name!r} is drawn for the L-shaped robot only; "
+                                "use map:PATH.yaml for another footprint")
     return DISTRIBUTIONS[name](int(seed))

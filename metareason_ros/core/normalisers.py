@@ -154,15 +154,26 @@ def names() -> list[str]:
     return sorted(CLASSICAL) + list(LEARNED)
 
 
-def load_normaliser(name: str, model_dir: str | None = None) -> Normaliser:
+class NormaliserRobotError(ValueError):
+    """A learned normaliser trained for another robot footprint than the one asked for."""
+
+
+def load_normaliser(name: str, model_dir: str | None = None,
+                    robot: Robot | None = None) -> Normaliser:
     """A normaliser by name: a classical one, or the CNN from ``model_dir/normaliser/cnn.pt``.
 
+    ``robot`` (default: the L shape) is whose optimum is predicted: the geodesic's disc is its
+    inscribed circle; a CNN must have been trained for the same footprint.
     Raises ValueError naming the choices for an unknown name, FileNotFoundError when the CNN's
-    files are not in ``model_dir``, and NormaliserFileError (a ValueError naming the file) when
-    they are broken or of another format version.
+    files are not in ``model_dir``, NormaliserFileError (a ValueError naming the file) when
+    they are broken or of another format version, and NormaliserRobotError when the CNN
+    learned another robot's optima.
     """
     import os
 
+    robot = robot or Robot.l_shape()
+    if name == "geodesic":
+        return Geodesic(robot)
     if name in CLASSICAL:
         return CLASSICAL[name]()
     if name not in LEARNED:
@@ -176,4 +187,17 @@ def load_normaliser(name: str, model_dir: str | None = None) -> Normaliser:
                                 "`metareason train --method cnn`)")
     from .cnn_normaliser import CNNNormaliser
 
-    return CNNNormaliser.load(stem)
+    return check_robot(CNNNormaliser.load(stem), robot, stem)
+
+
+def check_robot(cnn, robot: Robot | None, stem: str):
+    """``cnn`` if it learned ``robot``'s optima (default the L shape), else NormaliserRobotError."""
+    from .robot import same_robot
+
+    robot = robot or Robot.l_shape()
+    if not same_robot(cnn.robot, robot):
+        raise NormaliserRobotError(
+            f"normaliser 'cnn' in {stem}.json learned the optima of the footprint "
+            f"{cnn.robot.flat()}, not of this robot's {robot.flat()}: train a CNN on datasets "
+            "of this robot (`metareason train --method cnn`) or use the geodesic normaliser")
+    return cnn

@@ -36,8 +36,36 @@ class Robot:
             pts = pts[::-1].copy()
         if not _is_simple(pts):
             raise FootprintError("footprint: edges cross each other; give a simple polygon")
+
         pts.setflags(write=False)
         object.__setattr__(self, "footprint", pts)
+
+    @classmethod
+    def from_flat(cls, values, field: str = "footprint") -> "Robot":
+        """A robot from a flat [x0, y0, x1, y1, ...] list (the ROS parameter's and the command
+        line's form); FootprintError names ``field`` and says what is wrong."""
+        try:
+            flat = [float(v) for v in values]
+        except (TypeError, ValueError) as exc:
+            raise FootprintError(f"{field}: expected numbers [x0, y0, x1, y1, ...] in metres, "
+                                 f"got {values!r}") from exc
+        if len(flat) < 6 or len(flat) % 2:
+            raise FootprintError(f"{field}: need a flat list of at least 3 (x, y) vertices "
+                                 f"(an even count of at least 6 numbers), got {len(flat)}")
+        try:
+            robot = cls(np.asarray(flat).reshape(-1, 2))
+        except FootprintError as exc:
+            raise FootprintError(f"{field}: {str(exc).removeprefix('footprint: ')}") from exc
+        if robot.inscribed_radius <= 1e-9:
+            # the normalisers' disc is the largest one about the reference point
+            raise FootprintError(f"{field}: the reference point (0, 0) must lie inside the "
+                                 "polygon, not on or outside an edge: give the vertices in the "
+                                 "robot frame about a point inside the base")
+        return robot
+
+    def flat(self) -> list:
+        """The footprint as [x0, y0, x1, y1, ...] (counter-clockwise)."""
+        return [float(v) for v in self.footprint.ravel()]
 
     @classmethod
     def l_shape(cls, scale: float = 1.0) -> "Robot":
@@ -60,6 +88,22 @@ class Robot:
         c, s = math.cos(yaw), math.sin(yaw)
         fp = self.footprint
         return np.column_stack((x + c * fp[:, 0] - s * fp[:, 1], y + s * fp[:, 0] + c * fp[:, 1]))
+
+
+def robot_of(footprint) -> Robot:
+    """The robot of a footprint as specs and manifests store it ([[x, y], ...]; None: the L
+    shape, which is what data and models made before footprints were stored used)."""
+    if footprint is None:
+        return Robot.l_shape()
+    return Robot(np.asarray(footprint, dtype=float).reshape(-1, 2))
+
+
+def same_robot(a: Robot, b: Robot) -> bool:
+    """Same footprint (to a micrometre), whatever the vertex order it was given in."""
+    fa, fb = a.footprint, b.footprint
+    if fa.shape != fb.shape:
+        return False
+    return any(np.allclose(np.roll(fa, k, axis=0), fb, atol=1e-6) for k in range(len(fa)))
 
 
 def _signed_area(pts: np.ndarray) -> float:

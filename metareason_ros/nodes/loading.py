@@ -118,26 +118,33 @@ def load_policy(method: str, *, planner: str, w: float, model_dir: str, model_fi
 
 
 # --------------------------------------------------------------------------- normalisers
-def load_normaliser(name: str, *, model_dir: str) -> Loaded:
+def load_normaliser(name: str, *, model_dir: str, robot=None) -> Loaded:
+    """The named normaliser for ``robot`` (default the L shape). ``auto`` passes over a CNN that
+    is missing or that learned another robot's optima, and says so in the note."""
     from ..core import normalisers
 
     if name != "auto" and name not in normalisers.names():
         raise ModelLoadError(f"normaliser: {name!r} is not one of auto, "
                              f"{', '.join(normalisers.names())}")
+    skipped = ""
     for n in AUTO_NORMALISERS if name == "auto" else (name,):
         try:
-            obj = normalisers.load_normaliser(n, model_dir)
+            obj = normalisers.load_normaliser(n, model_dir, robot=robot)
         except Exception as exc:  # noqa: BLE001
             if name == "auto" and _is_missing(exc):
+                continue
+            if name == "auto" and isinstance(exc, normalisers.NormaliserRobotError):
+                skipped = str(exc)
                 continue
             raise ModelLoadError(f"normaliser {n!r} from {model_dir}: {exc}") from exc
         return Loaded(obj, n, f"auto: chose {n!r}" if name == "auto" else "")
     cnn = os.path.join(model_dir, normalisers.CNN_FILE)
-    return Loaded(normalisers.load_normaliser(FALLBACK_NORMALISER, model_dir),
+    why = (f"auto: {skipped}" if skipped else
+           f"auto: no trained normaliser ({cnn}.pt / .json missing)")
+    return Loaded(normalisers.load_normaliser(FALLBACK_NORMALISER, model_dir, robot=robot),
                   FALLBACK_NORMALISER,
-                  f"auto: no trained normaliser ({cnn}.pt / .json missing); using the built-in "
-                  f"'{FALLBACK_NORMALISER}' normaliser (fast marching for a disc of the robot's "
-                  "inscribed radius)", fallback=True)
+                  f"{why}; using the built-in '{FALLBACK_NORMALISER}' normaliser (fast marching "
+                  "for a disc of the robot's inscribed radius)", fallback=True)
 
 
 def prepare_normaliser(obj, workspace) -> None:

@@ -32,6 +32,7 @@ from std_msgs.msg import Float64MultiArray
 from ..core.normalisers import StraightLine
 from ..core.policies.base import EpisodeContext
 from ..core.profile import quality, utility
+from ..core.robot import L_SHAPE, Robot
 from . import conversions as conv
 from . import protocol as proto
 from ._runner import StartupError, run
@@ -67,6 +68,11 @@ PARAMETERS = {
                       "time", {"floating_point_range": [FloatingPointRange(from_value=0.0,
                                                                            to_value=1.0)]}),
     "unknown_is_occupied": (True, "treat unknown map cells as obstacles (normaliser)", {}),
+    "footprint": ([float(v) for xy in L_SHAPE for v in xy],
+                  "robot footprint polygon, flat [x0, y0, x1, y1, ...] (metres; default the "
+                  "paper's L shape): whose optimal path the normaliser predicts; give the planner "
+                  "node's value", {"read_only": True,
+                                   "additional_constraints": ">= 3 vertices, simple"}),
 }
 
 
@@ -98,6 +104,7 @@ class MetareasonerNode(Node):
                 name=name, description=description, **extra))
         v = self._values()
         try:
+            self._robot = Robot.from_flat(v["footprint"] or [])
             self._policy = self._make_policy(v)
             self._normaliser = self._make_normaliser(v)
         except (ModelLoadError, ValueError) as exc:
@@ -157,7 +164,7 @@ class MetareasonerNode(Node):
                            fraction=float(v["stop_fraction"]))
 
     def _make_normaliser(self, v: dict):
-        loaded = load_normaliser(v["normaliser"], model_dir=v["model_dir"])
+        loaded = load_normaliser(v["normaliser"], model_dir=v["model_dir"], robot=self._robot)
         prepare_normaliser(loaded.obj, getattr(self, "_workspace", None))
         return loaded
 
@@ -167,7 +174,7 @@ class MetareasonerNode(Node):
                 "policy_note": self._policy.note, "normaliser": self._normaliser.name,
                 "normaliser_requested": c["normaliser"], "normaliser_note": self._normaliser.note,
                 "w": c["w"], "levels": c["levels"], "model_dir": c["model_dir"],
-                "planner": c["planner"]}
+                "planner": c["planner"], "footprint": self._robot.flat()}
 
     def _on_set_parameters(self, params) -> SetParametersResult:
         names = {p.name for p in params}

@@ -34,7 +34,6 @@ import threading
 import time
 from dataclasses import dataclass, field
 
-import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 from nav_msgs.msg import OccupancyGrid, Path
@@ -166,11 +165,8 @@ def validate(values: dict) -> str | None:
         return str(exc)
     if values["clock"] not in CLOCKS:
         return f"clock: must be wall or work, got {values['clock']!r}"
-    fp = values["footprint"]
-    if fp is None or len(fp) < 6 or len(fp) % 2:
-        return "footprint: need a flat list of at least 3 (x, y) vertices"
     try:
-        Robot(np.asarray(fp, dtype=float).reshape(-1, 2))
+        Robot.from_flat(values["footprint"] or [])
     except FootprintError as exc:
         return str(exc)
     start = values.get("start")
@@ -237,8 +233,7 @@ class PlannerNode(Node):
             raise StartupError(f"invalid parameter: {reason}")
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.frame_id = self.get_parameter("frame_id").value
-        fp = self.get_parameter("footprint").value
-        self.robot = Robot(np.asarray(fp, dtype=float).reshape(-1, 2))
+        self.robot = Robot.from_flat(self.get_parameter("footprint").value)
 
         self._worker_lock = threading.Lock()
         self._worker = PlanningWorker(self.robot)  # starts now: its imports overlap ours

@@ -219,18 +219,10 @@ def predicted_optima(ds, normaliser: str, model_dir: str | None = None):
     workspace; None for ``ground_truth`` (the reference optimum itself)."""
     if normaliser in (None, "", "ground_truth"):
         return None
-    try:
-        from ..normalisers import load_normaliser
-    except ImportError:  # before the loader lands: the classical ones only
-        load_normaliser = None
-    if load_normaliser is not None:
-        norm = load_normaliser(normaliser, model_dir)
-    else:
-        from ..normalisers import CLASSICAL
+    from ..datasets import dataset_robot
+    from ..normalisers import load_normaliser
 
-        if normaliser not in CLASSICAL:
-            raise ValueError(f"--normaliser: unknown {normaliser!r}")
-        norm = CLASSICAL[normaliser]()
+    norm = load_normaliser(normaliser, model_dir, robot=dataset_robot(ds))  # this data's robot
     per_ws = {}
     for wid, w in ds.workspaces.items():
         per_ws[wid] = float(norm.predict(ds.workspace(wid), tuple(w["start"]), tuple(w["goal"])))

@@ -47,6 +47,10 @@ def load_policy(path, method: str | None = None):
     except (KeyError, ValueError, TypeError, IndexError) as exc:
         raise ModelFileError(path, f"arrays do not make a {man['method']} policy "
                              f"({type(exc).__name__}: {exc})") from exc
+    if man["method"] == "fixed_time" and not policy.steps:
+        # files made before the step's T was stored: the T of the data it was fitted on
+        steps = (man.get("data") or {}).get("steps")
+        policy.steps = int(steps) if isinstance(steps, (int, float)) and steps > 0 else None
     if man["method"] in ("cost_convergence_default", "cost_convergence_tuned"):
         policy.name = man["method"]
     policy.manifest = man

@@ -92,18 +92,43 @@ class _TablePolicy(Policy):
                                                      np.asarray(self.values).tolist()))}
 
 
+def rescaled_step(step: int, trained_steps: int | None, steps: int) -> int:
+    """A stop step learned at T = ``trained_steps`` as the same share of the running time at
+    T = ``steps`` (unchanged when T is the same or unknown: files made before T was stored)."""
+    if not trained_steps or steps == trained_steps:
+        return int(step)
+    return int(round(step * steps / trained_steps))
+
+
 class FixedTimePolicy(_TablePolicy):
-    """The paper's fixed time: stop at round(mean training oracle stop step)."""
+    """The paper's fixed time: stop at round(mean training oracle stop step); the step is kept
+    with its T, so an episode at another T stops at the same share of its running time."""
 
     name = "fixed_time"
+
+    def __init__(self, ws, values, steps: int | None = None):
+        super().__init__(ws, values)
+        self.steps = int(steps) if steps else None
+
+    def reset(self, context: EpisodeContext) -> None:
+        super().reset(context)
+        self.value = rescaled_step(self.value, self.steps, context.steps)
 
     def decide(self, step: int, cost: float) -> bool:
         return step >= self.value
 
+    def params(self) -> dict:
+        return {"steps": self.steps} if self.steps else {}
+
+    @classmethod
+    def from_arrays(cls, params: dict, arrays: dict):
+        return cls(arrays["ws"], arrays["values"], params.get("steps"))
+
     @classmethod
     def fit(cls, train, ws):
         ws = fit_grid(ws)
-        return cls(ws, np.array([int(round(train.oracle_steps(w).mean())) for w in ws]))
+        return cls(ws, np.array([int(round(train.oracle_steps(w).mean())) for w in ws]),
+                   train.steps)
 
 
 class FixedQualityPolicy(_TablePolicy):
@@ -142,8 +167,10 @@ class BestFixedTimePolicy(Policy):
         self.target = 0
 
     def reset(self, context: EpisodeContext) -> None:
-        t = normalised_time(len(self.mean_q) - 1)
-        self.target = int(np.argmax(context.w * self.mean_q - (1 - context.w) * t))
+        trained = len(self.mean_q) - 1
+        t = normalised_time(trained)
+        best = int(np.argmax(context.w * self.mean_q - (1 - context.w) * t))
+        self.target = rescaled_step(best, trained, context.steps)
 
     def decide(self, step: int, cost: float) -> bool:
         return step >= self.target
