@@ -8,8 +8,8 @@
 # Cost, measured here (2-core VM): about 86 core-seconds per workspace of the five training
 # distributions (3 planners x 4 runs of 1 s plus two 3 s references, on the work clock), about
 # 22 per predictor workspace. The defaults are the committed data, the published sizes of
-# `metareason reproduce`: two_passages 40 workspaces, the other four 32, the predictors 80 (grown
-# over three sessions; rerunning finishes an interrupted run). Grow with WORKSPACES (then give
+# `metareason reproduce`: 48 workspaces per training distribution, the predictors 80 (grown
+# over four sessions; rerunning finishes an interrupted run). Grow with WORKSPACES (then give
 # reproduce the same --workspaces). The paper's sizes (4,500 train / 500 test profiles, 20 runs per held-out
 # workspace) are e.g. WORKSPACES=250 RUNS=20 on a cluster with RAY=ADDRESS (every generate call
 # then runs as Ray tasks).
@@ -17,7 +17,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT="${1:-data/published}"
-WS="${2:-}"  # empty: the committed sizes per distribution (committed_ws)
+WS="${2:-48}"
 RUNS="${3:-4}"
 PWS="${4:-80}"
 RAY_ARGS=()
@@ -28,11 +28,10 @@ WORKER_ARGS=()
 if [ -n "${WORKERS:-}" ]; then WORKER_ARGS=(--workers "$WORKERS"); fi
 # ENVS="forest maze" limits a run to those distributions (grow them in turns, a few at a time).
 wanted() { [ -z "${ENVS:-}" ] || [[ " $ENVS " == *" $1 "* ]]; }
-committed_ws() { if [ "$1" = two_passages ]; then echo 40; else echo 32; fi; }
 for env in two_passages forest maze bugtrap rooms; do
   wanted "$env" || continue
   .venv/bin/metareason generate --env "$env" --planner RRTstar,PRMstar,LazyPRMstar \
-    --workspaces "${WS:-$(committed_ws "$env")}" --runs-per-workspace "$RUNS" --running-time 1.0 --steps 200 \
+    --workspaces "$WS" --runs-per-workspace "$RUNS" --running-time 1.0 --steps 200 \
     --reference-planners RRTstar BITstar --reference-seeds 1 --reference-time 3.0 \
     --seed 2021 --clock work --no-progress --out "$OUT/$env" "${RAY_ARGS[@]}" "${WORKER_ARGS[@]}"
 done
