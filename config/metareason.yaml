@@ -1,11 +1,5 @@
 # Parameters of the two nodes (ros2 run ... --ros-args --params-file this file, or the launch
 # file). Every value here is the node's default; ranges and meanings: `ros2 param describe`.
-/**:  # both nodes
-  ros__parameters:
-    # read-only: the robot's footprint [x0, y0, x1, y1, ...] in metres, robot frame, every value
-    # a float (the paper's L shape): the planner plans for it, the normaliser predicts its optimum
-    footprint: [-6.0, -6.0, 34.0, -6.0, 34.0, 6.0, 6.0, 6.0, 6.0, 22.0, -6.0, 22.0]
-
 planner_node:
   ros__parameters:
     planner: RRTstar              # RRTstar InformedRRTstar SORRTstar PRMstar LazyPRMstar BITstar ABITstar AITstar EITstar
@@ -41,3 +35,12 @@ metareasoner_node:
     stop_fraction: 0.3            # the built-in 'fraction' policy's stop point
     unknown_is_occupied: true
 
+# Both nodes. Keep this section last: `--ros-args -p` values join the file's wildcard section,
+# and a section later in the file wins over an earlier one (rcl applies them in order), so with
+# it last a command-line -p still overrides the node sections above (and a footprint given in a
+# node section would lose to this one: set it here).
+/**:
+  ros__parameters:
+    # read-only: the robot's footprint [x0, y0, x1, y1, ...] in metres, robot frame, every value
+    # a float (the paper's L shape): the planner plans for it, the normaliser predicts its optimum
+    footprint: [-6.0, -6.0, 34.0, -6.0, 34.0, 6.0, 6.0, 6.0, 6.0, 22.0, -6.0, 22.0]
