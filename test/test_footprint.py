@@ -107,7 +107,7 @@ def test_a_cnn_of_another_robot_is_refused_and_auto_falls_back(tmp_path):
 
 
 def test_datasets_of_two_robots_are_not_mixed(tmp_path):
-    from metareason_ros.core.cnn_normaliser import common_robot
+    from metareason_ros.core.datasets import common_robot
 
     class Fake:
         def __init__(self, footprint):

@@ -32,7 +32,8 @@ def run(args) -> int:
 
     from ..core import distributions
     from ..core.cnn_normaliser import DEFAULT_CLEARANCES, CNNConfig, CNNNormaliser, _net
-    from ..core.normalisers import CLASSICAL, CNN_FILE, NormaliserRobotError, load_normaliser
+    from ..core.normalisers import CLASSICAL, CNN_FILE
+    from ..core.robot import Robot, same_robot
     from ..nodes.loading import default_model_dir
     from .bench import machine_info
 
@@ -40,15 +41,14 @@ def run(args) -> int:
     models = args.models or default_model_dir()
     problems = [distributions.sample("two_passages", 1000 + i) for i in range(args.repeats)]
     norms, notes = {n: cls() for n, cls in CLASSICAL.items()}, {}
-    try:
-        try:
-            norms["cnn"] = load_normaliser("cnn", models)
-            notes["cnn"] = f"trained ({norms['cnn'].config.mode}) from {models}"
-        except NormaliserRobotError:  # timing only: another robot's CNN costs the same
-            norms["cnn"] = CNNNormaliser.load(os.path.join(models, CNN_FILE))
-            notes["cnn"] = (f"trained ({norms['cnn'].config.mode}) from {models} for another "
-                            "footprint (timed on the L-shape maps)")
-    except FileNotFoundError:
+    stem = os.path.join(models, CNN_FILE)
+    if os.path.isfile(stem + ".json") or os.path.isfile(stem + ".pt"):
+        # timing only: a CNN of another robot costs the same, so it is timed too
+        cnn = norms["cnn"] = CNNNormaliser.load(stem)
+        other = ("" if same_robot(cnn.robot, Robot.l_shape())
+                 else " for another footprint (timed on the L-shape maps)")
+        notes["cnn"] = f"trained ({cnn.config.mode}) from {models}{other}"
+    else:
         for mode in ("direct", "hybrid"):
             config = CNNConfig(mode=mode,
                                clearances=DEFAULT_CLEARANCES if mode == "hybrid" else ())

@@ -189,7 +189,7 @@ def evaluate_normalisers(data_dirs, models: str, names, ws, planner="RRTstar",
         raise ValueError("--data: no held-out problem with a reference optimum in these "
                          "datasets (use --all for data no model was trained on)")
     optima = {GroundTruth.key(p[2], p[3], p[4]): p[5] for p in problems}
-    from ..core.cnn_normaliser import common_robot
+    from ..core.datasets import common_robot
 
     robot = common_robot(datasets, data_dirs)  # the normalisers predict this robot's optima
     norms = {n: _normaliser(n, models, optima, robot) for n in names}

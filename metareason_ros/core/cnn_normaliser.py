@@ -486,20 +486,6 @@ def out_of_fold(imgs, scal, base, optimum, problems, config: CNNConfig, folds: i
     return out
 
 
-def common_robot(datasets, data_dirs):
-    """The one robot all the datasets were planned for (a normaliser learns one robot's optima)."""
-    from .datasets import DatasetError, dataset_robot
-    from .robot import same_robot
-
-    robots = [dataset_robot(ds) for ds in datasets]
-    for r, d in zip(robots[1:], data_dirs[1:]):
-        if not same_robot(r, robots[0]):
-            raise DatasetError(f"--data: {d} was planned for the footprint {r.flat()}, "
-                               f"{data_dirs[0]} for {robots[0].flat()}; train one normaliser "
-                               "per robot")
-    return robots[0]
-
-
 DEFAULT_GRID = (CNNConfig(lr=1e-3, hidden=128, batch=32), CNNConfig(lr=3e-4, hidden=128, batch=16),
                 CNNConfig(lr=1e-3, hidden=64, batch=16))
 
@@ -515,7 +501,7 @@ def train_from_datasets(data_dirs, out_stem: str, mode: str = "hybrid", seed: in
     """
     from dataclasses import replace
 
-    from .datasets import load_dataset
+    from .datasets import common_robot, load_dataset
 
     datasets = [load_dataset(d) for d in data_dirs]
     robot = common_robot(datasets, data_dirs)

@@ -149,13 +149,28 @@ def dataset_robot(ds) -> Robot:
 
 def _manifest_robot(m: dict) -> Robot:
     if "parts" in m:
-        robots = [_manifest_robot(p or {}) for p in m["parts"]] or [Robot.l_shape()]
-        for r in robots[1:]:
-            if not same_robot(r, robots[0]):
-                raise DatasetError(f"datasets of different robots together (footprints "
-                                   f"{robots[0].flat()} and {r.flat()}); use one robot's data")
-        return robots[0]
+        parts = m["parts"]
+        return one_robot([_manifest_robot(p or {}) for p in parts],
+                         [f"part {i}" for i in range(len(parts))])
     return spec_robot((m.get("spec") or m).get("footprint"))
+
+
+def one_robot(robots: list, names: list) -> Robot:
+    """The one robot of several datasets (``names`` say which in the error); the L shape for
+    none. Data of different robots mean different optima: they are never used together."""
+    if not robots:
+        return Robot.l_shape()
+    for r, name in zip(robots[1:], names[1:]):
+        if not same_robot(r, robots[0]):
+            raise DatasetError(f"datasets of different robots together: {name} was planned for "
+                               f"the footprint {r.flat()}, {names[0]} for {robots[0].flat()}; "
+                               "use one robot's data (one normaliser or policy per robot)")
+    return robots[0]
+
+
+def common_robot(datasets, names) -> Robot:
+    """The one robot of loaded datasets (``names``: their directories, for the error)."""
+    return one_robot([dataset_robot(ds) for ds in datasets], list(names))
 
 
 def check_env_name(env: str) -> None:
