@@ -1,6 +1,7 @@
 # Parameters of the two nodes (ros2 run ... --ros-args --params-file this file, or the launch
 # file). Every value here is the node's default; ranges and meanings: `ros2 param describe`.
-planner_node:
+# "/**/node": a section that also reaches the node under a namespace (launch namespace:=robot1)
+/**/planner_node:
   ros__parameters:
     planner: RRTstar              # RRTstar InformedRRTstar SORRTstar PRMstar LazyPRMstar BITstar ABITstar AITstar EITstar
     planner_params: ""            # OMPL parameters, e.g. "range=100 goal_bias=0.05" (RRT* family default range=100)
@@ -10,20 +11,11 @@ planner_node:
     goal_tolerance: 1.0           # OMPL SE(2) distance (m + 0.5 rad)
     clock: wall                   # wall (steady clock) or work (repeatable with a seed)
     seed: -1                      # OMPL seed; -1 = not seeded
-    frame_id: map                 # read-only: frame of maps, requests and paths
-    unknown_is_occupied: true
     map_wait_time: 30.0           # s a request waits for a map that is being built
     timing_log: ""                # JSON lines of step timings per episode (benchmarking)
     # start: [x, y, yaw]          # start for goal_pose requests before any initialpose
-    map_image:                    # for occupancy images on map_image (as a map_server YAML)
-      resolution: 0.05
-      origin: [0.0, 0.0, 0.0]
-      negate: 0
-      occupied_thresh: 0.65
-      free_thresh: 0.196
-      mode: trinary
 
-metareasoner_node:
+/**/metareasoner_node:
   ros__parameters:
     policy: auto                  # auto (dos, model_based, mlp, rnn, best_fixed_time, fixed_time: the first with a file) | a method | fraction none
     w: 0.8                        # U = w q - (1 - w) t
@@ -33,7 +25,6 @@ metareasoner_node:
     normaliser: auto              # auto (cnn if models/normaliser/cnn.pt, else geodesic) | cnn geodesic straight_line
     levels: 30                    # Q
     stop_fraction: 0.3            # the built-in 'fraction' policy's stop point
-    unknown_is_occupied: true
 
 # Both nodes. Keep this section last: `--ros-args -p` values join the file's wildcard section,
 # and a section later in the file wins over an earlier one (rcl applies them in order), so with
@@ -44,3 +35,13 @@ metareasoner_node:
     # read-only: the robot's footprint [x0, y0, x1, y1, ...] in metres, robot frame, every value
     # a float (the paper's L shape): the planner plans for it, the normaliser predicts its optimum
     footprint: [-6.0, -6.0, 34.0, -6.0, 34.0, 6.0, 6.0, 6.0, 6.0, 22.0, -6.0, 22.0]
+    # the map input (map or map_image): the planner plans on it, the normaliser predicts on it
+    frame_id: map                 # read-only: frame of maps, requests and paths
+    unknown_is_occupied: true
+    map_image:                    # for occupancy images on map_image (as a map_server YAML)
+      resolution: 0.05
+      origin: [0.0, 0.0, 0.0]
+      negate: 0
+      occupied_thresh: 0.65
+      free_thresh: 0.196
+      mode: trinary

@@ -27,8 +27,9 @@ STEPS = 50
 # by policy "auto" in a model directory of the test's own: stop step per w.
 FIXED_TIME = {0.2: 45, 0.5: 30, 0.8: 20}
 W = 0.8
+MAP_PARAMS = {"map_image.resolution": 1.0}  # both nodes read images of the 1 m test maps
 PLANNER_PARAMS = {"running_time": RUNNING_TIME, "steps": STEPS, "phase1_time": 5.0,
-                  "map_image.resolution": 1.0, "map_wait_time": 60.0}
+                  "map_wait_time": 60.0, **MAP_PARAMS}
 CALL_TIMEOUT = 60.0
 STARTUP = 90.0  # generous: the machine is shared
 
@@ -49,11 +50,10 @@ def sample():
 def write_models(model_dir):
     from metareason_ros.core.policies.registry import save_policy
     from metareason_ros.core.policies.simple import FixedTimePolicy
-    from metareason_ros.nodes.loading import policy_file
 
     ws = sorted(FIXED_TIME)
     save_policy(FixedTimePolicy(ws, [FIXED_TIME[w] for w in ws]),
-                policy_file(model_dir, "fixed_time", "RRTstar"),
+                os.path.join(model_dir, "policies", "RRTstar", "fixed_time.npz"),
                 {"method": "fixed_time", "planner": "RRTstar", "w": ws})
     return model_dir
 
@@ -61,7 +61,7 @@ def write_models(model_dir):
 class Stack:
     def __init__(self, domain, tmp, ws):
         self.domain, self.tmp, self.ws = domain, tmp, ws
-        self.mr_params = {"policy": "auto", "w": W,
+        self.mr_params = {"policy": "auto", "w": W, **MAP_PARAMS,
                           "model_dir": write_models(os.path.join(tmp, "models"))}
         self.planner = self.start("planner_node", PLANNER_PARAMS)
         self.mr = self.start("metareasoner_node", self.mr_params)
@@ -315,6 +315,7 @@ def test_bad_maps_are_rejected_with_the_field_and_a_good_one_restores(stack, sam
     for mutate, code_text in [
         (lambda m: setattr(m, "data", list(m.data)[:-7]), "data: length"),
         (lambda m: setattr(m.info, "resolution", 0.0), "info.resolution"),
+        (lambda m: setattr(m.header, "frame_id", "odom"), "header.frame_id"),
     ]:
         bad = conv.workspace_to_occupancy_grid(ws, "map")
         mutate(bad)
@@ -404,6 +405,37 @@ def test_metareasoner_fails_fast_on_a_bad_model_file(stack, tmp_path):
         assert path in out and text in out and "Traceback" not in out, out
 
 
+def test_shipped_params_file_reaches_a_namespaced_node(stack, tmp_path):
+    """The params file's node sections are keyed /**/<node>: a node under a namespace (the launch
+    file's namespace:=robot1) still gets them (a plain 'metareasoner_node:' key would not match
+    /robot1/metareasoner_node and the edited values would silently be the defaults)."""
+    cfg = yaml.safe_load(open(CONFIG, encoding="utf-8"))
+    cfg["/**/metareasoner_node"]["ros__parameters"].update(
+        {"levels": 17, "policy": "fraction", "normaliser": "straight_line"})
+    edited = tmp_path / "robot1.yaml"
+    edited.write_text(yaml.safe_dump(cfg))
+    t0 = time.monotonic()
+    proc = harness.start_node("metareasoner_node", stack.domain, params_file=str(edited),
+                              namespace="/robot1", log_path=str(tmp_path / "mr_robot1.log"))
+    try:
+        def config():
+            for t, arr in stack.mon.diagnostics:
+                for st in arr:
+                    values = {kv.key: kv.value for kv in st.values}
+                    if t >= t0 and st.name == "metareasoner_node: config" \
+                            and values.get("levels") == "17":
+                        return st, values
+            return None
+        got = stack.mon.wait_for(config, STARTUP)
+        assert got is not None, harness.read_log(proc)[-3000:]
+        st, values = got
+        assert st.message == "policy fraction, normaliser straight_line"
+        assert ("metareasoner_node", "/robot1") in \
+            stack.mon.node.get_node_names_and_namespaces()
+    finally:
+        harness.stop_node(proc)
+
+
 def test_without_metareasoner_and_with_stale_decisions(stack, sample):
     ws, start, goal = sample
     assert stack.mr.poll() is not None  # killed by the previous test
@@ -472,6 +504,38 @@ def test_metareasoner_started_after_the_planner_and_map(stack, sample):
     decisions = stack.mon.decisions_for(end["episode_id"])
     line = math.hypot(goal[0] - start[0], goal[1] - start[1])
     assert decisions and decisions[0].predicted_optimum > line  # computed on the map
+
+
+def test_metareasoner_reads_the_planners_map_inputs_and_rejects_the_same_bad_maps(stack, sample):
+    """The normaliser's map: bad grids (and a map in another frame) are rejected by both nodes
+    naming the same field; an occupancy image on map_image reaches the meta-reasoner too."""
+    ws, start, goal = sample
+    mon = stack.mon
+    for mutate, code_text in [
+        (lambda m: setattr(m, "data", list(m.data)[:-7]), "data: length"),
+        (lambda m: setattr(m.header, "frame_id", "odom"), "header.frame_id"),
+    ]:
+        bad = conv.workspace_to_occupancy_grid(ws, "map")
+        mutate(bad)
+        t0 = time.monotonic()
+        mon.publish_raw_map(bad)
+        for node in ("planner_node", "metareasoner_node"):
+            st = mon.wait_status(f"{node}: map", "INVALID_MAP", 30.0, since=t0)
+            assert st is not None and code_text in st.message, (node, code_text)
+    t0 = time.monotonic()
+    mon.image_pub.publish(conv.workspace_to_image(ws))  # read with the map_image.* parameters
+    st = mon.wait_status("metareasoner_node: map", "from map_image", 60.0, since=t0)
+    assert st is not None and f"received {ws.width}x{ws.height}@1 " in st.message
+    assert mon.wait_status("planner_node: map", "from map_image", 60.0, since=t0)
+    path, _, t1 = _plan(stack, start, goal)
+    assert path.poses
+    decisions = mon.decisions_for(_end(stack, t1)["episode_id"])
+    line = math.hypot(goal[0] - start[0], goal[1] - start[1])
+    assert decisions and decisions[0].predicted_optimum > line  # the image's map, not none
+    t0 = time.monotonic()
+    mon.publish_raw_map(conv.workspace_to_occupancy_grid(ws, "map"))
+    assert mon.wait_status("metareasoner_node: map", "from map", 60.0, since=t0)
+    assert mon.wait_status("planner_node: map", "ready", 60.0, since=t0)
 
 
 # ----------------------------- shutdown

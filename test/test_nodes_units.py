@@ -3,6 +3,7 @@ validation, the shipped YAML and launch file. No ROS context."""
 import json
 import os
 import py_compile
+import sys
 
 import numpy as np
 import pytest
@@ -33,7 +34,7 @@ def _fixed_time_file(model_dir, planner="RRTstar", method="fixed_time"):
     from metareason_ros.core.policies.registry import save_policy
     from metareason_ros.core.policies.simple import FixedTimePolicy
 
-    path = loading.policy_file(str(model_dir), method, planner)
+    path = os.path.join(str(model_dir), "policies", planner, f"{method}.npz")
     return save_policy(FixedTimePolicy([0.5, 0.8], [30, 20]), path,
                        {"method": method, "planner": planner, "w": [0.5, 0.8]})
 
@@ -71,7 +72,7 @@ def test_a_named_policy_without_its_file_fails_fast(tmp_path):
 
 
 def test_a_corrupt_model_file_fails_fast_even_under_auto(tmp_path):
-    path = loading.policy_file(str(tmp_path), "dos", "RRTstar")
+    path = os.path.join(str(tmp_path), "policies", "RRTstar", "dos.npz")
     os.makedirs(os.path.dirname(path))
     with open(path, "wb") as f:
         f.write(b"PK\x03\x04 this is not a zip archive at all" * 10)
@@ -115,8 +116,12 @@ def test_normaliser_loading(tmp_path):
 
 
 def test_default_model_dir_is_the_package_models():
-    d = loading.default_model_dir()
-    assert d.endswith(os.path.join("metareason_ros", "models")) or d.endswith("models")
+    d = os.path.realpath(loading.default_model_dir())
+    installed = os.path.join(sys.prefix, "share", "metareason_ros", "models")
+    assert d in (os.path.realpath(os.path.join(ROOT, "models")), os.path.realpath(installed)), d
+    # the shipped models themselves, not just a folder of that name
+    assert os.path.isfile(os.path.join(d, "normaliser", "cnn.pt"))
+    assert os.path.isfile(os.path.join(d, "policies", "RRTstar", "dos.npz"))
 
 
 def test_planner_parameter_validation():
@@ -160,7 +165,7 @@ def test_shipped_config_matches_the_nodes_parameters():
     shared = dict(flat(cfg["/**"]["ros__parameters"]))  # the wildcard section: both nodes
     assert "footprint" in shared
     for node, params in (("planner_node", pn.PARAMETERS), ("metareasoner_node", mn.PARAMETERS)):
-        values = {**shared, **dict(flat(cfg[node]["ros__parameters"]))}
+        values = {**shared, **dict(flat(cfg[f"/**/{node}"]["ros__parameters"]))}
         assert set(values) <= set(params), set(values) - set(params)
         for k, v in values.items():
             default = params[k][0]
@@ -170,3 +175,17 @@ def test_shipped_config_matches_the_nodes_parameters():
 
 def test_launch_file_compiles():
     py_compile.compile(os.path.join(ROOT, "launch", "metareason.launch.py"), doraise=True)
+
+
+def test_a_model_file_of_another_planner_and_a_w_out_of_range_are_refused(tmp_path):
+    path = _fixed_time_file(tmp_path, planner="PRMstar")
+    got = loading.load_policy("auto", planner="PRMstar", w=0.8, model_dir="", model_file=path)
+    assert got.name == "fixed_time"
+    with pytest.raises(loading.ModelLoadError, match=f"model_file: {path}: trained for planner "
+                                                     "'PRMstar', not 'RRTstar'"):
+        loading.load_policy("auto", planner="RRTstar", w=0.8, model_dir="", model_file=path)
+    for w in (0.0, 1.0):  # U = w q - (1 - w) t: a trained policy needs 0 < w < 1
+        with pytest.raises(loading.ModelLoadError, match="w: .* strictly between 0 and 1"):
+            loading.load_policy("auto", planner="PRMstar", w=w, model_dir=str(tmp_path))
+        assert loading.load_policy("fraction", planner="PRMstar", w=w, model_dir="").name == \
+            "fraction"  # the built-ins take any w in [0, 1]

@@ -261,6 +261,38 @@ def test_fixed_times_keep_their_share_of_the_running_time_at_another_T(tmp_path)
     assert b.target == round(best_50 * 4)
 
 
+def test_fixed_quality_keeps_its_quality_at_another_Q(tmp_path):
+    from metareason_ros.core.policies.registry import load_policy, save_policy
+
+    data = synthetic_profiles(10, 5, steps=50, seed=2)  # Q = 30
+    w = 0.8
+    ctx = data.contexts(w)[0]
+    fq = FixedQualityPolicy.fit(data, [w])
+    fq.reset(ctx)
+    at_30 = int(fq.value)
+    assert 0 < at_30 <= 30 and fq.levels == 30
+    for Q in (10, 60):  # the same quality threshold (rounded up to the next level)
+        fq.reset(EpisodeContext(w, ctx.predicted_optimum, ctx.first_cost, steps=50, levels=Q))
+        assert fq.value == math.ceil(at_30 * Q / 30 - 1e-9)
+    # at Q = 10 it stops where q first reaches the threshold quality, as at Q = 30
+    opt, first = 1.0, 2.0
+    costs = np.linspace(first, opt, 51)  # q runs from 0 to 1
+    fq.reset(EpisodeContext(w, opt, first, steps=50, levels=10))
+    stop = next(i for i, c in enumerate(costs) if fq.decide(i, c))
+    assert quality(costs[stop], first, opt) >= math.ceil(at_30 / 3 - 1e-9) / 10 - 1e-9
+    assert stop < 50
+    again, _ = load_policy(save_policy(fq, str(tmp_path / "fixed_quality.npz"),
+                                       {"method": "fixed_quality", "planner": "X"}))
+    assert again.levels == 30
+    # files made before Q was stored (the shipped ones): Q from the manifest's data
+    import os
+
+    shipped = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
+                           "models", "policies", "RRTstar", "fixed_quality.npz")
+    old, man = load_policy(shipped)
+    assert old.levels == man["data"]["levels"] == 30
+
+
 def test_model_based_rejects_episode_of_other_shape():
     data = synthetic_profiles(4, 3, steps=20, seed=1)
     pol = _policies(data)["model_based"]

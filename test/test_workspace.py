@@ -83,3 +83,10 @@ def test_yaml_errors_name_the_field(tmp_path):
     (tmp_path / "b.yaml").write_text(yaml.safe_dump({"image": "x.png", "origin": [0, 0, 0]}))
     with pytest.raises(WorkspaceError, match="missing field 'resolution'"):
         Workspace.from_yaml(str(tmp_path / "b.yaml"))
+    Workspace.from_array(np.zeros((2, 3), bool), 1.0).to_yaml(str(tmp_path / "c.yaml"))
+    good = yaml.safe_load((tmp_path / "c.yaml").read_text())
+    for key, value in (("resolution", "abc"), ("negate", "x"), ("occupied_thresh", None),
+                       ("free_thresh", float("nan")), ("origin", [0, "left", 0])):
+        (tmp_path / "d.yaml").write_text(yaml.safe_dump({**good, key: value}))
+        with pytest.raises(WorkspaceError, match=f"field '{key}' must be a number"):
+            Workspace.from_yaml(str(tmp_path / "d.yaml"))

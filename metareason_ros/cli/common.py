@@ -55,10 +55,16 @@ def robot_from_args(args):
     return Robot.from_flat(args.footprint, "--footprint")
 
 
-def pose(text_values) -> tuple[float, float, float]:
-    vals = [float(v) for v in text_values]
+def pose(text_values, field: str = "pose") -> tuple[float, float, float]:
+    """(x, y, yaw) from three numbers; a ValueError names ``field`` (e.g. --start)."""
+    try:
+        vals = [float(v) for v in text_values]
+    except (TypeError, ValueError):
+        vals = []
     if len(vals) != 3 or not all(math.isfinite(v) for v in vals):
-        raise ValueError(f"pose: expected three finite numbers X Y YAW, got {text_values}")
+        shown = (" ".join(map(str, text_values)) if isinstance(text_values, (list, tuple))
+                 else repr(text_values))
+        raise ValueError(f"{field}: expected three finite numbers X Y YAW, got {shown}")
     return tuple(vals)
 
 

@@ -39,24 +39,21 @@ def load_map_and_poses(path, start, goal):
     for name, value in (("start", start), ("goal", goal)):
         if value is None and name not in meta:
             raise ValueError(f"--{name}: required, the map {path!r} names no default {name}")
-    start = pose(start) if start is not None else pose(meta["start"])
-    goal = pose(goal) if goal is not None else pose(meta["goal"])
+    start = pose(start, "--start") if start is not None else pose(meta["start"],
+                                                                    f"{path}: start")
+    goal = pose(goal, "--goal") if goal is not None else pose(meta["goal"], f"{path}: goal")
     return ws, start, goal, path
 
 
 def run(args) -> int:
-    from ..core.planning import PlanningContext, PlanningError
+    from ..core.planning import PlanningContext
     from ..core.plotting import plan_figure
 
     ws, start, goal, path = load_map_and_poses(args.map, args.start, args.goal)
     spec, cfg = planner_from_args(args)
     robot = robot_from_args(args)
     ctx = PlanningContext(ws, robot)
-    try:
-        res = ctx.plan(start, goal, spec, cfg)
-    except PlanningError as exc:
-        print(f"metareason plan: {exc}")
-        return 1
+    res = ctx.plan(start, goal, spec, cfg)  # a PlanningError (bad input): stderr, exit 2
     prof = res.profile
     summary = {"map": path, "planner": spec.name, "params": spec.params, "start": start,
                "goal": goal, "status": res.status, "stop_reason": res.stop_reason,

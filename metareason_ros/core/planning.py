@@ -99,7 +99,10 @@ class PlanResult:
     """What a planning request produced. ``path`` is (N, 3) poses; empty when status != solved."""
 
     status: str  # "solved" | "no_solution"
-    stop_reason: str  # "running_time" | "stopped" | "phase1_timeout" | "stopped_in_phase1"
+    # "running_time" | "phase1_timeout" | "stopped_in_phase1" | the StopHandle's reason: "stopped",
+    # "policy" (an in-process policy), "metareasoner", "shutdown" (the node), "first" (bench);
+    # "verification_failed" when the returned path fails the independent collision check
+    stop_reason: str
     path: np.ndarray
     cost: float  # OMPL's SE(2) path length: metres + 0.5 x radians turned (the profile's unit)
     profile: Profile | None

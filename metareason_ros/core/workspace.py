@@ -103,16 +103,29 @@ class Workspace:
             raise WorkspaceError(
                 f"map yaml {path!r}: field 'image' names {meta['image']!r}, which does not exist "
                 f"(looked for {image_path})")
+        def number(key, kind=float, default=None, value=None):
+            raw = meta.get(key, default) if value is None else value
+            try:
+                out = kind(raw)
+            except (TypeError, ValueError):
+                out = math.nan
+            if not math.isfinite(out):
+                raise WorkspaceError(f"map yaml {path!r}: field '{key}' must be a number, got "
+                                     f"{raw!r}")
+            return out
+
         origin = meta["origin"]
         if not isinstance(origin, (list, tuple)) or len(origin) < 2:
             raise WorkspaceError(f"map yaml {path!r}: field 'origin' must be [x, y, yaw]")
-        if len(origin) > 2 and abs(float(origin[2])) > 1e-9:
+        origin = [number("origin", value=v) for v in origin]
+        if len(origin) > 2 and abs(origin[2]) > 1e-9:
             raise WorkspaceError(
                 f"map yaml {path!r}: field 'origin' has yaw {origin[2]}; rotated maps are not "
                 "supported, rotate the image and set yaw to 0")
-        negate = int(meta.get("negate", 0))
-        occ_t = float(meta.get("occupied_thresh", 0.65))
-        free_t = float(meta.get("free_thresh", 0.196))
+        resolution = number("resolution")
+        negate = int(number("negate", default=0))
+        occ_t = number("occupied_thresh", default=0.65)
+        free_t = number("free_thresh", default=0.196)
         mode = str(meta.get("mode", "trinary"))
         with Image.open(image_path) as img:
             pix = np.asarray(img.convert("L"), dtype=np.float64)
@@ -124,8 +137,7 @@ class Workspace:
                 occupied = occupied | unknown
         elif mode != "raw":
             raise WorkspaceError(f"map yaml {path!r}: field 'mode' must be trinary, scale or raw")
-        return cls(np.flipud(occupied), float(meta["resolution"]), float(origin[0]),
-                   float(origin[1]))
+        return cls(np.flipud(occupied), resolution, origin[0], origin[1])
 
     def to_yaml(self, path: str, image_name: str | None = None) -> str:
         """Write a map_server YAML + PGM pair (0 = occupied, 254 = free); returns the YAML path."""

@@ -51,8 +51,10 @@ def _param_text(v) -> str:
 
 
 def node_command(kind: str, params: dict | None = None, params_file: str | None = None,
-                 log_level: str | None = None) -> list[str]:
+                 log_level: str | None = None, namespace: str | None = None) -> list[str]:
     cmd = [sys.executable, "-m", NODE_MODULES[kind], "--ros-args"]
+    if namespace:
+        cmd += ["-r", f"__ns:={namespace}"]
     if params_file:
         cmd += ["--params-file", params_file]
     for k, v in (params or {}).items():
@@ -63,10 +65,11 @@ def node_command(kind: str, params: dict | None = None, params_file: str | None 
 
 
 def start_node(kind: str, domain_id: int, params: dict | None = None, *, log_path: str,
-               params_file: str | None = None, log_level: str | None = None):
+               params_file: str | None = None, log_level: str | None = None,
+               namespace: str | None = None):
     """Popen a node with its output (stdout and stderr) in ``log_path``."""
     log = open(log_path, "ab")
-    proc = subprocess.Popen(node_command(kind, params, params_file, log_level),
+    proc = subprocess.Popen(node_command(kind, params, params_file, log_level, namespace),
                             env=ros_env(domain_id), stdout=log, stderr=subprocess.STDOUT,
                             stdin=subprocess.DEVNULL)
     proc.log_path = log_path

@@ -62,10 +62,6 @@ def _is_missing(exc: BaseException) -> bool:
 
 
 # --------------------------------------------------------------------------- policies
-def policy_file(model_dir: str, method: str, planner: str) -> str:
-    return os.path.join(model_dir, "policies", planner, f"{method}.npz")
-
-
 def load_policy_for(model_dir: str, method: str, planner: str, w: float):
     """The core's loader (core.policies.load_policy_for); a missing file is reported by path."""
     from ..core.policies import load_policy_for as core_load
@@ -81,11 +77,14 @@ def load_policy_for(model_dir: str, method: str, planner: str, w: float):
 def load_policy(method: str, *, planner: str, w: float, model_dir: str, model_file: str = "",
                 fraction: float = 0.3) -> Loaded:
     """The policy to run (see the module docstring for the order and the errors)."""
-    from ..core.policies.registry import METHODS
+    from ..core.policies.registry import METHODS, policy_path
 
     if method in fallbacks.BUILTIN_POLICIES:
         cls = fallbacks.BUILTIN_POLICIES[method]
         return Loaded(cls(fraction) if method == "fraction" else cls(), method, "")
+    if not 0.0 < float(w) < 1.0:
+        raise ModelLoadError(f"w: {w:g} must lie strictly between 0 and 1 for a trained policy "
+                             "(U = w q - (1 - w) t)")
     if model_file:
         from ..core.modelfiles import ModelFileError
         from ..core.policies.registry import load_policy as load_file
@@ -94,6 +93,10 @@ def load_policy(method: str, *, planner: str, w: float, model_dir: str, model_fi
             obj, man = load_file(model_file, None if method == "auto" else method)
         except ModelFileError as exc:
             raise ModelLoadError(f"model_file: {exc}") from exc
+        if man.get("planner") not in (planner, "", None):
+            raise ModelLoadError(f"model_file: {model_file}: trained for planner "
+                                 f"{man['planner']!r}, not {planner!r} (set planner, or give "
+                                 f"that planner's file)")
         return Loaded(obj, man["method"], f"from {model_file} (planner {man.get('planner')}, "
                                           f"trained for w {man.get('w')})")
     if method != "auto" and method not in METHODS:
@@ -108,7 +111,7 @@ def load_policy(method: str, *, planner: str, w: float, model_dir: str, model_fi
                 tried.append(m)
                 continue
             raise ModelLoadError(f"policy {m!r} for planner {planner}: {exc}") from exc
-        return Loaded(obj, m, f"auto: chose {m!r} ({policy_file(model_dir, m, planner)})"
+        return Loaded(obj, m, f"auto: chose {m!r} ({policy_path(model_dir, m, planner)})"
                       if method == "auto" else "")
     return Loaded(fallbacks.FractionPolicy(fraction), "fraction",
                   f"auto: no trained policy file for planner {planner} in "

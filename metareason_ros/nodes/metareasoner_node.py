@@ -27,6 +27,7 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.logging import LoggingSeverity
 from rclpy.node import Node
+from sensor_msgs.msg import Image
 from std_msgs.msg import Float64MultiArray
 
 from ..core.normalisers import StraightLine
@@ -38,6 +39,7 @@ from . import protocol as proto
 from ._runner import StartupError, run
 from .fallbacks import FractionPolicy
 from ..core.normalisers import names as normaliser_names
+from .map_input import MAP_PARAMETERS, grid_workspace, image_workspace, validate_map_values
 from .loading import (AUTO_POLICIES, ModelLoadError, default_model_dir, load_normaliser,
                       load_policy, prepare_normaliser)
 
@@ -52,7 +54,9 @@ PARAMETERS = {
                "<method>.npz), auto (the first of " + ", ".join(AUTO_POLICIES) + " with a "
                "file, else fraction), or the built-ins fraction / none", {}),
     "w": (0.8, "utility trade-off w in U = w q - (1 - w) t",
-          {"floating_point_range": [FloatingPointRange(from_value=0.0, to_value=1.0)]}),
+          {"floating_point_range": [FloatingPointRange(from_value=0.0, to_value=1.0)],
+           "additional_constraints": "strictly between 0 and 1 for a trained policy (the "
+                                     "built-ins fraction and none also take 0 and 1)"}),
     "model_dir": ("", "directory of trained model files (default: the package's installed "
                   "share/metareason_ros/models)", {}),
     "model_file": ("", "a policy model file to load and check (optional; default: found in "
@@ -67,12 +71,12 @@ PARAMETERS = {
     "stop_fraction": (0.3, "the built-in 'fraction' policy stops at this share of the running "
                       "time", {"floating_point_range": [FloatingPointRange(from_value=0.0,
                                                                            to_value=1.0)]}),
-    "unknown_is_occupied": (True, "treat unknown map cells as obstacles (normaliser)", {}),
     "footprint": ([float(v) for xy in L_SHAPE for v in xy],
                   "robot footprint polygon, flat [x0, y0, x1, y1, ...] (metres; default the "
                   "paper's L shape): whose optimal path the normaliser predicts; give the planner "
                   "node's value", {"read_only": True,
                                    "additional_constraints": ">= 3 vertices, simple"}),
+    **MAP_PARAMETERS,  # the planner's map input: the normaliser reads the same map
 }
 
 
@@ -103,6 +107,9 @@ class MetareasonerNode(Node):
             self.declare_parameter(name, default, ParameterDescriptor(
                 name=name, description=description, **extra))
         v = self._values()
+        reason = validate_map_values(v)
+        if reason:
+            raise StartupError(f"invalid parameter: {reason}")
         try:
             self._robot = Robot.from_flat(v["footprint"] or [])
             self._policy = self._make_policy(v)
@@ -129,6 +136,8 @@ class MetareasonerNode(Node):
         self._pub_diag = self.create_publisher(DiagnosticArray, proto.TOPIC_DIAGNOSTICS,
                                                proto.DIAGNOSTICS_QOS)
         self.create_subscription(OccupancyGrid, proto.TOPIC_MAP, self._on_map, proto.MAP_QOS)
+        self.create_subscription(Image, proto.TOPIC_MAP_IMAGE, self._on_map_image,
+                                 proto.MAP_QOS)
         self.create_subscription(DiagnosticStatus, proto.TOPIC_EPISODE, self._on_episode,
                                  proto.EPISODE_QOS)
         self.create_subscription(Float64MultiArray, proto.TOPIC_PROFILE, self._on_profile,
@@ -141,10 +150,7 @@ class MetareasonerNode(Node):
         self.get_logger().info(
             f"ready: policy {self._policy.name!r}, normaliser {self._normaliser.name!r}, "
             f"w {v['w']:g}, Q {v['levels']}")
-        self._diag("config", DiagnosticStatus.WARN if self._policy.fallback
-                   or self._normaliser.fallback else DiagnosticStatus.OK,
-                   f"policy {self._policy.name}, normaliser {self._normaliser.name}",
-                   self._config_values())
+        self._diag_config()
 
     # ------------------------------------------------------------------ configuration
     def _values(self, overrides=None) -> dict:
@@ -179,6 +185,9 @@ class MetareasonerNode(Node):
     def _on_set_parameters(self, params) -> SetParametersResult:
         names = {p.name for p in params}
         v = self._values(params)
+        reason = validate_map_values(v)
+        if reason:
+            return SetParametersResult(successful=False, reason=reason)
         pending = dict(self._pending_config or {})
         try:
             if names & set(POLICY_PARAMS):
@@ -208,8 +217,7 @@ class MetareasonerNode(Node):
             if loaded is not None and loaded.note:
                 (self.get_logger().warning if loaded.fallback else self.get_logger().info)(
                     loaded.note)
-        self._diag("config", DiagnosticStatus.OK, f"policy {self._policy.name}, normaliser "
-                   f"{self._normaliser.name}", self._config_values())
+        self._diag_config()
 
     def _policy_for(self, planner: str):
         """The loaded policy for this episode's planner (the start-up one if it cannot load)."""
@@ -226,6 +234,13 @@ class MetareasonerNode(Node):
         return self._policy_cache[key]
 
     # ------------------------------------------------------------------ diagnostics
+    def _diag_config(self) -> None:
+        """What runs now; WARN while a built-in stand-in runs instead of a trained model."""
+        self._diag("config", DiagnosticStatus.WARN if self._policy.fallback
+                   or self._normaliser.fallback else DiagnosticStatus.OK,
+                   f"policy {self._policy.name}, normaliser {self._normaliser.name}",
+                   self._config_values())
+
     def _diag(self, task: str, level, message: str, values: dict) -> None:
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
@@ -237,10 +252,15 @@ class MetareasonerNode(Node):
 
     # ------------------------------------------------------------------ map
     def _on_map(self, msg: OccupancyGrid) -> None:
+        self._on_any_map(msg, grid_workspace, proto.TOPIC_MAP)
+
+    def _on_map_image(self, msg: Image) -> None:
+        self._on_any_map(msg, image_workspace, proto.TOPIC_MAP_IMAGE)
+
+    def _on_any_map(self, msg, to_workspace, source: str) -> None:
         stamp = conv.stamp_to_float(msg.header.stamp)
         try:
-            ws = conv.occupancy_grid_to_workspace(
-                msg, unknown_is_occupied=self._config["unknown_is_occupied"])
+            ws = to_workspace(msg, self._values())
         except conv.ConversionError as exc:
             self._workspace, self._map_stamp = None, stamp
             self.get_logger().warning(f"map rejected ({exc}); the normaliser works without "
@@ -254,7 +274,7 @@ class MetareasonerNode(Node):
                                f"{ws.resolution:g} m (normaliser prepared in "
                                f"{time.monotonic() - t0:.3f} s)")
         self._diag("map", DiagnosticStatus.OK, f"received {ws.width}x{ws.height}@"
-                   f"{ws.resolution:g}", {"stamp": repr(stamp)})
+                   f"{ws.resolution:g} from {source}", {"stamp": repr(stamp)})
 
     # ------------------------------------------------------------------ episodes
     def _finish(self, eid: int) -> None:

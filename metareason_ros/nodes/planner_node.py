@@ -38,8 +38,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 from nav_msgs.msg import OccupancyGrid, Path
 from nav_msgs.srv import GetPlan
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                SetParametersResult)
+from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -53,18 +52,11 @@ from . import conversions as conv
 from . import protocol as proto
 from ._listener import make_listener
 from ._runner import StartupError, run
+from .map_input import (MAP_PARAMETERS, float_range, grid_workspace, image_workspace, int_range,
+                        validate_map_values)
 
 NODE_NAME = "planner_node"
-MAP_MODES = ("trinary", "scale", "raw")
 CLOCKS = ("wall", "work")
-
-
-def _frange(lo, hi):
-    return [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
-
-
-def _irange(lo, hi):
-    return [IntegerRange(from_value=int(lo), to_value=int(hi), step=1)]
 
 
 # name -> (default, description, extra descriptor fields). A default of a Parameter.Type
@@ -76,40 +68,28 @@ PARAMETERS = {
                        "spaces or commas, e.g. 'range=100 goal_bias=0.05' (RRT* family "
                        "default range=100)", {}),
     "running_time": (1.0, "seconds of phase 2 (improvement after the first solution)",
-                     {"floating_point_range": _frange(0.01, 3600.0)}),
+                     {"floating_point_range": float_range(0.01, 3600.0)}),
     "steps": (200, "decision steps T; the profile has T + 1 samples",
-              {"integer_range": _irange(1, 100000)}),
+              {"integer_range": int_range(1, 100000)}),
     "phase1_time": (5.0, "seconds allowed to find a first solution (then TIMEOUT)",
-                    {"floating_point_range": _frange(0.01, 3600.0)}),
+                    {"floating_point_range": float_range(0.01, 3600.0)}),
     "goal_tolerance": (1.0, "goal tolerance in OMPL's SE(2) distance (m + 0.5 x rad)",
-                       {"floating_point_range": _frange(1e-6, 1e6)}),
+                       {"floating_point_range": float_range(1e-6, 1e6)}),
     "clock": ("wall", "wall: steady clock; work: planner work (repeatable with a seed)",
               {"additional_constraints": "wall or work"}),
     "seed": (-1, "OMPL random seed; -1: not seeded",
-             {"integer_range": _irange(-1, 2**31 - 1)}),
+             {"integer_range": int_range(-1, 2**31 - 1)}),
     "footprint": ([float(v) for xy in L_SHAPE for v in xy],
                   "robot footprint polygon in the robot frame, flat [x0, y0, x1, y1, ...] "
                   "(metres; default the paper's L shape)",
                   {"read_only": True, "additional_constraints": ">= 3 vertices, simple"}),
-    "frame_id": ("map", "frame of maps, requests and paths", {"read_only": True}),
     "start": (Parameter.Type.DOUBLE_ARRAY, "[x, y, yaw] start for goal_pose requests when no "
               "initialpose has been received (unset by default)", {}),
-    "unknown_is_occupied": (True, "treat unknown map cells (-1) as obstacles", {}),
-    "map_image.resolution": (0.05, "metres per pixel of images on map_image",
-                             {"floating_point_range": _frange(1e-6, 1e6)}),
-    "map_image.origin": ([0.0, 0.0, 0.0], "[x, y, yaw] of the image's lower-left pixel corner "
-                         "(yaw must be 0)", {}),
-    "map_image.negate": (0, "map_server's negate", {"integer_range": _irange(0, 1)}),
-    "map_image.occupied_thresh": (0.65, "map_server's occupied_thresh",
-                                  {"floating_point_range": _frange(0.0, 1.0)}),
-    "map_image.free_thresh": (0.196, "map_server's free_thresh",
-                              {"floating_point_range": _frange(0.0, 1.0)}),
-    "map_image.mode": ("trinary", "map_server's mode",
-                       {"additional_constraints": "trinary, scale or raw"}),
     "map_wait_time": (30.0, "seconds a request waits for a map that is being built",
-                      {"floating_point_range": _frange(0.0, 3600.0)}),
+                      {"floating_point_range": float_range(0.0, 3600.0)}),
     "timing_log": ("", "if set, append one JSON line of step timings per episode to this file "
                    "(used by `metareason bench ros`)", {}),
+    **MAP_PARAMETERS,
 }
 
 
@@ -172,16 +152,7 @@ def validate(values: dict) -> str | None:
     start = values.get("start")
     if start is not None and (len(start) != 3 or not all(math.isfinite(v) for v in start)):
         return f"start: expected three finite numbers [x, y, yaw], got {list(start)}"
-    if not values["frame_id"]:
-        return "frame_id: must not be empty"
-    if values["map_image.mode"] not in MAP_MODES:
-        return f"map_image.mode: must be trinary, scale or raw, got {values['map_image.mode']!r}"
-    if values["map_image.free_thresh"] > values["map_image.occupied_thresh"]:
-        return "map_image.free_thresh must not exceed map_image.occupied_thresh"
-    origin = values["map_image.origin"]
-    if len(origin) != 3 or not all(math.isfinite(v) for v in origin) or abs(origin[2]) > 1e-9:
-        return f"map_image.origin: expected finite [x, y, 0.0], got {list(origin)}"
-    return None
+    return validate_map_values(values)
 
 
 class PlanFailure(Exception):
@@ -336,36 +307,19 @@ class PlannerNode(Node):
                    {"code": "INVALID_MAP", "reason": reason})
 
     def _on_map(self, msg: OccupancyGrid) -> None:
-        stamp = conv.stamp_to_float(msg.header.stamp)
-        if msg.header.frame_id and msg.header.frame_id != self.frame_id:
-            self._set_map_invalid(f"header.frame_id: map is in frame {msg.header.frame_id!r}, "
-                                  f"expected {self.frame_id!r}", stamp)
-            return
-        try:
-            ws = conv.occupancy_grid_to_workspace(
-                msg, unknown_is_occupied=self.get_parameter("unknown_is_occupied").value)
-        except conv.ConversionError as exc:
-            self._set_map_invalid(f"{proto.TOPIC_MAP}: {exc}", stamp)
-            return
-        self._build(ws, stamp, proto.TOPIC_MAP)
+        self._on_any_map(msg, grid_workspace, proto.TOPIC_MAP)
 
     def _on_map_image(self, msg: Image) -> None:
+        self._on_any_map(msg, image_workspace, proto.TOPIC_MAP_IMAGE)
+
+    def _on_any_map(self, msg, to_workspace, source: str) -> None:
         stamp = conv.stamp_to_float(msg.header.stamp)
-        if msg.header.frame_id and msg.header.frame_id != self.frame_id:
-            self._set_map_invalid(f"header.frame_id: map image is in frame "
-                                  f"{msg.header.frame_id!r}, expected {self.frame_id!r}", stamp)
-            return
-        v = self._values()
         try:
-            ws = conv.image_to_workspace(
-                msg, v["map_image.resolution"], v["map_image.origin"],
-                negate=v["map_image.negate"], occupied_thresh=v["map_image.occupied_thresh"],
-                free_thresh=v["map_image.free_thresh"], mode=v["map_image.mode"],
-                unknown_is_occupied=v["unknown_is_occupied"])
+            ws = to_workspace(msg, self._values())
         except conv.ConversionError as exc:
-            self._set_map_invalid(f"{proto.TOPIC_MAP_IMAGE}: {exc}", stamp)
+            self._set_map_invalid(str(exc), stamp)
             return
-        self._build(ws, stamp, proto.TOPIC_MAP_IMAGE)
+        self._build(ws, stamp, source)
 
     def _build(self, ws, stamp: float, source: str) -> None:
         with self._build_lock:
@@ -529,7 +483,8 @@ class PlannerNode(Node):
 
     # ------------------------------------------------------------------ one episode
     def _metareasoner_present(self) -> bool:
-        present = self.count_publishers(proto.TOPIC_STOP) > 0
+        # count_publishers expands but does not remap: resolve as the subscription did
+        present = self.count_publishers(self.resolve_topic_name(proto.TOPIC_STOP)) > 0
         if present:
             self._warned_no_metareasoner = False
         elif not self._warned_no_metareasoner:

@@ -34,7 +34,7 @@ TOPIC_EPISODE = "metareason/episode"
 TOPIC_PLAN = "plan"
 TOPIC_GOAL = "goal_pose"
 TOPIC_INITIAL_POSE = "initialpose"
-TOPIC_DIAGNOSTICS = "diagnostics"
+TOPIC_DIAGNOSTICS = "/diagnostics"  # absolute, as diagnostic_updater: aggregators read it
 SERVICE_MAKE_PLAN = "make_plan"
 
 PROFILE_FIELDS = ("episode_id", "step", "steps", "time_s", "cost", "first_cost",

@@ -51,6 +51,10 @@ def load_policy(path, method: str | None = None):
         # files made before the step's T was stored: the T of the data it was fitted on
         steps = (man.get("data") or {}).get("steps")
         policy.steps = int(steps) if isinstance(steps, (int, float)) and steps > 0 else None
+    if man["method"] == "fixed_quality" and not policy.levels:
+        # files made before the threshold's Q was stored: the Q of the data it was fitted on
+        levels = (man.get("data") or {}).get("levels")
+        policy.levels = int(levels) if isinstance(levels, (int, float)) and levels > 0 else None
     if man["method"] in ("cost_convergence_default", "cost_convergence_tuned"):
         policy.name = man["method"]
     policy.manifest = man

@@ -15,6 +15,8 @@ the nearest one (best fixed time needs no table: it keeps the mean training qual
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ..profile import normalised_time, oracle_stop
@@ -133,17 +135,32 @@ class FixedTimePolicy(_TablePolicy):
 
 class FixedQualityPolicy(_TablePolicy):
     """The paper's fixed quality: stop once Q q >= round(mean of Q q at the training oracle's
-    stops) (q as the policy sees it, floored to the Q + 1 levels)."""
+    stops) (q as the policy sees it, floored to the Q + 1 levels). The threshold is kept with its
+    Q, so an episode with another Q stops at the same quality (a level count alone would never
+    be reached with fewer levels)."""
 
     name = "fixed_quality"
+
+    def __init__(self, ws, values, levels: int | None = None):
+        super().__init__(ws, values)
+        self.levels = int(levels) if levels else None
 
     def reset(self, context: EpisodeContext) -> None:
         super().reset(context)
         self._ctx = context
+        if self.levels and context.levels != self.levels:
+            self.value = math.ceil(self.value * context.levels / self.levels - 1e-9)
 
     def decide(self, step: int, cost: float) -> bool:
         c = self._ctx
         return quality_level(cost, c.first_cost, c.predicted_optimum, c.levels) >= self.value
+
+    def params(self) -> dict:
+        return {"levels": self.levels} if self.levels else {}
+
+    @classmethod
+    def from_arrays(cls, params: dict, arrays: dict):
+        return cls(arrays["ws"], arrays["values"], params.get("levels"))
 
     @classmethod
     def fit(cls, train, ws):
@@ -153,7 +170,7 @@ class FixedQualityPolicy(_TablePolicy):
         for w in ws:
             s = train.oracle_steps(w)
             vals.append(int(round(lv[np.arange(len(lv)), s].mean())))
-        return cls(ws, np.array(vals))
+        return cls(ws, np.array(vals), train.levels)
 
 
 class BestFixedTimePolicy(Policy):
