@@ -155,10 +155,13 @@ def test_value_iteration_batched_matches_single_and_brute_force():
             for iw, w in enumerate((0.3, 0.8)):
                 s1, V1 = m.value_iteration(w, a)
                 assert np.array_equal(many[ia, iw], s1) and np.allclose(Vm[ia, iw], V1)
-        # brute force on the history tree of one start state, with probabilities() per node
-        w, a = 0.8, 0.1
-        _, V = m.value_iteration(w, a)
-        assert math.isclose(V[0, 0], _brute(m, w, a, 0, 0, 0, 0, {}), rel_tol=1e-9)
+        # brute force on the history tree of one start state, with probabilities() per node;
+        # alpha = 0 from a start never seen (profiles start at q = 0): unseen states fall back
+        # to the uniform over the allowed levels
+        for a, q0 in ((0.1, 0), (0.0, 2)):
+            _, V = m.value_iteration(0.8, a)
+            assert math.isclose(V[q0, 0], _brute(m, 0.8, a, 0, q0, 0, 0, {}),
+                                rel_tol=1e-9, abs_tol=1e-12), (feats, a, q0)
 
 
 def _brute(m, w, a, i, q, jump, flat, memo):

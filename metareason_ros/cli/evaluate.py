@@ -12,7 +12,8 @@ Evaluate trained stopping policies with the paper's protocol.
 
 Test set: the held-out workspaces (datasets.is_held_out, a hash of map, start and goal: the same
 set `metareason train` leaves out, so no workspace is in both). The policies see q computed with
---normaliser; every utility is scored with the workspace's reference optimum.
+--normaliser; every utility is scored with the run's scoring optimum (the best cost known on
+its workspace without that run: references and the other runs' final costs, leave-one-out).
 
 Table III: per planner and w, mean utility and 95% CI of every method found in
 --models/<planner>/<method>.npz (or --models/policies/...), with the oracle and random stopping,

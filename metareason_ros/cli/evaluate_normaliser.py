@@ -123,7 +123,8 @@ def table_two(datasets, problems, t1: dict, models: str, planner: str, method: s
                     skipped.append(f"{dist}: {exc}")
                     break
                 out.setdefault(dist, {}).setdefault(name, {})[f"{w:g}"] = {
-                    "mean": float(u.mean()), "ci95": ci95(u), "n": int(len(u))}
+                    "mean": float(u.mean()), "ci95": ci95(u, data.workspace_id),
+                    "n": int(len(u))}
     if skipped:
         out["_skipped"] = sorted(set(skipped))
     return out

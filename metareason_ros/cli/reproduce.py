@@ -18,6 +18,7 @@ paper's 4,500 / 500 profiles, with ``--ray ADDRESS`` on a cluster.
 from __future__ import annotations
 
 import json
+import math
 import os
 import platform
 import time
@@ -31,9 +32,9 @@ WS = (0.8, 0.6, 0.4, 0.2)
 
 # Published sizes = scripts/generate_datasets.sh (same specs, so its datasets are reused).
 SIZES = {
-    # the committed datasets: 48 workspaces per training distribution (grown over four
-    # sessions), 80 per predictor distribution
-    "published": dict(workspaces=48, workspaces_per_env={}, runs=4,
+    # the committed datasets: 64 workspaces per training distribution, two_passages 80 (grown
+    # over six sessions), 80 per predictor distribution
+    "published": dict(workspaces=64, workspaces_per_env={"two_passages": 80}, runs=4,
                       running_time=1.0, steps=200, ref_time=3.0,
                       ref_planners=("RRTstar", "BITstar"), pred_workspaces=80,
                       pred_ref_planners=("BITstar", "RRTstar"), pred_running_time=0.25,
@@ -221,19 +222,25 @@ def report(out: str, meta: dict) -> str:
                 if not isinstance(r, dict) or "mean" not in r:
                     continue
                 g = r.get("G_fixed_time")
+                gci = r.get("G_fixed_time_ci95")
+                gtxt = f"{g:.2f}" if isinstance(g, (int, float)) else "-"
+                if gci and m not in ("oracle", "fixed_time") and all(
+                        isinstance(x, (int, float)) and math.isfinite(x) for x in gci):
+                    gtxt += f" [{gci[0]:.2f}, {gci[1]:.2f}]"
                 pm = pc.get(m)
                 pg = (paper.table_3_gap(planner, w, m) if pm and m not in
                       ("oracle", "fixed_time") else None)
                 rows.append(f"| {planner} | {w:g} | {m} | {r['mean']:.3f} ± "
-                            f"{r.get('ci', float('nan')):.3f} | "
-                            + (f"{g:.2f}" if isinstance(g, (int, float)) else "-") + " | "
+                            f"{r.get('ci', float('nan')):.3f} | " + gtxt + " | "
                             + (f"{pm[0]:.3f} ± {pm[1]:.3f}" if pm else "-") + " | "
                             + (f"{pg:.2f}" if pg is not None else "-") + " |")
-        lines += ["| planner | w | method | ours: U ± CI | ours: G | paper: U ± CI | paper: G |",
-                  "|---|---|---|---|---|---|---|", *rows]
+        lines += ["U ± 95% CI clustered by workspace; G with its 95% interval from a bootstrap "
+                  "over the held-out workspaces.", "",
+                  "| planner | w | method | ours: U ± CI | ours: G [95%] | paper: U ± CI | "
+                  "paper: G |", "|---|---|---|---|---|---|---|", *rows]
         lines += ["", "Mean G over the (planner, w) cells, per method (ours: dos):", "",
                   "| method | mean G vs fixed time | mean G vs best fixed time | cells below fixed "
-                  "time beyond the CI |", "|---|---|---|---|"]
+                  "time (paired difference's 95% CI below 0) |", "|---|---|---|---|"]
         for m, r in sorted(t3.get("summary", {}).items(),
                            key=lambda kv: -kv[1].get("mean_G_fixed_time", -1e9)):
             lines.append(f"| {m} | {r.get('mean_G_fixed_time', float('nan')):.3f} | "

@@ -8,8 +8,12 @@
 - Every utility is scored with the run's scoring optimum (``ProfileSet.optimum``:
   ``datasets.scoring_optimum``, the references and the other runs' final costs, leave-one-out).
 - Per planner and w: mean utility over the test profiles, its 95% confidence interval
-  (1.96 standard errors) and G = (U_method - U_baseline) / (U_oracle - U_baseline) on the means,
-  against the paper's fixed time and against the best fixed time.
+  (1.96 standard errors, clustered by workspace: the runs on one map are correlated, so they
+  are not counted as independent samples) and G = (U_method - U_baseline) / (U_oracle -
+  U_baseline) on the means, against the paper's fixed time and against the best fixed time,
+  with a 95% interval for G from a bootstrap over the test workspaces.
+- "Below fixed time beyond the CI" is the paired test: the difference to fixed time on the same
+  profiles, with its clustered 95% interval, lies wholly below zero.
 """
 from __future__ import annotations
 
@@ -48,11 +52,44 @@ def mean_utilities(data: ProfileSet, w: float) -> dict:
             "best_fixed_time": float(U.mean(axis=0).max())}
 
 
-def ci95(u) -> float:
+def ci95(u, groups=None) -> float:
+    """Half-width of the 95% interval of the mean of ``u``: 1.96 standard errors, clustered by
+    ``groups`` (e.g. workspace ids) when given; with one sample per group it is the usual
+    1.96 s / sqrt(n)."""
     u = np.asarray(u, dtype=float)
     if len(u) < 2:
         return float("nan")
-    return float(1.96 * u.std(ddof=1) / math.sqrt(len(u)))
+    if groups is None:
+        return float(1.96 * u.std(ddof=1) / math.sqrt(len(u)))
+    _, g = np.unique(np.asarray(groups), return_inverse=True)
+    k = int(g.max()) + 1
+    if k < 2:
+        return float("nan")
+    r = np.bincount(g, weights=u - u.mean(), minlength=k)  # residual sum per cluster
+    return float(1.96 * math.sqrt(k / (k - 1) * float(r @ r)) / len(u))
+
+
+def gap_closed_ci(u_method, u_base, u_oracle, groups, n_boot: int = 2000,
+                  seed: int = 0) -> list:
+    """95% percentile interval of G, resampling whole workspaces (``groups``) with
+    replacement: per-workspace sums of the three utilities, so it is one matrix product."""
+    _, g = np.unique(np.asarray(groups), return_inverse=True)
+    k = int(g.max()) + 1 if len(g) else 0
+    if k < 2:
+        return [float("nan"), float("nan")]
+    sums = np.stack([np.bincount(g, weights=np.asarray(u, float), minlength=k)
+                     for u in (u_method, u_base, u_oracle)], 1)  # (k, 3)
+    counts = np.bincount(g, minlength=k).astype(float)
+    rng = np.random.default_rng(seed)
+    w = rng.multinomial(k, np.full(k, 1.0 / k), size=n_boot).astype(float)  # (B, k) draws
+    m = (w @ sums) / (w @ counts)[:, None]
+    d = m[:, 2] - m[:, 1]
+    ok = np.abs(d) > 1e-12
+    if not ok.any():
+        return [float("nan"), float("nan")]
+    gb = (m[ok, 0] - m[ok, 1]) / d[ok]
+    lo, hi = np.percentile(gb, [2.5, 97.5])
+    return [float(lo), float(hi)]
 
 
 def gap_closed(u_method: float, u_base: float, u_oracle: float) -> float:
@@ -71,13 +108,15 @@ def evaluate(policies: dict, test: ProfileSet, ws, fixed_time: str = "fixed_time
     test set: G against it is left out instead.
     """
     pols = {"oracle": OraclePolicy(), **policies}
+    groups = test.workspace_id
     out = {}
     for w in ws:
         rows = {}
         for name, pol in pols.items():
             s = stops_of(pol, test, w)
             u = test.utilities(w)[np.arange(len(test)), s]
-            rows[name] = {"mean": float(u.mean()), "ci": ci95(u), "n": int(len(u)),
+            rows[name] = {"mean": float(u.mean()), "ci": ci95(u, groups), "n": int(len(u)),
+                          "workspaces": int(len(np.unique(groups))),
                           "mean_stop_step": float(s.mean()), "_u": u}
         uo = rows["oracle"]["mean"]
         for name, r in rows.items():
@@ -89,7 +128,9 @@ def evaluate(policies: dict, test: ProfileSet, ws, fixed_time: str = "fixed_time
             if fixed_time in rows:
                 d = r["_u"] - rows[fixed_time]["_u"]
                 r["diff_fixed_time"] = float(d.mean())
-                r["diff_fixed_time_ci"] = ci95(d)
+                r["diff_fixed_time_ci"] = ci95(d, groups)
+                r["G_fixed_time_ci95"] = gap_closed_ci(r["_u"], rows[fixed_time]["_u"],
+                                                       rows["oracle"]["_u"], groups)
         for r in rows.values():
             r.pop("_u")
         out[str(w)] = rows
@@ -107,11 +148,20 @@ def summarise(results_by_planner: dict, method: str) -> dict:
             r = rows[method]
             gs.append(r["G_fixed_time"])
             gb.append(r["G_best_fixed_time"])
-            ft = rows.get("fixed_time")
-            if ft is not None and r["mean"] < ft["mean"] - r["ci"]:  # by more than its CI
+            if _below_fixed_time(r, rows.get("fixed_time")):
                 bad.append(f"{planner} w={w}")
     return {"method": method, "cells": len(gs), "mean_G_fixed_time": _nanmean(gs),
             "mean_G_best_fixed_time": _nanmean(gb), "cells_below_fixed_time": bad}
+
+
+def _below_fixed_time(r: dict, ft: dict | None) -> bool:
+    """Worse than fixed time beyond the noise: the paired difference's 95% interval (clustered
+    by workspace) lies below zero. Reports without the paired figures: the method's own CI."""
+    if ft is None:
+        return False
+    if "diff_fixed_time" in r and np.isfinite(r.get("diff_fixed_time_ci", np.nan)):
+        return r["diff_fixed_time"] + r["diff_fixed_time_ci"] < 0
+    return r["mean"] < ft["mean"] - r["ci"]
 
 
 def _nanmean(x):
@@ -144,8 +194,10 @@ def markdown_table(results_by_planner: dict, methods=None) -> str:
                 cells.append(f"{r['mean']:.3f} ± {r['ci']:.3f}{gtxt}")
             lines.append(f"| {w} | " + " | ".join(cells) + " |")
         lines.append("")
-    lines.append("Mean utility ± 95% CI over the test profiles, scored with the reference "
-                 "optimum; G = gap closed vs the paper's fixed time / vs the best fixed time.")
+    lines.append("Mean utility ± 95% CI (clustered by workspace) over the test profiles, scored "
+                 "with the scoring optimum (the references and the other runs' final costs on "
+                 "the workspace, leave-one-out); G = gap closed vs the paper's fixed time / vs "
+                 "the best fixed time.")
     return "\n".join(lines)
 
 
@@ -163,7 +215,7 @@ def cross_validate(train_fn, data: ProfileSet, ws, folds: int = 5, seed: int = 0
     rng = np.random.default_rng(seed)
     rng.shuffle(ws_ids)
     parts = np.array_split(ws_ids, folds)
-    pooled = {}
+    pooled, wids = {}, {}
     for part in parts:
         test_mask = np.isin(data.workspace_id, part)
         train, test = data.subset(~test_mask), data.subset(test_mask)
@@ -172,13 +224,15 @@ def cross_validate(train_fn, data: ProfileSet, ws, folds: int = 5, seed: int = 0
             for name, pol in pols.items():
                 u = utilities_of(pol, test, w)
                 pooled.setdefault(str(w), {}).setdefault(name, []).append(u)
+                wids.setdefault(str(w), {}).setdefault(name, []).append(test.workspace_id)
+    groups = {w: {n: np.concatenate(v) for n, v in rows.items()} for w, rows in wids.items()}
     out = {}
     for w, rows in pooled.items():
         res = {n: np.concatenate(v) for n, v in rows.items()}
         uo = res["oracle"].mean()
         out[w] = {}
         for n, u in res.items():
-            r = {"mean": float(u.mean()), "ci": ci95(u), "n": int(len(u))}
+            r = {"mean": float(u.mean()), "ci": ci95(u, groups[w][n]), "n": int(len(u))}
             for base, key in (("fixed_time", "G_fixed_time"),
                               ("best_fixed_time", "G_best_fixed_time")):
                 r[key] = gap_closed(r["mean"], res[base].mean(), uo) if base in res \
@@ -260,4 +314,5 @@ def plot_utilities(results_by_planner: dict, path: str, methods=None) -> str:
 
 __all__ = ["feature_set_table", "markdown_table2", "plot_utilities", "evaluate",
            "cross_validate", "markdown_table", "summarise", "policy_utility",
-           "utilities_of", "mean_utilities", "ci95", "gap_closed", "BestFixedTimePolicy"]
+           "utilities_of", "mean_utilities", "ci95", "gap_closed", "gap_closed_ci",
+           "BestFixedTimePolicy"]

@@ -47,6 +47,15 @@ def _progress(iterable=None, total=None, desc="", enabled=True):
     return tqdm(iterable, total=total, desc=desc, leave=False, dynamic_ncols=True)
 
 
+_FITTED_ON_ALL = ("fitted on all training profiles, the validation ones included: the "
+                  "validation utility is in-sample")
+_CALIBRATED = ("the stop threshold (and the epoch) were chosen on these validation profiles: "
+               "the validation utility is optimistic")
+IN_SAMPLE_NOTES = {m: _FITTED_ON_ALL for m in ("fixed_time", "fixed_quality", "best_fixed_time",
+                                               "cost_convergence_tuned", "projection")}
+IN_SAMPLE_NOTES.update({"mlp": _CALIBRATED, "rnn": _CALIBRATED})
+
+
 def validation_split(data: ProfileSet, val_fraction: float, seed: int):
     if val_fraction <= 0 or len(np.unique(data.workspace_id)) < 2:
         return data, data
@@ -91,6 +100,8 @@ def train_method(method: str, data: ProfileSet, ws=DEFAULT_WS, seed: int = 0,
         policy.name = method
     info["validation"].setdefault("utility", {str(w): policy_utility(policy, val, w)
                                               for w in ws})
+    if method in IN_SAMPLE_NOTES:  # say what the figure is: not a held-out score
+        info["validation"]["note"] = IN_SAMPLE_NOTES[method]
     info["validation"].setdefault("profiles", len(val))
     info["seconds"] = round(time.monotonic() - t0, 2)
     return policy, info
@@ -153,6 +164,14 @@ def _torch(seed: int):
     torch.manual_seed(seed)
     torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
     return torch
+
+
+def _seed_for_w(torch, seed: int, w: float):
+    """Seed torch (weight init) and return a numpy generator (batches) for the network of one w:
+    that network is then the same whichever other w values are trained with it."""
+    key = int(round(1000 * float(w)))
+    torch.manual_seed(seed * 1009 + key)
+    return np.random.default_rng([seed, key])
 
 
 def _np(t):
@@ -218,9 +237,9 @@ def train_mlp(fit: ProfileSet, val: ProfileSet, ws, seed=0, hidden=(128, 64, 32)
     X = mlp_inputs(fit.levels_seen, Q, T).reshape(-1, len(MLP_FEATURES))
     mean, std = X.mean(0), np.maximum(X.std(0), 1e-6)
     Xt = torch.tensor((X - mean) / std, dtype=torch.float32)
-    rng = np.random.default_rng(seed)
     nets, val_u, epochs_run = [], {}, {}
     for w in ws:
+        rng = _seed_for_w(torch, seed, w)
         y = torch.tensor(_oracle_labels(fit, w).reshape(-1))
         sizes = (len(MLP_FEATURES),) + tuple(hidden) + (1,)
         mods = []
@@ -266,6 +285,7 @@ def train_rnn(fit: ProfileSet, val: ProfileSet, ws, seed=0, hidden=300, epochs=2
     t = np.arange(T + 1) / T
     nets, val_u, epochs_run = [], {}, {}
     for w in ws:
+        _seed_for_w(torch, seed, w)
         u = torch.tensor((w * fit.q_seen - (1 - w) * t)[..., None], dtype=torch.float32)
         y = torch.tensor(_oracle_labels(fit, w), dtype=torch.long)
         rnn = nn.RNN(1, hidden, nonlinearity="relu", batch_first=True)

@@ -272,13 +272,15 @@ class TransitionModel:
                                                                                     None],
                                   1.0 - jsum / safe)
                 inv = np.where(uni, 1.0 / n_allowed[None, :, None], 1.0 / safe)
-                theta_parts = (c_jump, inv, p_stay)
-            c_jump, inv, p_stay = theta_parts
+                # the pseudo-count per level: alpha, or 1 where the uniform stands in
+                eff = np.where(uni, 1.0, al[:, None, None] + 0.0 * tot)
+                theta_parts = (c_jump, inv, p_stay, eff)
+            c_jump, inv, p_stay, eff = theta_parts
             Vn = V  # (nA, nW, K, A): V_{i+1}
             Jv = Vn[:, :, kk, jump_aux] * upper_f  # (nA, nW, q, k)
             # sum_k (c_k + alpha) [k > q] V(k) / tot
             jump_num = np.einsum("qak,xwqk->xwqa", c_jump, Jv) \
-                + al[:, None, None, None] * Jv.sum(-1)[..., None]
+                + eff[:, None] * Jv.sum(-1)[..., None]
             cont = jump_num * inv[:, None] + p_stay[:, None] * Vn[:, :, :, stay_aux]
             Ui = U[:, i, :, None][None]  # (1, nW, K, 1)
             s = (Ui >= cont - 1e-12) | ~valid[None, None]
