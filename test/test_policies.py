@@ -287,13 +287,13 @@ def test_fixed_quality_keeps_its_quality_at_another_Q(tmp_path):
     again, _ = load_policy(save_policy(fq, str(tmp_path / "fixed_quality.npz"),
                                        {"method": "fixed_quality", "planner": "X"}))
     assert again.levels == 30
-    # files made before Q was stored (the shipped ones): Q from the manifest's data
-    import os
-
-    shipped = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
-                           "models", "policies", "RRTstar", "fixed_quality.npz")
-    old, man = load_policy(shipped)
-    assert old.levels == man["data"]["levels"] == 30
+    # files made before Q was stored: Q from the manifest's data
+    legacy = FixedQualityPolicy(fq.ws, fq.values)  # no levels in its params
+    assert legacy.params() == {}
+    old, man = load_policy(save_policy(legacy, str(tmp_path / "legacy.npz"),
+                                       {"method": "fixed_quality", "planner": "X",
+                                        "data": {"levels": 30}}))
+    assert old.levels == 30
 
 
 def test_model_based_rejects_episode_of_other_shape():

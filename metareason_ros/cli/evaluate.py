@@ -19,7 +19,8 @@ Table III: per planner and w, mean utility and 95% CI of every method found in
 --models/<planner>/<method>.npz (or --models/policies/...), with the oracle and random stopping,
 and G = (U - U_base) / (U_oracle - U_base) against the paper's fixed time and against the best
 fixed time. The summary gives each method's mean G over all (planner, w) cells and the cells where
-it falls below fixed time by more than the CI.
+it falls below fixed time beyond the noise (the paired difference's 95% CI, clustered by
+workspace, lies below 0).
 Table II: held-out NLL and estimation time of the transition model per feature set.
 """
 
@@ -125,7 +126,7 @@ def run(args) -> int:
              + ", ".join(args.data) + f". Models: {args.models}.", "",
              "## Summary: mean G over the (planner, w) cells", "",
              "| method | cells | mean G vs fixed time | mean G vs best fixed time | cells below "
-             "fixed time by more than the CI |", "|---|---|---|---|---|"]
+             "fixed time (paired difference's 95% CI below 0) |", "|---|---|---|---|---|"]
     for m in cols:
         if m == "oracle":
             continue

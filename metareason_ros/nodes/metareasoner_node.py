@@ -4,7 +4,8 @@ Translation only: the episode's context and each sample go to a core
 :class:`~metareason_ros.core.policies.base.Policy` (``reset`` once per episode, ``decide`` per
 step), the same objects that evaluation replays recorded profiles through. The normaliser
 predicts the episode's optimal cost once, when the episode is announced (its ``request`` event,
-so usually during phase 1).
+so usually during phase 1), on the map the planner reads (``map`` or ``map_image``, with the same
+parameters: map_input.py), prepared when it arrives.
 
 At start-up the policy and normaliser are loaded (loading.py): a requested model file that is
 missing, corrupt or of another format version ends the process at once (exit 2) with a message

@@ -1,0 +1,40 @@
+"""Print the README's Table III (one row per planner and w, the paper's value in brackets) from
+the JSON that `metareason reproduce` writes.
+
+    .venv/bin/python scripts/readme_table3.py [reports/table3.json]
+"""
+import json
+import math
+import sys
+
+from metareason_ros.core import paper
+
+METHODS = ("oracle", "fixed_time", "best_fixed_time", "fixed_quality", "model_based", "mlp",
+           "rnn", "dos")
+PAPER_METHODS = ("model_based", "mlp", "rnn", "fixed_quality")
+
+
+def main(path: str) -> None:
+    t3 = json.load(open(path, encoding="utf-8"))["table3"]
+    print("| planner | w | " + " | ".join(METHODS) + " | dos G [95%] (ours) | paper's best G |")
+    print("|---|---|" + "---|" * (len(METHODS) + 2))
+    for planner in ("RRTstar", "PRMstar", "LazyPRMstar"):
+        for w in (0.8, 0.6, 0.4, 0.2):
+            rows = t3[planner][str(w)]
+            pc = paper.TABLE_3.get(planner, {}).get(w, {})
+            cells = []
+            for m in METHODS:
+                r = rows[m]
+                txt = f"{r['mean']:.3f} ± {r['ci']:.3f}"
+                if m in pc:
+                    txt += f" ({pc[m][0]:.3f})"
+                cells.append(txt)
+            d = rows["dos"]
+            lo, hi = d.get("G_fixed_time_ci95", [math.nan, math.nan])
+            g = f"{d['G_fixed_time']:.2f} [{lo:.2f}, {hi:.2f}]"
+            best = max(paper.table_3_gap(planner, w, m) for m in PAPER_METHODS if m in pc)
+            print(f"| {planner} | {w:g} | " + " | ".join(cells) + f" | {g} | {best:.2f} |")
+
+
+if __name__ == "__main__":
+    main(sys.argv[1] if len(sys.argv) > 1 else "reports/table3.json")
