@@ -64,4 +64,7 @@ def test_cli_bad_input_is_a_clear_error(tmp_path):
     assert proc.returncode == 2
     assert "does not exist" in proc.stderr and "Traceback" not in proc.stderr
     proc = _metareason("plan", "--start", "-5", "250", "0", "--running-time", "0.2")
-    assert proc.returncode == 1 and "START_OUTSIDE_MAP" in proc.stdout
+    # a bad request is an input error: stderr, exit 2, stdout left clean for --json readers
+    assert proc.returncode == 2 and "START_OUTSIDE_MAP" in proc.stderr and not proc.stdout
+    proc = _metareason("plan", "--start", "a", "250", "0")
+    assert proc.returncode == 2 and "--start: expected three finite numbers" in proc.stderr

@@ -68,6 +68,17 @@ def pose(text_values, field: str = "pose") -> tuple[float, float, float]:
     return tuple(vals)
 
 
+def finite(o):
+    """NaN/inf -> None, recursively, so the JSON is standard."""
+    if isinstance(o, dict):
+        return {k: finite(v) for k, v in o.items()}
+    if isinstance(o, (list, tuple)):
+        return [finite(v) for v in o]
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    return o
+
+
 def dump_json(obj) -> str:
     def default(o):
         if hasattr(o, "tolist"):

@@ -146,10 +146,10 @@ def run(args) -> int:
     if args.plot:
         plot_utilities(results, args.plot, cols)
     if args.json:
-        from .common import dump_json
+        from .common import dump_json, finite
 
         with open(args.json, "w", encoding="utf-8") as f:
-            f.write(json.dumps(json.loads(dump_json(_finite(out))), indent=1) + "\n")
+            f.write(json.dumps(json.loads(dump_json(finite(out))), indent=1) + "\n")
     if args.out:
         with open(args.out, "w", encoding="utf-8") as f:
             f.write(report + "\n")
@@ -157,14 +157,3 @@ def run(args) -> int:
     return 0
 
 
-def _finite(o):
-    """NaN/inf -> None, so the JSON is standard."""
-    import math
-
-    if isinstance(o, dict):
-        return {k: _finite(v) for k, v in o.items()}
-    if isinstance(o, (list, tuple)):
-        return [_finite(v) for v in o]
-    if isinstance(o, float) and not math.isfinite(o):
-        return None
-    return o

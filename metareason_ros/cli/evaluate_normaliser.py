@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from .common import dump_json
+from .common import dump_json, finite
 
 DEFAULT_NORMALISERS = ("straight_line", "geodesic", "cnn", "ground_truth")
 
@@ -219,7 +219,7 @@ def run(args) -> int:
             f.write(md)
     if args.json:
         with open(args.json, "w", encoding="utf-8") as f:
-            f.write(dump_json(res) + "\n")
+            f.write(dump_json(finite(res)) + "\n")
     if args.plot:
         plot(res["table_1"], problems, args.plot)
     return 0

@@ -206,7 +206,8 @@ def report(out: str, meta: dict) -> str:
                 pu = paper.TABLE_2_UTILITY.get(d, {}).get(n)
                 lines.append(
                     f"| {d} | {n} | {t1[n]['per_distribution'][d]['mean_predicted']:.1f} | "
-                    + (f"{u['mean']:.3f} ± {u['ci95']:.3f}" if u else "-") + " | "
+                    + (f"{u['mean']:.3f} ± {u['ci95'] if u['ci95'] is not None else math.nan:.3f}"
+                       if u else "-") + " | "
                     + (f"{pl:.1f}" if pl else "-") + " | "
                     + (f"{pu[0]:.2f} ± {pu[1]:.2f}" if pu else "-") + " |")
     except (OSError, ValueError, KeyError) as exc:

@@ -55,16 +55,16 @@ def mean_utilities(data: ProfileSet, w: float) -> dict:
 def ci95(u, groups=None) -> float:
     """Half-width of the 95% interval of the mean of ``u``: 1.96 standard errors, clustered by
     ``groups`` (e.g. workspace ids) when given; with one sample per group it is the usual
-    1.96 s / sqrt(n)."""
+    1.96 s / sqrt(n). With a single group the clustered error is undefined: the per-sample one
+    is returned (tiny test sets only; it understates the spread between workspaces)."""
     u = np.asarray(u, dtype=float)
     if len(u) < 2:
         return float("nan")
-    if groups is None:
-        return float(1.96 * u.std(ddof=1) / math.sqrt(len(u)))
-    _, g = np.unique(np.asarray(groups), return_inverse=True)
+    _, g = np.unique(np.asarray(groups if groups is not None else np.arange(len(u))),
+                     return_inverse=True)
     k = int(g.max()) + 1
-    if k < 2:
-        return float("nan")
+    if groups is None or k < 2:
+        return float(1.96 * u.std(ddof=1) / math.sqrt(len(u)))
     r = np.bincount(g, weights=u - u.mean(), minlength=k)  # residual sum per cluster
     return float(1.96 * math.sqrt(k / (k - 1) * float(r @ r)) / len(u))
 
