@@ -5,20 +5,19 @@
 #    each workspace and its reference runs (RRT* and BIT*, 3 s each, one seed).
 # 2. Normaliser labels: the three predictor distributions, reference runs plus one short RRT*
 #    run per workspace (the CNN learns from the workspaces' reference optima only).
-# Cost, measured here (2-core VM): about 86 core-seconds per workspace of the five training
-# distributions (3 planners x 4 runs of 1 s plus two 3 s references, on the work clock), about
-# 22 per predictor workspace. The defaults are the committed data, the published sizes of
-# `metareason reproduce`: 64 workspaces per training distribution (two_passages 80: TP_WS), the
-# predictors 80 (grown over six sessions; rerunning finishes an interrupted run). Grow with
-# WORKSPACES (then give reproduce the same --workspaces). The paper's sizes (4,500 train / 500 test profiles, 20 runs per held-out
+# Cost, measured here (2-core VM): 25-49 core-seconds per workspace of the five training
+# distributions on a quiet machine, 86 on a busy one (3 planners x 4 runs of 1 s plus two 3 s
+# references, on the work clock), about 22 per predictor workspace. The defaults are the committed data, the published sizes of
+# `metareason reproduce`: 80 workspaces per training distribution, the predictors 80 (grown over
+# six sessions; rerunning finishes an interrupted run). Grow with WORKSPACES (then give
+# reproduce the same --workspaces). The paper's sizes (4,500 train / 500 test profiles, 20 runs per held-out
 # workspace) are e.g. WORKSPACES=250 RUNS=20 on a cluster with RAY=ADDRESS (every generate call
 # then runs as Ray tasks).
 # Time is the deterministic work clock (--clock work): a seeded dataset is reproduced exactly.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT="${1:-data/published}"
-WS="${2:-64}"
-TP_WS="${TP_WS:-$(( WS > 80 ? WS : 80 ))}"  # two_passages: 80 unless WORKSPACES asks for more
+WS="${2:-80}"
 RUNS="${3:-4}"
 PWS="${4:-80}"
 RAY_ARGS=()
@@ -31,9 +30,8 @@ if [ -n "${WORKERS:-}" ]; then WORKER_ARGS=(--workers "$WORKERS"); fi
 wanted() { [ -z "${ENVS:-}" ] || [[ " $ENVS " == *" $1 "* ]]; }
 for env in two_passages forest maze bugtrap rooms; do
   wanted "$env" || continue
-  n="$WS"; if [ "$env" = two_passages ]; then n="$TP_WS"; fi
   .venv/bin/metareason generate --env "$env" --planner RRTstar,PRMstar,LazyPRMstar \
-    --workspaces "$n" --runs-per-workspace "$RUNS" --running-time 1.0 --steps 200 \
+    --workspaces "$WS" --runs-per-workspace "$RUNS" --running-time 1.0 --steps 200 \
     --reference-planners RRTstar BITstar --reference-seeds 1 --reference-time 3.0 \
     --seed 2021 --clock work --no-progress --out "$OUT/$env" "${RAY_ARGS[@]}" "${WORKER_ARGS[@]}"
 done
