@@ -60,21 +60,25 @@ def ci95(u, groups=None) -> float:
     u = np.asarray(u, dtype=float)
     if len(u) < 2:
         return float("nan")
-    _, g = np.unique(np.asarray(groups if groups is not None else np.arange(len(u))),
-                     return_inverse=True)
-    k = int(g.max()) + 1
-    if groups is None or k < 2:
-        return float(1.96 * u.std(ddof=1) / math.sqrt(len(u)))
-    r = np.bincount(g, weights=u - u.mean(), minlength=k)  # residual sum per cluster
-    return float(1.96 * math.sqrt(k / (k - 1) * float(r @ r)) / len(u))
+    if groups is not None:
+        g, k = _clusters(groups)
+        if k >= 2:
+            r = np.bincount(g, weights=u - u.mean(), minlength=k)  # residual sum per cluster
+            return float(1.96 * math.sqrt(k / (k - 1) * float(r @ r)) / len(u))
+    return float(1.96 * u.std(ddof=1) / math.sqrt(len(u)))
+
+
+def _clusters(groups):
+    """(cluster index 0..k-1 per sample, k) of a group label per sample."""
+    _, g = np.unique(np.asarray(groups), return_inverse=True)
+    return g, (int(g.max()) + 1 if len(g) else 0)
 
 
 def gap_closed_ci(u_method, u_base, u_oracle, groups, n_boot: int = 2000,
                   seed: int = 0) -> list:
     """95% percentile interval of G, resampling whole workspaces (``groups``) with
     replacement: per-workspace sums of the three utilities, so it is one matrix product."""
-    _, g = np.unique(np.asarray(groups), return_inverse=True)
-    k = int(g.max()) + 1 if len(g) else 0
+    g, k = _clusters(groups)
     if k < 2:
         return [float("nan"), float("nan")]
     sums = np.stack([np.bincount(g, weights=np.asarray(u, float), minlength=k)
@@ -109,6 +113,7 @@ def evaluate(policies: dict, test: ProfileSet, ws, fixed_time: str = "fixed_time
     """
     pols = {"oracle": OraclePolicy(), **policies}
     groups = test.workspace_id
+    n_workspaces = int(len(np.unique(groups)))
     out = {}
     for w in ws:
         rows = {}
@@ -116,7 +121,7 @@ def evaluate(policies: dict, test: ProfileSet, ws, fixed_time: str = "fixed_time
             s = stops_of(pol, test, w)
             u = test.utilities(w)[np.arange(len(test)), s]
             rows[name] = {"mean": float(u.mean()), "ci": ci95(u, groups), "n": int(len(u)),
-                          "workspaces": int(len(np.unique(groups))),
+                          "workspaces": n_workspaces,
                           "mean_stop_step": float(s.mean()), "_u": u}
         uo = rows["oracle"]["mean"]
         for name, r in rows.items():

@@ -103,10 +103,10 @@ class Workspace:
             raise WorkspaceError(
                 f"map yaml {path!r}: field 'image' names {meta['image']!r}, which does not exist "
                 f"(looked for {image_path})")
-        def number(key, kind=float, default=None, value=None):
-            raw = meta.get(key, default) if value is None else value
+
+        def number(key, raw):
             try:
-                out = kind(raw)
+                out = float(raw)
             except (TypeError, ValueError):
                 out = math.nan
             if not math.isfinite(out):
@@ -117,15 +117,15 @@ class Workspace:
         origin = meta["origin"]
         if not isinstance(origin, (list, tuple)) or len(origin) < 2:
             raise WorkspaceError(f"map yaml {path!r}: field 'origin' must be [x, y, yaw]")
-        origin = [number("origin", value=v) for v in origin]
+        origin = [number("origin", v) for v in origin]
         if len(origin) > 2 and abs(origin[2]) > 1e-9:
             raise WorkspaceError(
                 f"map yaml {path!r}: field 'origin' has yaw {origin[2]}; rotated maps are not "
                 "supported, rotate the image and set yaw to 0")
-        resolution = number("resolution")
-        negate = int(number("negate", default=0))
-        occ_t = number("occupied_thresh", default=0.65)
-        free_t = number("free_thresh", default=0.196)
+        resolution = number("resolution", meta["resolution"])
+        negate = int(number("negate", meta.get("negate", 0)))
+        occ_t = number("occupied_thresh", meta.get("occupied_thresh", 0.65))
+        free_t = number("free_thresh", meta.get("free_thresh", 0.196))
         mode = str(meta.get("mode", "trinary"))
         with Image.open(image_path) as img:
             pix = np.asarray(img.convert("L"), dtype=np.float64)

@@ -273,7 +273,7 @@ class TransitionModel:
                                   1.0 - jsum / safe)
                 inv = np.where(uni, 1.0 / n_allowed[None, :, None], 1.0 / safe)
                 # the pseudo-count per level: alpha, or 1 where the uniform stands in
-                eff = np.where(uni, 1.0, al[:, None, None] + 0.0 * tot)
+                eff = np.where(uni, 1.0, al[:, None, None])
                 theta_parts = (c_jump, inv, p_stay, eff)
             c_jump, inv, p_stay, eff = theta_parts
             Vn = V  # (nA, nW, K, A): V_{i+1}

@@ -47,18 +47,23 @@ def load_policy(path, method: str | None = None):
     except (KeyError, ValueError, TypeError, IndexError) as exc:
         raise ModelFileError(path, f"arrays do not make a {man['method']} policy "
                              f"({type(exc).__name__}: {exc})") from exc
-    if man["method"] == "fixed_time" and not policy.steps:
-        # files made before the step's T was stored: the T of the data it was fitted on
-        steps = (man.get("data") or {}).get("steps")
-        policy.steps = int(steps) if isinstance(steps, (int, float)) and steps > 0 else None
-    if man["method"] == "fixed_quality" and not policy.levels:
-        # files made before the threshold's Q was stored: the Q of the data it was fitted on
-        levels = (man.get("data") or {}).get("levels")
-        policy.levels = int(levels) if isinstance(levels, (int, float)) and levels > 0 else None
+    if man["method"] == "fixed_time":  # its step's T
+        _fill_from_data(policy, "steps", man)
+    if man["method"] == "fixed_quality":  # its threshold's Q
+        _fill_from_data(policy, "levels", man)
     if man["method"] in ("cost_convergence_default", "cost_convergence_tuned"):
         policy.name = man["method"]
     policy.manifest = man
     return policy, man
+
+
+def _fill_from_data(policy, key: str, manifest: dict) -> None:
+    """Files made before ``key`` (T or Q) was stored in the policy's params: the value of the
+    data it was fitted on, from the manifest."""
+    if getattr(policy, key):
+        return
+    v = (manifest.get("data") or {}).get(key)
+    setattr(policy, key, int(v) if isinstance(v, (int, float)) and v > 0 else None)
 
 
 def policy_path(model_dir, method: str, planner: str) -> str:
