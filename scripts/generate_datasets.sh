@@ -5,11 +5,11 @@
 #    each workspace and its reference runs (RRT* and BIT*, 3 s each, one seed).
 # 2. Normaliser labels: the three predictor distributions, reference runs plus one short RRT*
 #    run per workspace (the CNN learns from the workspaces' reference optima only).
-# Cost, measured here (2-core VM): 25-49 core-seconds per workspace of the five training
-# distributions on a quiet machine, 86 on a busy one (3 planners x 4 runs of 1 s plus two 3 s
-# references, on the work clock), about 22 per predictor workspace. The defaults are the committed data, the published sizes of
-# `metareason reproduce`: 80 workspaces per training distribution, the predictors 80 (grown over
-# six sessions; rerunning finishes an interrupted run). Grow with WORKSPACES (then give
+# Cost, measured here (2-core VM): 25-55 core-seconds per workspace of the five training
+# distributions (3 planners x 4 runs of 1 s plus two 3 s references, on the work clock; 86 on a
+# busy machine), about 22 per predictor workspace. The defaults are the committed data, the
+# published sizes of `metareason reproduce`: 112 workspaces per training distribution, the
+# predictors 80 (grown over seven sessions; rerunning finishes an interrupted run). Grow with WORKSPACES (then give
 # reproduce the same --workspaces). The paper's sizes (4,500 train / 500 test profiles, 20 runs per held-out
 # workspace) are e.g. WORKSPACES=250 RUNS=20 on a cluster with RAY=ADDRESS (every generate call
 # then runs as Ray tasks).
@@ -17,7 +17,7 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT="${1:-data/published}"
-WS="${2:-80}"
+WS="${2:-112}"
 RUNS="${3:-4}"
 PWS="${4:-80}"
 RAY_ARGS=()

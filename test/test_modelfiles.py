@@ -7,7 +7,8 @@ import zipfile
 import numpy as np
 import pytest
 
-from metareason_ros.core.modelfiles import MANIFEST_KEY, ModelFileError, load_model, save_model
+from metareason_ros.core.modelfiles import (MANIFEST_KEY, ModelFileError, load_model,
+                                           manifest_path, save_model)
 from metareason_ros.core.policies import load_policy_for
 from metareason_ros.core.policies.registry import METHODS, load_policy
 from metareason_ros.core.policies.synthetic import synthetic_profiles
@@ -143,3 +144,15 @@ def test_wrong_planner_in_manifest_is_reported(trained, tmp_path):
     _copy(out["fixed_time"][0], d / "fixed_time.npz")
     with pytest.raises(ModelFileError, match="planner is 'RRTstar'"):
         load_policy_for(tmp_path, "fixed_time", "PRMstar", 0.5)
+
+
+def test_manifest_paths_are_relative_inside_the_working_directory(tmp_path, monkeypatch):
+    # shipped manifests must not carry the trainer's home directory: inside the working
+    # directory a path is recorded relative to it, outside it stays absolute
+    inside = tmp_path / "repo"
+    (inside / "data" / "forest").mkdir(parents=True)
+    monkeypatch.chdir(inside)
+    assert manifest_path(str(inside / "data" / "forest")) == os.path.join("data", "forest")
+    assert manifest_path("data/forest/") == os.path.join("data", "forest")
+    assert manifest_path(str(tmp_path / "elsewhere")) == str(tmp_path / "elsewhere")
+    assert manifest_path("../elsewhere") == str(tmp_path / "elsewhere")

@@ -33,3 +33,24 @@ def test_reproduce_quick_end_to_end(tmp_path):
     for planner in ("RRTstar", "PRMstar", "LazyPRMstar"):
         for method in ("model_based", "mlp", "rnn", "dos", "fixed_time", "best_fixed_time"):
             load_policy_for(str(models), method, planner, 0.8)
+
+    # the ceiling study on the same data: rules fitted on the held-out profiles themselves.
+    # The in-sample best fixed time maximises mean held-out utility over all fixed steps, so
+    # it is at least every fixed-step rule trained elsewhere, in every cell.
+    ceiling_out = tmp_path / "ceiling"
+    dirs = [str(out / "data" / e) for e in ("two_passages", "forest", "maze", "bugtrap", "rooms")]
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    r = subprocess.run([sys.executable, os.path.join(root, "scripts", "ceiling.py"), "--data",
+                        *dirs, "--models", str(models), "--planner", "RRTstar", "--fractions",
+                        "0.5", "--out", str(ceiling_out)], capture_output=True, text=True,
+                       env=env, timeout=900)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    study = json.load(open(str(ceiling_out) + ".json"))
+    cells = study["results"]["RRTstar"]["cells"]
+    assert set(cells) == {"0.8", "0.6", "0.4", "0.2"}
+    for w, rows in cells.items():
+        for col in ("dos@test", "dos@test/gt", "model_based@test", "dos@0.5"):
+            assert rows[col]["mean"] <= rows["oracle"]["mean"] + 1e-9, (w, col)
+        for fixed in ("fixed_time", "best_fixed_time"):
+            assert rows["best_fixed_time@test"]["mean"] >= rows[fixed]["mean"] - 1e-9, (w, fixed)
+    assert "| **mean G** |" in (tmp_path / "ceiling.md").read_text()

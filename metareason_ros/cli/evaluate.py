@@ -54,6 +54,7 @@ def _policy_dir(models):
 def run(args) -> int:
     from ..core.evaluation import (evaluate, feature_set_table, markdown_table, markdown_table2,
                                    plot_utilities, summarise)
+    from ..core.modelfiles import manifest_path
     from ..core.policies.data import load_many
     from ..core.policies.registry import METHODS, load_policy_for
     from ..core.policies.simple import RandomStopPolicy
@@ -110,9 +111,8 @@ def run(args) -> int:
         raise ValueError("nothing to evaluate (no model files matching held-out data)")
     methods = sorted({m for r in loaded.values() for m in r})
     summary = {m: summarise(results, m) for m in methods}
-    out = {"normaliser": args.normaliser, "w": args.w, "data": [os.path.abspath(d)
-                                                               for d in args.data],
-           "models": os.path.abspath(args.models), "test": data_info, "table3": results,
+    out = {"normaliser": args.normaliser, "w": args.w, "data": [manifest_path(d) for d in args.data],
+           "models": manifest_path(args.models), "test": data_info, "table3": results,
            "table2": table2, "summary": summary,
            "seconds": round(time.monotonic() - t_start, 1)}
     order = ["oracle", args.ours] + [m for m in ("model_based", "mlp", "rnn", "fixed_time",

@@ -8,11 +8,11 @@ when it is told each normaliser's prediction (scored, as always, with the refere
 from __future__ import annotations
 
 import json
-import os
 import time
 
 import numpy as np
 
+from ..core.modelfiles import manifest_path
 from .common import dump_json, finite
 
 DEFAULT_NORMALISERS = ("straight_line", "geodesic", "cnn", "ground_truth")
@@ -202,8 +202,8 @@ def evaluate_normalisers(data_dirs, models: str, names, ws, planner="RRTstar",
         t2, t2_note = {}, f"Table II skipped: {exc}"
         if progress:
             print(f"  {t2_note}")
-    return {"problems": len(problems), "data": [os.path.abspath(d) for d in data_dirs],
-            "models": os.path.abspath(models), "planner": planner, "policy": method,
+    return {"problems": len(problems), "data": [manifest_path(d) for d in data_dirs],
+            "models": manifest_path(models), "planner": planner, "policy": method,
             "w": list(ws), "table_1": t1, "table_2": t2, "note": t2_note,
             "_problems": problems}
 

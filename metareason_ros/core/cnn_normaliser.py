@@ -26,6 +26,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from .modelfiles import manifest_path
 from .datasets import is_held_out
 from .normalisers import Geodesic, Normaliser, StraightLine
 from .workspace import Workspace
@@ -532,7 +533,7 @@ def train_from_datasets(data_dirs, out_stem: str, mode: str = "hybrid", seed: in
             m = np.array([p[4] == dist for p in test])
             per[dist] = accuracy(held[m], opt[m])
         metrics["held_out_accuracy_per_distribution"] = per
-    spec = [{"dir": os.path.abspath(d), "fingerprint": ds.spec.get("fingerprint"),
+    spec = [{"dir": manifest_path(d), "fingerprint": ds.spec.get("fingerprint"),
              "env": ds.spec.get("env"), "workspaces": int(len(ds.workspaces))}
             for d, ds in zip(data_dirs, datasets)]
     model.save(out_stem, {"training_data": spec, "split": "sha256 of (map, start, goal) < 0.2 "

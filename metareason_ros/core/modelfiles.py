@@ -27,6 +27,16 @@ import zipfile
 
 import numpy as np
 
+
+def manifest_path(path: str) -> str:
+    """A path as manifests and reports record it: relative to the working directory when it lies
+    inside it (a clone elsewhere reads the same files, and no home directory leaks into a shipped
+    model), else absolute."""
+    full = os.path.abspath(path)
+    rel = os.path.relpath(full)
+    return full if rel == ".." or rel.startswith(".." + os.sep) else rel
+
+
 FORMAT = "metareason-policy"
 FORMAT_VERSION = 1
 MANIFEST_KEY = "__manifest__"

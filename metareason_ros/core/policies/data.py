@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..modelfiles import manifest_path
 from ..profile import normalised_time, oracle_stop, quality, utility
 from .base import EpisodeContext
 
@@ -263,7 +264,7 @@ def load_many(paths, planner: str | None = None, normaliser: str = "ground_truth
     if planner is not None:
         ok &= np.asarray(ds.planner).astype(str) == planner
     out.held_out = held_out_rows(ds)[ok]
-    out.spec = {"data": [os.path.abspath(p) for p in paths],
+    out.spec = {"data": [manifest_path(p) for p in paths],
                 "fingerprints": [d.spec.get("fingerprint") for d in parts],
                 "normaliser": normaliser or "ground_truth"}
     return out
