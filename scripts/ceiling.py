@@ -27,6 +27,7 @@ import time
 
 import numpy as np
 
+from metareason_ros.cli.common import finite
 from metareason_ros.core.evaluation import evaluate, summarise
 from metareason_ros.core.policies.data import load_many
 from metareason_ros.core.policies.registry import load_policy_for
@@ -105,8 +106,10 @@ def main(argv=None) -> int:
     summary = {c: summarise(cells, c) for c in columns}
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     with open(args.out + ".json", "w", encoding="utf-8") as f:
-        json.dump({"command": " ".join(["scripts/ceiling.py"] + (argv or sys.argv[1:])),
-                   "results": results, "summary": summary}, f, indent=1, default=float)
+        # a cell whose oracle equals its fixed time has no G: null, so the JSON stays standard
+        json.dump(finite({"command": " ".join(["scripts/ceiling.py"] + (argv or sys.argv[1:])),
+                          "results": results, "summary": summary}), f, indent=1, default=float,
+                  allow_nan=False)
     table = markdown(results, columns)
     with open(args.out + ".md", "w", encoding="utf-8") as f:
         f.write("# G (vs the paper's fixed time) of rules given more than a real policy has\n\n"

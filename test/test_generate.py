@@ -110,8 +110,11 @@ def test_ctrl_c_drops_the_queue_and_keeps_what_is_done(tmp_path):
     cmd = [sys.executable, "-m", "metareason_ros.cli.main", "generate", *args, "--out", out,
            "--workers", "2", "--no-progress"]
     # own session: whatever happens, the pool's workers go with the test (killpg below)
+    # SIGINT back to its default in the child: a test run started as a background job inherits
+    # it ignored (POSIX shells do that to background jobs), and Ctrl-C could never reach it
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            start_new_session=True)
+                            start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         runs = os.path.join(out, "runs")
         _wait_for_first_part(proc, runs, 180)
