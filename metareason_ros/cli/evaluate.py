@@ -111,9 +111,9 @@ def run(args) -> int:
         raise ValueError("nothing to evaluate (no model files matching held-out data)")
     methods = sorted({m for r in loaded.values() for m in r})
     summary = {m: summarise(results, m) for m in methods}
-    out = {"normaliser": args.normaliser, "w": args.w, "data": [manifest_path(d) for d in args.data],
-           "models": manifest_path(args.models), "test": data_info, "table3": results,
-           "table2": table2, "summary": summary,
+    out = {"normaliser": args.normaliser, "w": args.w,
+           "data": [manifest_path(d) for d in args.data], "models": manifest_path(args.models),
+           "test": data_info, "table3": results, "table2": table2, "summary": summary,
            "seconds": round(time.monotonic() - t_start, 1)}
     order = ["oracle", args.ours] + [m for m in ("model_based", "mlp", "rnn", "fixed_time",
                                                   "best_fixed_time", "fixed_quality",

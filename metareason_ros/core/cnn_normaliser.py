@@ -26,8 +26,8 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .modelfiles import manifest_path
 from .datasets import is_held_out
+from .modelfiles import manifest_path
 from .normalisers import Geodesic, Normaliser, StraightLine
 from .workspace import Workspace
 
