@@ -20,6 +20,7 @@ shipped fixed time). Writes JSON and a Markdown table:
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -50,8 +51,7 @@ def ceiling(data_dirs, models: str, planner: str, fractions, seed: int) -> dict:
     for m in ("best_fixed_time", "model_based", "dos"):
         pols[f"{m}@test"], _ = train_method(m, test, WS, seed=seed)
     # the same profiles, told the true optimum: fit and score with ground truth q
-    gt = load_many(data_dirs, planner=planner, normaliser="ground_truth")
-    gt_test = gt.subset(gt.held_out)
+    gt_test = dataclasses.replace(test, predicted=test.optimum)
     gt_dos, _ = train_method("dos", gt_test, WS, seed=seed)
     ids = np.unique(train.workspace_id)
     np.random.default_rng(seed).shuffle(ids)
