@@ -8,7 +8,7 @@ export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( ($$ % 100) + 1 ))}"
 q=()
 if [ "${1:-}" = quick ]; then q=(--quick); fi
 mkdir -p reports
-.venv/bin/metareason bench normaliser --models models --out reports/bench_normaliser.json
+.venv/bin/metareason bench normaliser --models models --repeats 40 --out reports/bench_normaliser.json
 .venv/bin/metareason bench ros --json --out reports/bench_ros.json
 .venv/bin/metareason bench policies --json --out reports/bench_policies.json
 .venv/bin/metareason bench generate --json --out reports/bench_generate.json

@@ -178,6 +178,13 @@ def test_a_dataset_grows_but_never_shrinks(tmp_path, local_dataset):
     assert sorted(set(ds.workspace_id.tolist())) == [0, 1, 2, 3, 4]
     old = ds.subset(ds.workspace_id < 4)
     assert np.array_equal(old.costs, before.costs, equal_nan=True)
+    # the manifest keeps the compute of every invocation that added workspaces
+    history = json.load(open(os.path.join(grown, "manifest.json")))["history"]
+    assert [h["workspaces_added"] for h in history] == [4, 1]
+    assert all(h["core_seconds"] > 0 and h["wall_seconds"] > 0 for h in history)
+    generate(dataclasses.replace(_spec(), workspaces=5), grown, workers=1, progress=False)
+    again = json.load(open(os.path.join(grown, "manifest.json")))
+    assert again["history"] == history and again["last_run"] == history[-1]  # nothing to do
     with pytest.raises(DatasetError, match="beyond that"):
         generate(dataclasses.replace(_spec(), workspaces=3), grown, workers=1, progress=False)
 

@@ -30,6 +30,9 @@ def test_reproduce_quick_end_to_end(tmp_path):
 
     models = out / "models"
     assert load_normaliser("cnn", str(models)).predict is not None
+    # its manifest names the distribution of every dataset it learned from
+    cnn_data = json.load(open(models / "normaliser" / "cnn.json"))["training_data"]
+    assert {d["env"] for d in cnn_data} >= {"two_passages", "forest", "maze", "bugtrap", "rooms"}
     for planner in ("RRTstar", "PRMstar", "LazyPRMstar"):
         for method in ("model_based", "mlp", "rnn", "dos", "fixed_time", "best_fixed_time"):
             load_policy_for(str(models), method, planner, 0.8)

@@ -534,7 +534,7 @@ def train_from_datasets(data_dirs, out_stem: str, mode: str = "hybrid", seed: in
             per[dist] = accuracy(held[m], opt[m])
         metrics["held_out_accuracy_per_distribution"] = per
     spec = [{"dir": manifest_path(d), "fingerprint": ds.spec.get("fingerprint"),
-             "env": ds.spec.get("env"), "workspaces": int(len(ds.workspaces))}
+             "env": ds.spec.get("spec", {}).get("env"), "workspaces": int(len(ds.workspaces))}
             for d, ds in zip(data_dirs, datasets)]
     model.save(out_stem, {"training_data": spec, "split": "sha256 of (map, start, goal) < 0.2 "
                           "is held out (datasets.is_held_out)", "metrics": metrics,

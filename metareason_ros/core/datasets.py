@@ -411,6 +411,21 @@ def write_manifest(out: str, spec: GenerateSpec, status: str, counts: dict | Non
     os.replace(tmp, os.path.join(out, "manifest.json"))
 
 
+def _compute_record(out: str) -> dict:
+    """``history`` (and ``last_run``) of an existing manifest; empty for a new dataset. Datasets
+    written before the history existed start it at their next growth."""
+    try:
+        old = read_manifest(out)
+    except DatasetError:
+        old = {}
+    record = {"history": list(old.get("history", []))}
+    if "last_run" in old:
+        record["last_run"] = old["last_run"]
+        if not record["history"] and old["last_run"].get("core_seconds", 0) > 0:
+            record["history"] = [old["last_run"]]  # the one run an older manifest recorded
+    return record
+
+
 # ----------------------------------------------------------------------------- generation
 @dataclass
 class GenerateSummary:
@@ -429,12 +444,15 @@ def generate(spec: GenerateSpec, out: str, workers: int | None = None, ray: str 
     distributions.sample(spec.env, derive_seed(spec.seed, 0), robot=spec.robot())  # fail early
     writer = DatasetWriter(out, spec)
     done = writer.prepare()
-    write_manifest(out, spec, "running")
+    # the compute that built the dataset, one entry per invocation that added workspaces: a
+    # resumed or grown dataset keeps its record, and a rerun with nothing to do changes nothing
+    record = _compute_record(out)
+    write_manifest(out, spec, "running", extra=record)
     todo = [i for i in range(spec.workspaces) if i not in done]
     workers = max(1, workers or os.cpu_count() or 1)
     flush_every = flush_every or max(1, min(32, len(todo) // (4 * workers) or 1))
     t0 = time.monotonic()
-    stats = {"runs": 0, "failures": 0, "cpu": 0.0}
+    stats = {"runs": 0, "failures": 0, "cpu": 0.0, "units": 0}
     pending: list = []
     bar = _progress(len(todo), progress, f"{spec.env}/{spec.planner}")
 
@@ -443,6 +461,7 @@ def generate(spec: GenerateSpec, out: str, workers: int | None = None, ray: str 
         stats["runs"] += len(unit["runs"])
         stats["failures"] += sum(r["status"] != "ok" for r in unit["runs"])
         stats["cpu"] += unit["cpu_s"]
+        stats["units"] += 1
         if bar is not None:
             bar.update(1)
             bar.set_postfix(runs=stats["runs"], failures=stats["failures"])
@@ -474,9 +493,13 @@ def generate(spec: GenerateSpec, out: str, workers: int | None = None, ray: str 
               "reference_beaten": int(np.sum(ds.ok & (ds.final_cost < np.array(
                   [ds.workspaces[i]["reference_optimum"] for i in ds.workspace_id]) - 1e-9)))}
     status = "complete" if counts["workspaces"] == spec.workspaces else "running"
-    write_manifest(out, spec, status, counts, {"last_run": {
-        "core_seconds": round(stats["cpu"], 1), "wall_seconds": round(time.monotonic() - t0, 1),
-        "workers": workers, "engine": f"ray:{ray}" if ray else "process-pool"}})
+    if stats["units"]:
+        record["last_run"] = {
+            "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "workspaces_added": stats["units"],
+            "core_seconds": round(stats["cpu"], 1), "wall_seconds": round(time.monotonic() - t0, 1),
+            "workers": workers, "engine": f"ray:{ray}" if ray else "process-pool"}
+        record["history"] = record["history"] + [record["last_run"]]
+    write_manifest(out, spec, status, counts, record)
     return GenerateSummary(stats["runs"], stats["failures"], counts["workspaces"], len(done),
                            stats["cpu"], time.monotonic() - t0)
 
