@@ -7,23 +7,29 @@
 #    run per workspace (the CNN learns from the workspaces' reference optima only).
 # Cost, measured here (2-core VM): 25-55 core-seconds per workspace of the five training
 # distributions (3 planners x 4 runs of 1 s plus two 3 s references, on the work clock; 86 on a
-# busy machine), about 22 per predictor workspace. The defaults are the committed data, the
-# published sizes of `metareason reproduce`: 112 workspaces per training distribution, the
-# predictors 80 (grown over seven sessions; rerunning finishes an interrupted run). Grow with WORKSPACES (then give
-# reproduce the same --workspaces). The paper's sizes (4,500 train / 500 test profiles, 20 runs per held-out
+# busy machine), about 22 per predictor workspace; each manifest's `history` records the
+# compute of every growth. The defaults are the committed data, the published sizes of
+# `metareason reproduce`: 176 workspaces per training distribution (rooms 144: WS_PER_ENV),
+# the predictors 80 (grown over eight sessions; rerunning finishes an interrupted run). Grow
+# with WORKSPACES, which then holds for every distribution (and give reproduce the same
+# --workspaces). The paper's sizes (4,500 train / 500 test profiles, 20 runs per held-out
 # workspace) are e.g. WORKSPACES=250 RUNS=20 on a cluster with RAY=ADDRESS (every generate call
 # then runs as Ray tasks).
 # Time is the deterministic work clock (--clock work): a seeded dataset is reproduced exactly.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT="${1:-data/published}"
-WS="${2:-112}"
+WS="${2:-}"
+WS_DEFAULT=176
+declare -A WS_PER_ENV=([rooms]=144)  # committed sizes that differ from WS_DEFAULT
 RUNS="${3:-4}"
 PWS="${4:-80}"
 RAY_ARGS=()
 if [ -n "${RAY:-}" ]; then RAY_ARGS=(--ray "$RAY"); fi
-# Workspaces per distribution: WS (datasets grow: rerun with a larger number to extend them, the
-# same problems first). WORKERS=N limits the local worker processes (default: all cores).
+# Workspaces per distribution: WS if given, else the committed size (datasets grow: rerun with a
+# larger number to extend them, the same problems first).
+# WORKERS=N limits the local worker processes (default: all cores).
+ws_of() { if [ -n "$WS" ]; then echo "$WS"; else echo "${WS_PER_ENV[$1]:-$WS_DEFAULT}"; fi; }
 WORKER_ARGS=()
 if [ -n "${WORKERS:-}" ]; then WORKER_ARGS=(--workers "$WORKERS"); fi
 # ENVS="forest maze" limits a run to those distributions (grow them in turns, a few at a time).
@@ -31,7 +37,7 @@ wanted() { [ -z "${ENVS:-}" ] || [[ " $ENVS " == *" $1 "* ]]; }
 for env in two_passages forest maze bugtrap rooms; do
   wanted "$env" || continue
   .venv/bin/metareason generate --env "$env" --planner RRTstar,PRMstar,LazyPRMstar \
-    --workspaces "$WS" --runs-per-workspace "$RUNS" --running-time 1.0 --steps 200 \
+    --workspaces "$(ws_of "$env")" --runs-per-workspace "$RUNS" --running-time 1.0 --steps 200 \
     --reference-planners RRTstar BITstar --reference-seeds 1 --reference-time 3.0 \
     --seed 2021 --clock work --no-progress --out "$OUT/$env" "${RAY_ARGS[@]}" "${WORKER_ARGS[@]}"
 done

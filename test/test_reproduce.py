@@ -5,7 +5,29 @@ import os
 import subprocess
 import sys
 
-from metareason_ros.cli.reproduce import EXPECTED_FILES, checks
+from metareason_ros.cli.reproduce import (EXPECTED_FILES, PREDICTOR_ENVS, SIZES, TRAINING_ENVS,
+                                          checks)
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def test_published_sizes_are_the_committed_datasets():
+    """`metareason reproduce` and scripts/generate_datasets.sh name the sizes of the committed
+    datasets, so both reuse them (a smaller number is refused, a larger one regenerates)."""
+    s = SIZES["published"]
+    script = open(os.path.join(ROOT, "scripts", "generate_datasets.sh")).read()
+    assert f'WS_DEFAULT={s["workspaces"]}\n' in script
+    per_env = " ".join(f"[{e}]={n}" for e, n in sorted(s["workspaces_per_env"].items()))
+    assert f"declare -A WS_PER_ENV=({per_env})" in script
+    assert f'PWS="${{4:-{s["pred_workspaces"]}}}"' in script
+    assert f'RUNS="${{3:-{s["runs"]}}}"' in script
+    for env in TRAINING_ENVS + PREDICTOR_ENVS:
+        with open(os.path.join(ROOT, "data", "published", env, "manifest.json")) as f:
+            m = json.load(f)
+        want = (s["workspaces_per_env"].get(env, s["workspaces"]) if env in TRAINING_ENVS
+                else s["pred_workspaces"])
+        assert m["status"] == "complete" and m["spec"]["workspaces"] == want, env
+        assert m["counts"]["workspaces"] == want, env
 
 
 def test_reproduce_quick_end_to_end(tmp_path):
@@ -42,8 +64,7 @@ def test_reproduce_quick_end_to_end(tmp_path):
     # it is at least every fixed-step rule trained elsewhere, in every cell.
     ceiling_out = tmp_path / "ceiling"
     dirs = [str(out / "data" / e) for e in ("two_passages", "forest", "maze", "bugtrap", "rooms")]
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    r = subprocess.run([sys.executable, os.path.join(root, "scripts", "ceiling.py"), "--data",
+    r = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "ceiling.py"), "--data",
                         *dirs, "--models", str(models), "--planner", "RRTstar", "--fractions",
                         "0.5", "--out", str(ceiling_out)], capture_output=True, text=True,
                        env=env, timeout=900)

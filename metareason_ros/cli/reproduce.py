@@ -32,9 +32,9 @@ WS = (0.8, 0.6, 0.4, 0.2)
 
 # Published sizes = scripts/generate_datasets.sh (same specs, so its datasets are reused).
 SIZES = {
-    # the committed datasets: 112 workspaces per training distribution (grown over seven
-    # sessions), 80 per predictor distribution
-    "published": dict(workspaces=112, workspaces_per_env={}, runs=4,
+    # the committed datasets: 176 workspaces per training distribution (rooms 144; grown over
+    # eight sessions), 80 per predictor distribution
+    "published": dict(workspaces=176, workspaces_per_env={"rooms": 144}, runs=4,
                       running_time=1.0, steps=200, ref_time=3.0,
                       ref_planners=("RRTstar", "BITstar"), pred_workspaces=80,
                       pred_ref_planners=("BITstar", "RRTstar"), pred_running_time=0.25,

@@ -1,0 +1,58 @@
+"""Where one dataset workspace's compute goes: sampling the problem, building its C-space map,
+each reference run, one profile run per planner (process seconds, JSON out). It tells what a
+larger dataset costs and which part to shrink: the references are paid once per workspace, the
+profile runs once per run.
+
+    .venv/bin/python scripts/unit_cost.py [--data data/published/forest] [--index 400]
+
+The dataset's own spec is used (its references, running time and clock); ``--index`` picks a
+workspace the dataset does not hold yet, so nothing is written.
+"""
+import argparse
+import json
+import time
+
+from metareason_ros.core import distributions
+from metareason_ros.core.datasets import GenerateSpec, derive_seed, read_manifest
+from metareason_ros.core.planning import PlannerSpec, PlanningContext, RunConfig
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--data", default="data/published/forest", help="a dataset directory")
+    ap.add_argument("--index", type=int, default=400, help="workspace index to plan")
+    args = ap.parse_args()
+    spec = GenerateSpec.from_dict(read_manifest(args.data)["spec"])
+    out = {"data": args.data, "index": args.index}
+
+    def timed(name, fn):
+        t = time.process_time()
+        value = fn()
+        out[name] = round(time.process_time() - t, 2)
+        return value
+
+    robot = spec.robot()
+    problem = timed("sample_s", lambda: distributions.sample(
+        spec.env, derive_seed(spec.seed, args.index), robot=robot))
+    ctx = timed("cspace_s", lambda: PlanningContext(problem.workspace, robot))
+    ref = spec.reference
+    for p in ref.planners:
+        cfg = RunConfig(running_time=ref.running_time, steps=10, clock=spec.clock, seed=1,
+                        phase1_time=max(spec.phase1_time, ref.running_time))
+        timed(f"reference_{p}_s", lambda: ctx.plan(problem.start, problem.goal, PlannerSpec(p),
+                                                    cfg))
+    for p in spec.planners:
+        cfg = RunConfig(running_time=spec.running_time, steps=spec.steps, clock=spec.clock,
+                        phase1_time=spec.phase1_time, seed=1)
+        timed(f"run_{p}_s", lambda: ctx.plan(problem.start, problem.goal,
+                                              PlannerSpec(p, spec.params), cfg))
+    refs = sum(v for k, v in out.items() if k.startswith("reference_"))
+    runs = sum(v for k, v in out.items() if k.startswith("run_"))
+    out["per_workspace_s"] = round(out["sample_s"] + out["cspace_s"] + refs
+                                   + spec.runs_per_workspace * runs, 1)
+    out["references_share"] = round(refs / out["per_workspace_s"], 2)
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
