@@ -13,8 +13,9 @@ import json
 import time
 
 from metareason_ros.core import distributions
-from metareason_ros.core.datasets import GenerateSpec, derive_seed, read_manifest
-from metareason_ros.core.planning import PlannerSpec, PlanningContext, RunConfig
+from metareason_ros.core.datasets import (GenerateSpec, derive_seed, profile_run_config,
+                                          read_manifest, reference_run_config)
+from metareason_ros.core.planning import PlannerSpec, PlanningContext
 
 
 def main() -> None:
@@ -35,17 +36,13 @@ def main() -> None:
     problem = timed("sample_s", lambda: distributions.sample(
         spec.env, derive_seed(spec.seed, args.index), robot=robot))
     ctx = timed("cspace_s", lambda: PlanningContext(problem.workspace, robot))
-    ref = spec.reference
-    for p in ref.planners:
-        cfg = RunConfig(running_time=ref.running_time, steps=10, clock=spec.clock, seed=1,
-                        phase1_time=max(spec.phase1_time, ref.running_time))
+    for p in spec.reference.planners:
         timed(f"reference_{p}_s", lambda: ctx.plan(problem.start, problem.goal, PlannerSpec(p),
-                                                    cfg))
+                                                    reference_run_config(spec, 1)))
     for p in spec.planners:
-        cfg = RunConfig(running_time=spec.running_time, steps=spec.steps, clock=spec.clock,
-                        phase1_time=spec.phase1_time, seed=1)
         timed(f"run_{p}_s", lambda: ctx.plan(problem.start, problem.goal,
-                                              PlannerSpec(p, spec.params), cfg))
+                                              PlannerSpec(p, spec.params),
+                                              profile_run_config(spec, 1)))
     refs = sum(v for k, v in out.items() if k.startswith("reference_"))
     runs = sum(v for k, v in out.items() if k.startswith("run_"))
     out["per_workspace_s"] = round(out["sample_s"] + out["cspace_s"] + refs

@@ -7,6 +7,7 @@ import sys
 
 from metareason_ros.cli.reproduce import (EXPECTED_FILES, PREDICTOR_ENVS, SIZES, TRAINING_ENVS,
                                           checks)
+from metareason_ros.core.datasets import read_manifest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -22,8 +23,7 @@ def test_published_sizes_are_the_committed_datasets():
     assert f'PWS="${{4:-{s["pred_workspaces"]}}}"' in script
     assert f'RUNS="${{3:-{s["runs"]}}}"' in script
     for env in TRAINING_ENVS + PREDICTOR_ENVS:
-        with open(os.path.join(ROOT, "data", "published", env, "manifest.json")) as f:
-            m = json.load(f)
+        m = read_manifest(os.path.join(ROOT, "data", "published", env))
         want = (s["workspaces_per_env"].get(env, s["workspaces"]) if env in TRAINING_ENVS
                 else s["pred_workspaces"])
         assert m["status"] == "complete" and m["spec"]["workspaces"] == want, env

@@ -95,8 +95,7 @@ class GenerateSpec:
             raise DatasetError("workspaces and runs-per-workspace must be >= 1")
         if self.reference.seeds < 1 or not self.reference.planners:
             raise DatasetError("reference: need at least one planner and one seed")
-        RunConfig(running_time=self.running_time, steps=self.steps,
-                  phase1_time=self.phase1_time, clock=self.clock)  # raises on bad values
+        profile_run_config(self, None)  # raises on bad values
         check_env_name(self.env)
         if self.footprint is not None:
             if not self.env.startswith(distributions.MAP_PREFIX):
@@ -191,6 +190,20 @@ def derive_seed(*parts: int) -> int:
 
 
 # ----------------------------------------------------------------------------- one unit
+def reference_run_config(spec: GenerateSpec, seed: int) -> RunConfig:
+    """How a reference run of ``spec`` plans: its own running time, a first solution allowed
+    at least as long."""
+    return RunConfig(running_time=spec.reference.running_time, steps=10,
+                     phase1_time=max(spec.phase1_time, spec.reference.running_time), seed=seed,
+                     clock=spec.clock)
+
+
+def profile_run_config(spec: GenerateSpec, seed: int | None) -> RunConfig:
+    """How a profile run of ``spec`` plans (T steps over its running time)."""
+    return RunConfig(running_time=spec.running_time, steps=spec.steps,
+                     phase1_time=spec.phase1_time, seed=seed, clock=spec.clock)
+
+
 def run_unit(spec_dict: dict, index: int) -> dict:
     """Plan one workspace: reference runs, then the profile runs. Runs in a worker process."""
     spec = GenerateSpec.from_dict(spec_dict)
@@ -203,9 +216,7 @@ def run_unit(spec_dict: dict, index: int) -> dict:
     for p in spec.reference.planners:
         for s in range(spec.reference.seeds):
             rseed = derive_seed(spec.seed, index, 1_000_003, ANYTIME_PLANNERS.index(p), s)
-            cfg = RunConfig(running_time=spec.reference.running_time, steps=10,
-                            phase1_time=max(spec.phase1_time, spec.reference.running_time),
-                            seed=rseed, clock=spec.clock)
+            cfg = reference_run_config(spec, rseed)
             try:
                 res = ctx.plan(problem.start, problem.goal, PlannerSpec(p), cfg)
                 cost = res.cost if res.status == "solved" else math.inf
@@ -240,8 +251,7 @@ def _profile_runs(spec: GenerateSpec, ctx, problem, index: int, planner: str) ->
     rows = []
     for k in range(spec.runs_per_workspace):
         rseed = derive_seed(spec.seed, index, k, ANYTIME_PLANNERS.index(planner))
-        cfg = RunConfig(running_time=spec.running_time, steps=spec.steps,
-                        phase1_time=spec.phase1_time, seed=rseed, clock=spec.clock)
+        cfg = profile_run_config(spec, rseed)
         row = {"run_id": f"{index:06d}-{planner}-{k:03d}", "workspace_id": index,
                "planner": planner, "run": k, "seed": rseed, "status": "error",
                "stop_reason": "", "error": "", "first_solution_time": math.nan,
