@@ -129,12 +129,18 @@ def test_ctrl_c_drops_the_queue_and_keeps_what_is_done(tmp_path):
         load_dataset(out)
     done = len(set(pq.read_table(runs).column("workspace_id").to_pylist()))
     assert 1 <= done < 30
+    # the interrupted call's compute is recorded: what it added, marked as interrupted
+    history = json.load(open(os.path.join(out, "manifest.json")))["history"]
+    assert [(h["workspaces_added"], h.get("interrupted")) for h in history] == [(done, True)]
+    assert history[0]["core_seconds"] > 0
     more = [a if a != "40" else str(done + 1) for a in cmd]
     again = subprocess.run(more + ["--json"], capture_output=True, text=True, timeout=300)
     assert again.returncode == 0, again.stderr[-2000:]
     assert json.loads(again.stdout.strip().splitlines()[-1])["runs_this_call"] == 2
     ds = load_dataset(out)
     assert sorted(set(ds.workspace_id.tolist())) == list(range(done + 1))
+    history = json.load(open(os.path.join(out, "manifest.json")))["history"]
+    assert [h["workspaces_added"] for h in history] == [done, 1]
     assert len(set(zip(ds.workspace_id.tolist(), ds.run_seed.tolist()))) == len(ds.costs)
 
 

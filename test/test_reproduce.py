@@ -30,6 +30,37 @@ def test_published_sizes_are_the_committed_datasets():
         assert m["counts"]["workspaces"] == want, env
 
 
+def test_dataset_sizes_counts_the_committed_datasets_as_the_readme_says():
+    """scripts/dataset_sizes.py on the committed data: counts that add up, an exit status that
+    says whether the targets are met, and the README's ranges are its numbers."""
+    import re
+
+    r = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "dataset_sizes.py"),
+                        "--data", os.path.join(ROOT, "data", "published")],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode in (0, 1), r.stderr[-2000:]
+    result = json.loads(r.stdout)
+    assert set(result["distributions"]) == set(TRAINING_ENVS)
+    train, held = [], []
+    for env, d in result["distributions"].items():
+        spec = read_manifest(os.path.join(ROOT, "data", "published", env))["spec"]
+        runs = spec["runs_per_workspace"]
+        assert d["held_out_workspaces_all"] <= d["workspaces"], env
+        for planner, row in d["planners"].items():
+            assert row["training_profiles"] + row["held_out_profiles"] <= d["workspaces"] * runs
+            assert 0 < row["held_out_workspaces"] <= d["held_out_workspaces_all"]
+            assert row["meets"] == all(row[k] >= v for k, v in result["targets"].items())
+            train.append(row["training_profiles"])
+            held.append(row["held_out_profiles"])
+    assert (r.returncode == 0) == result["meets"] == all(
+        d["meets"] for d in result["distributions"].values())
+    readme = open(os.path.join(ROOT, "README.md")).read()
+    m = re.search(r"per \(distribution, planner\) (\d+)-(\d+) training and (\d+)-(\d+) held-out",
+                  readme)
+    assert m, "README: the per-(distribution, planner) sizes sentence is gone"
+    assert [int(x) for x in m.groups()] == [min(train), max(train), min(held), max(held)]
+
+
 def test_reproduce_quick_end_to_end(tmp_path):
     out = tmp_path / "reports"
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}

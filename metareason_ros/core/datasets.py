@@ -29,6 +29,7 @@ import json
 import math
 import os
 import platform
+import sys
 import time
 import uuid
 import zlib
@@ -479,6 +480,7 @@ def generate(spec: GenerateSpec, out: str, workers: int | None = None, ray: str 
             writer.write(pending)
             pending.clear()
 
+    finished = False
     try:
         if ray:
             _run_ray(spec, todo, workers, ray, accept)
@@ -487,14 +489,31 @@ def generate(spec: GenerateSpec, out: str, workers: int | None = None, ray: str 
                 accept(run_unit(spec.to_dict(), i))
         else:
             _run_pool(spec, todo, workers, accept)
+        finished = True
     finally:
-        # also on Ctrl-C or a failed unit: the units accepted so far are kept, and a rerun
-        # resumes after them
+        # also on Ctrl-C or a failed unit: the units accepted so far are kept, a rerun resumes
+        # after them, and the manifest records their compute (an interrupted growth is paid for)
         if pending:
             writer.write(pending)
             pending.clear()
         if bar is not None:
             bar.close()
+        if finished:
+            counts = _record_call(out, spec, record, stats, time.monotonic() - t0, workers, ray)
+        else:
+            try:
+                _record_call(out, spec, record, stats, time.monotonic() - t0, workers, ray,
+                             interrupted=True)
+            except Exception as exc:  # never hide why the run stopped
+                print(f"warning: {out}: could not record the interrupted run's compute in "
+                      f"manifest.json ({exc}); its workspaces are kept", file=sys.stderr)
+    return GenerateSummary(stats["runs"], stats["failures"], counts["workspaces"], len(done),
+                           stats["cpu"], time.monotonic() - t0)
+
+
+def _record_call(out, spec, record, stats, wall_s, workers, ray, interrupted=False) -> dict:
+    """Write the manifest after one generate call: counts of what is on disk, its status, and
+    (when the call added workspaces) one history entry with its compute. Returns the counts."""
     ds = load_dataset(out, require_complete=False)
     counts = {"workspaces": int(len(np.unique(ds.workspace_id))), "runs": int(len(ds.costs)),
               "ok": int(ds.ok.sum()), "failed": int((~ds.ok).sum()),
@@ -506,12 +525,13 @@ def generate(spec: GenerateSpec, out: str, workers: int | None = None, ray: str 
     if stats["units"]:
         record["last_run"] = {
             "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "workspaces_added": stats["units"],
-            "core_seconds": round(stats["cpu"], 1), "wall_seconds": round(time.monotonic() - t0, 1),
+            "core_seconds": round(stats["cpu"], 1), "wall_seconds": round(wall_s, 1),
             "workers": workers, "engine": f"ray:{ray}" if ray else "process-pool"}
+        if interrupted:
+            record["last_run"]["interrupted"] = True
         record["history"] = record["history"] + [record["last_run"]]
     write_manifest(out, spec, status, counts, record)
-    return GenerateSummary(stats["runs"], stats["failures"], counts["workspaces"], len(done),
-                           stats["cpu"], time.monotonic() - t0)
+    return counts
 
 
 def _progress(total, enabled, desc):
