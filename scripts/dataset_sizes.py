@@ -15,9 +15,9 @@ import sys
 
 import numpy as np
 
+from metareason_ros.cli.reproduce import TRAINING_ENVS
 from metareason_ros.core.datasets import load_dataset
 
-TRAINING_ENVS = ("two_passages", "forest", "maze", "bugtrap", "rooms")
 TARGETS = {"training_profiles": 1000, "held_out_profiles": 250, "held_out_workspaces": 50}
 
 

@@ -498,15 +498,15 @@ def generate(spec: GenerateSpec, out: str, workers: int | None = None, ray: str 
             pending.clear()
         if bar is not None:
             bar.close()
-        if finished:
-            counts = _record_call(out, spec, record, stats, time.monotonic() - t0, workers, ray)
-        else:
-            try:
-                _record_call(out, spec, record, stats, time.monotonic() - t0, workers, ray,
-                             interrupted=True)
-            except Exception as exc:  # never hide why the run stopped
-                print(f"warning: {out}: could not record the interrupted run's compute in "
-                      f"manifest.json ({exc}); its workspaces are kept", file=sys.stderr)
+        try:
+            counts = _record_call(out, spec, record, stats, time.monotonic() - t0, workers, ray,
+                                  interrupted=not finished)
+        except Exception as exc:
+            if finished:
+                raise
+            # never hide why the run stopped
+            print(f"warning: {out}: could not record the interrupted run's compute in "
+                  f"manifest.json ({exc}); its workspaces are kept", file=sys.stderr)
     return GenerateSummary(stats["runs"], stats["failures"], counts["workspaces"], len(done),
                            stats["cpu"], time.monotonic() - t0)
 
