@@ -9,8 +9,10 @@
 # distributions (3 planners x 4 runs of 1 s plus two 3 s references, on the work clock; 86 on a
 # busy machine), about 22 per predictor workspace; each manifest's `history` records the
 # compute of every growth. The defaults are the committed data, the published sizes of
-# `metareason reproduce`: 176 workspaces per training distribution (rooms 144: WS_PER_ENV),
-# the predictors 80 (grown over eight sessions; rerunning finishes an interrupted run). Grow
+# `metareason reproduce`: 376 workspaces per training distribution (forest 368, maze 320, rooms
+# 360: WS_PER_ENV; each grown until it held issue 7's 1,000 training / 250 held-out profiles per
+# planner from 50+ held-out workspaces), the predictors 80 (grown over eleven sessions; rerunning
+# finishes an interrupted run). Grow
 # with WORKSPACES, which then holds for every distribution (and give reproduce the same
 # --workspaces). The paper's sizes (4,500 train / 500 test profiles, 20 runs per held-out
 # workspace) are e.g. WORKSPACES=250 RUNS=20 on a cluster with RAY=ADDRESS (every generate call
@@ -20,8 +22,9 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT="${1:-data/published}"
 WS="${2:-}"
-WS_DEFAULT=176
-declare -A WS_PER_ENV=([rooms]=144)  # committed sizes that differ from WS_DEFAULT
+WS_DEFAULT=376
+# committed sizes that differ from WS_DEFAULT
+declare -A WS_PER_ENV=([forest]=368 [maze]=320 [rooms]=360)
 RUNS="${3:-4}"
 PWS="${4:-80}"
 RAY_ARGS=()

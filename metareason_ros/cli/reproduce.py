@@ -32,9 +32,11 @@ WS = (0.8, 0.6, 0.4, 0.2)
 
 # Published sizes = scripts/generate_datasets.sh (same specs, so its datasets are reused).
 SIZES = {
-    # the committed datasets: 176 workspaces per training distribution (rooms 144; grown over
-    # eight sessions), 80 per predictor distribution
-    "published": dict(workspaces=176, workspaces_per_env={"rooms": 144}, runs=4,
+    # the committed datasets: 376 workspaces per training distribution (forest 368, maze 320,
+    # rooms 360: each grown until scripts/dataset_sizes.py said it met issue 7's sizes), 80 per
+    # predictor distribution
+    "published": dict(workspaces=376, runs=4,
+                      workspaces_per_env={"forest": 368, "maze": 320, "rooms": 360},
                       running_time=1.0, steps=200, ref_time=3.0,
                       ref_planners=("RRTstar", "BITstar"), pred_workspaces=80,
                       pred_ref_planners=("BITstar", "RRTstar"), pred_running_time=0.25,
