@@ -12,11 +12,11 @@
 # `metareason reproduce`: 376 workspaces per training distribution (forest 368, maze 320, rooms
 # 360: WS_PER_ENV; each grown until it held issue 7's 1,000 training / 250 held-out profiles per
 # planner from 50+ held-out workspaces), the predictors 80 (grown over eleven sessions; rerunning
-# finishes an interrupted run). Grow
-# with WORKSPACES, which then holds for every distribution (and give reproduce the same
-# --workspaces). The paper's sizes (4,500 train / 500 test profiles, 20 runs per held-out
-# workspace) are e.g. WORKSPACES=250 RUNS=20 on a cluster with RAY=ADDRESS (every generate call
-# then runs as Ray tasks).
+# finishes an interrupted run). Grow with WORKSPACES, which then holds for every distribution
+# (and give reproduce the same --workspaces). The paper's sizes (4,500 train / 500 test
+# profiles, 20 runs per held-out workspace) are about `bash scripts/generate_datasets.sh
+# data/paper 280 20` on a cluster with RAY=ADDRESS (every generate call then runs as Ray tasks;
+# a new OUT_DIR, since a dataset's runs per workspace are part of its spec).
 # Time is the deterministic work clock (--clock work): a seeded dataset is reproduced exactly.
 set -euo pipefail
 cd "$(dirname "$0")/.."
