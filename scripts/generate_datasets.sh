@@ -10,8 +10,8 @@
 # busy machine), about 22 per predictor workspace; each manifest's `history` records the
 # compute of every growth. The defaults are the committed data, the published sizes of
 # `metareason reproduce`: 376 workspaces per training distribution (forest 368, maze 320, rooms
-# 360: WS_PER_ENV; each grown until it held issue 7's 1,000 training / 250 held-out profiles per
-# planner from 50+ held-out workspaces), the predictors 80 (grown over eleven sessions; rerunning
+# 360: WS_PER_ENV; grown over eleven sessions, each until it held issue 7's 1,000 training / 250
+# held-out profiles per planner from 50+ held-out workspaces), the predictors 80 (rerunning
 # finishes an interrupted run). Grow with WORKSPACES, which then holds for every distribution
 # (and give reproduce the same --workspaces). The paper's sizes (4,500 train / 500 test
 # profiles, 20 runs per held-out workspace) are about `bash scripts/generate_datasets.sh
