@@ -52,9 +52,11 @@ def test_local_dataset_is_readable_and_consistent(local_dataset):
     manifest = json.load(open(os.path.join(local_dataset, "manifest.json")))
     assert manifest["status"] == "complete" and manifest["counts"]["runs"] == 8
     assert manifest["spec"]["clock"] == "work" and "ompl" in manifest["versions"]
-    for w in ds.workspaces.values():  # the reference comes from its own runs
+    for w in ds.workspaces.values():  # the least of its reference run and lattice optimum
         refs = json.loads(w["reference_runs"])
-        assert len(refs) == 1 and refs[0]["cost"] == pytest.approx(w["reference_optimum"])
+        assert [r["planner"] for r in refs] == ["RRTstar", "lattice"]
+        best = min(refs[0]["cost"], refs[1]["lattice_cost"])
+        assert w["reference_optimum"] == pytest.approx(best)
     train, test = ds.split_by_workspace(0.5, seed=1)
     assert not set(train.workspace_id) & set(test.workspace_id)
 

@@ -125,15 +125,20 @@ def run(args) -> int:
              f"Normaliser seen by the policies: {args.normaliser}. Data: "
              + ", ".join(args.data) + f". Models: {args.models}.", "",
              "## Summary: mean G over the (planner, w) cells", "",
-             "| method | cells | mean G vs fixed time | mean G vs best fixed time | cells below "
-             "fixed time (paired difference's 95% CI below 0) |", "|---|---|---|---|---|"]
+             "| method | cells | mean G vs fixed time | mean G, cells with a clear oracle gain "
+             "| mean G vs best fixed time | cells below fixed time (paired difference's 95% CI "
+             "below 0) |", "|---|---|---|---|---|---|"]
     for m in cols:
         if m == "oracle":
             continue
         s = summary[m]
         lines.append(f"| {m} | {s['cells']} | {s['mean_G_fixed_time']:.3f} | "
+                     f"{s['mean_G_fixed_time_clear_cells']:.3f} ({s['clear_cells']} cells) | "
                      f"{s['mean_G_best_fixed_time']:.3f} | "
                      f"{', '.join(s['cells_below_fixed_time']) or 'none'} |")
+    lines += ["", "A cell has a clear oracle gain when the oracle's paired gain over fixed time "
+              "has a 95% interval (clustered by workspace) above 0; elsewhere G is mostly noise.",
+              ""]
     lines += ["", "## Table III: mean utility ± 95% CI (G vs fixed time / vs best fixed time)",
               "", markdown_table(results, cols), ""]
     lines += ["Test sets: " + "; ".join(f"{p}: {d['test_profiles']} profiles from "

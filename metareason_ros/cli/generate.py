@@ -1,8 +1,6 @@
 """`metareason generate`: datasets of performance profiles, on a process pool or Ray."""
 from __future__ import annotations
 
-import json
-
 from .common import FOOTPRINT_HELP, add_footprint_arg, dump_json, robot_from_args
 
 
@@ -44,6 +42,12 @@ def add_parser(sub) -> None:
     p.add_argument("--reference-tolerance", type=float, default=0.01,
                    help="converged when the best two reference runs agree within this "
                         "relative gap (default: 0.01)")
+    p.add_argument("--no-lattice-optimum", action="store_true",
+                   help="skip the lattice optimum search of each workspace (the stored optimum "
+                        "is then the reference runs' best; `metareason optimum` adds it later)")
+    p.add_argument("--work-model", choices=("v1", "v2"), default="v2",
+                   help="work clock model: v2 (default) stays proportional to CPU time at "
+                        "every budget; v1 only to grow datasets recorded on it")
     add_footprint_arg(p, FOOTPRINT_HELP + ", sized for the built-in distributions; another "
                          "footprint needs --env map:PATH.yaml. Give the nodes the same one "
                          "(their `footprint` parameter)")
@@ -74,9 +78,11 @@ def spec_from_args(args):
                         workspaces=args.workspaces, runs_per_workspace=args.runs_per_workspace,
                         running_time=args.running_time, steps=args.steps,
                         phase1_time=args.phase1_time, seed=args.seed, clock=args.clock,
+                        work_model=args.work_model,
                         reference=ReferenceSpec(tuple(args.reference_planners),
                                                 args.reference_seeds, ref_time,
-                                                args.reference_tolerance))
+                                                args.reference_tolerance,
+                                                lattice=not args.no_lattice_optimum))
 
 
 def run(args) -> int:

@@ -12,6 +12,8 @@ SUBCOMMANDS = {
     "demo": "demo",
     "plan": "plan",
     "generate": "generate",
+    "optimum": "optimum",
+    "rerun": "optimum",
     "plot": "plot",
     "train": "train",
     "evaluate": "evaluate",
@@ -22,7 +24,7 @@ SUBCOMMANDS = {
 
 
 def _modules():
-    for name, module in SUBCOMMANDS.items():
+    for module in dict.fromkeys(SUBCOMMANDS.values()):  # a module may add several commands
         try:
             yield importlib.import_module(f"{__package__}.{module}")
         except ModuleNotFoundError as exc:

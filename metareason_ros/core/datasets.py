@@ -32,6 +32,7 @@ import platform
 import sys
 import time
 import uuid
+import warnings
 import zlib
 from dataclasses import dataclass, field
 
@@ -56,6 +57,10 @@ class ReferenceSpec:
     seeds: int = 1
     running_time: float = 8.0
     tolerance: float = 0.01
+    # Also search the lattice optimum (core/optimum.py) of each workspace; the stored optimum is
+    # the least of it and the runs. Left out of the spec's dict when False, so datasets made
+    # before it existed keep their fingerprint (and resume); they get it by `metareason optimum`.
+    lattice: bool = True
 
 
 @dataclass
@@ -77,6 +82,9 @@ class GenerateSpec:
     # of the spec's dict when None, so datasets made before the field existed keep their
     # fingerprint (and resume).
     footprint: list | None = None
+    # The work clock's model (planning.WORK_MODELS); datasets made before v2 read as "v1" (left
+    # out of the spec's dict, so their fingerprint and resume are unchanged).
+    work_model: str = "v2"
 
     @property
     def planners(self) -> list:
@@ -113,6 +121,10 @@ class GenerateSpec:
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
         d["reference"]["planners"] = list(self.reference.planners)
+        if not d["reference"]["lattice"]:
+            del d["reference"]["lattice"]
+        if d["work_model"] == "v1":
+            del d["work_model"]
         if d["footprint"] is None:
             del d["footprint"]
         else:
@@ -124,6 +136,8 @@ class GenerateSpec:
         d = dict(d)
         ref = dict(d.pop("reference"))
         ref["planners"] = tuple(ref["planners"])
+        ref.setdefault("lattice", False)  # written before the lattice optimum existed
+        d.setdefault("work_model", "v1")  # written before the v2 work clock
         return cls(reference=ReferenceSpec(**ref), **d)
 
     def fingerprint(self) -> str:
@@ -196,13 +210,14 @@ def reference_run_config(spec: GenerateSpec, seed: int) -> RunConfig:
     at least as long."""
     return RunConfig(running_time=spec.reference.running_time, steps=10,
                      phase1_time=max(spec.phase1_time, spec.reference.running_time), seed=seed,
-                     clock=spec.clock)
+                     clock=spec.clock, work_model=spec.work_model)
 
 
 def profile_run_config(spec: GenerateSpec, seed: int | None) -> RunConfig:
     """How a profile run of ``spec`` plans (T steps over its running time)."""
     return RunConfig(running_time=spec.running_time, steps=spec.steps,
-                     phase1_time=spec.phase1_time, seed=seed, clock=spec.clock)
+                     phase1_time=spec.phase1_time, seed=seed, clock=spec.clock,
+                     work_model=spec.work_model)
 
 
 def run_unit(spec_dict: dict, index: int) -> dict:
@@ -231,6 +246,14 @@ def run_unit(spec_dict: dict, index: int) -> dict:
     finite = sorted(c for c in ref_costs if math.isfinite(c))
     optimum = finite[0] if finite else math.nan
     converged = len(finite) >= 2 and (finite[1] - finite[0]) <= spec.reference.tolerance * finite[0]
+    if spec.reference.lattice:
+        from .optimum import lattice_optimum
+
+        lat = lattice_optimum(ctx, problem.start, problem.goal, RunConfig().goal_tolerance,
+                              seed=index + 1)
+        ref_runs.append({"planner": "lattice", **lat.to_dict()})
+        if math.isfinite(lat.lattice_cost) and not lat.lattice_cost > optimum:
+            optimum = lat.lattice_cost
     runs = []
     for planner in spec.planners:
         runs += _profile_runs(spec, ctx, problem, index, planner)
@@ -430,6 +453,9 @@ def _compute_record(out: str) -> dict:
     except DatasetError:
         old = {}
     record = {"history": list(old.get("history", []))}
+    for key in ("optimum", "reruns"):  # written by core/relabel.py: kept across growth
+        if key in old:
+            record[key] = old[key]
     if "last_run" in old:
         record["last_run"] = old["last_run"]
         if not record["history"] and old["last_run"].get("core_seconds", 0) > 0:
@@ -734,11 +760,24 @@ def load_dataset(path: str, require_complete: bool = True) -> ProfileDataset:
             return schema.empty_table()
         return pa.concat_tables([pq.read_table(os.path.join(d, f)) for f in files])
 
-    runs = read_dir("runs", _runs_schema(steps)).sort_by(
+    runs = read_dir("runs", _runs_schema(steps))
+    runs = _with_reruns(path, manifest, runs, steps)
+    runs = runs.sort_by(
         [("workspace_id", "ascending"), ("planner", "ascending"), ("run", "ascending")])
     wst = read_dir("workspaces", _workspaces_schema())
     workspaces = {}
+    from .relabel import combined_optimum, read_optima
+
+    optima = read_optima(path)
     for row in wst.to_pylist():
+        if row["workspace_id"] in optima:
+            # the least of the lattice optimum and the reference runs; the sampling-only
+            # value stays beside it, and reference_source says which one is stored
+            row["sampling_optimum"] = row["reference_optimum"]
+            row["reference_optimum"], row["reference_source"] = combined_optimum(
+                row, optima[row["workspace_id"]])
+        else:
+            row.setdefault("reference_source", _stored_source(row))
         n = row["width"] * row["height"]
         bits = np.frombuffer(zlib.decompress(row.pop("occupancy")), dtype=np.uint8)
         row["occupied"] = np.unpackbits(bits)[:n].astype(bool).reshape(row["height"],
@@ -765,3 +804,42 @@ def load_dataset(path: str, require_complete: bool = True) -> ProfileDataset:
         final_cost=final, optimum=optimum, distribution=dist,
         planner=col("planner").astype(object), steps=steps,
         running_time=spec.running_time, spec=manifest, workspaces=workspaces)
+
+
+def _stored_source(row: dict) -> str:
+    """Where a workspace row's stored optimum came from (a lattice entry in its reference runs
+    when the dataset computed one, else the sampling reference runs)."""
+    try:
+        runs = json.loads(row.get("reference_runs") or "[]")
+    except json.JSONDecodeError:
+        return "sampling"
+    lat = [r for r in runs if r.get("planner") == "lattice"]
+    ref = row.get("reference_optimum")
+    if lat and lat[0].get("lattice_cost") is not None and ref is not None and \
+            abs(lat[0]["lattice_cost"] - ref) <= 1e-9 * max(1.0, abs(ref)):
+        return "lattice"
+    return "sampling"
+
+
+def _with_reruns(path: str, manifest: dict, runs, steps: int):
+    """Replace a planner's runs by its complete rerun (core/relabel.py), if there is one."""
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    from .relabel import read_reruns
+
+    for planner, entry in (manifest.get("reruns") or {}).items():
+        if entry.get("status") != "complete":
+            continue
+        new = read_reruns(path, planner, steps)
+        mine = runs.filter(pc.equal(runs.column("planner"), planner))
+        missing = set(mine.column("workspace_id").to_pylist()) - \
+            set(new.column("workspace_id").to_pylist())
+        if missing:  # the dataset grew after the rerun: all of one kind, or none
+            warnings.warn(f"{path}: the {planner} rerun lacks {len(missing)} workspaces added "
+                          f"after it; reading the original {planner} runs (finish it with "
+                          f"`metareason rerun --data {path} --planner {planner}`)")
+            continue
+        keep = runs.filter(pc.not_equal(runs.column("planner"), planner))
+        runs = pa.concat_tables([keep, new.cast(keep.schema)])
+    return runs

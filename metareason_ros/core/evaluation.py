@@ -124,6 +124,12 @@ def evaluate(policies: dict, test: ProfileSet, ws, fixed_time: str = "fixed_time
                           "workspaces": n_workspaces,
                           "mean_stop_step": float(s.mean()), "_u": u}
         uo = rows["oracle"]["mean"]
+        if fixed_time in rows:
+            # the room a stopping rule has here: the oracle's paired gain over fixed time; a cell
+            # whose interval reaches 0 has no gain to close beyond noise (G there is noise)
+            gain = rows["oracle"]["_u"] - rows[fixed_time]["_u"]
+            rows["oracle"]["gain_fixed_time"] = float(gain.mean())
+            rows["oracle"]["gain_fixed_time_ci"] = ci95(gain, groups)
         for name, r in rows.items():
             for base, key in ((fixed_time, "G_fixed_time"), (best_fixed_time,
                                                               "G_best_fixed_time")):
@@ -145,7 +151,7 @@ def evaluate(policies: dict, test: ProfileSet, ws, fixed_time: str = "fixed_time
 def summarise(results_by_planner: dict, method: str) -> dict:
     """Mean G over all (planner, w) cells for one method, and the cells below fixed time by more
     than their CI (the issue's acceptance test)."""
-    gs, gb, bad = [], [], []
+    gs, gb, bad, clear = [], [], [], []
     for planner, res in results_by_planner.items():
         for w, rows in res.items():
             if method not in rows:
@@ -155,8 +161,12 @@ def summarise(results_by_planner: dict, method: str) -> dict:
             gb.append(r["G_best_fixed_time"])
             if _below_fixed_time(r, rows.get("fixed_time")):
                 bad.append(f"{planner} w={w}")
+            o = rows.get("oracle", {})
+            if o.get("gain_fixed_time", 0.0) - o.get("gain_fixed_time_ci", np.inf) > 0:
+                clear.append(r["G_fixed_time"])
     return {"method": method, "cells": len(gs), "mean_G_fixed_time": _nanmean(gs),
-            "mean_G_best_fixed_time": _nanmean(gb), "cells_below_fixed_time": bad}
+            "mean_G_best_fixed_time": _nanmean(gb), "cells_below_fixed_time": bad,
+            "clear_cells": len(clear), "mean_G_fixed_time_clear_cells": _nanmean(clear)}
 
 
 def _below_fixed_time(r: dict, ft: dict | None) -> bool:

@@ -7,8 +7,14 @@ iterations, so samples are on time even though ``solve()`` holds the GIL. The sa
 a stop flag, so a stop from any thread ends ``solve()`` within about one iteration.
 
 PRM* never reports its best cost through the bindings (its progress property stays NaN); it runs in
-slices that end at each decision step, keeping its roadmap, and the cost is read from the solution
-the slice leaves behind.
+slices that end at each decision step, keeping its roadmap. Each slice ends with a search of the
+whole roadmap (the bindings' single-threaded ``solve()`` checks for a solution whenever roadmap
+growth stops), so the path it adds is the best the roadmap holds at that moment. The
+ProblemDefinition cannot be asked for it: the bindings file every PRM* solution under the
+planner's best cost, which stays NaN, so its solution list is in no cost order and
+``getSolutionPath()`` returns an arbitrary earlier path (profiles read that way improved only when
+the list's ordering happened to surface a newer one, at the same steps in every run). The
+recorder therefore takes the slice's own solution and clears the list after each slice.
 """
 from __future__ import annotations
 
@@ -32,13 +38,64 @@ DEFAULT_PARAMS = {"RRTstar": {"range": 100.0}, "InformedRRTstar": {"range": 100.
                   "SORRTstar": {"range": 100.0}}
 _SLICED = {"PRMstar"}
 # Work units charged per planner iteration (termination-condition call) on top of one per checked
-# state, so that the work clock also advances for planners that search without checking (Lazy).
+# state; ``PlanResult.work`` counts these units whatever the clock.
 PTC_WORK = 25
-# Work units per second each planner achieves on this project's machine (2-core VM, measured by
-# `metareason bench planner`), so that the "work" clock ticks at about wall-clock speed.
+# The work clock, "v1": units / rate, rates measured by `metareason bench planner` on this
+# project's 2-core machine. Kept so that datasets recorded on it resume and read the same.
 WORK_RATES = {"RRTstar": 2.1e6, "InformedRRTstar": 2.1e6, "SORRTstar": 2.1e6,
               "PRMstar": 8.5e6, "LazyPRMstar": 9.0e4, "BITstar": 1.1e6, "ABITstar": 1.1e6,
               "AITstar": 1.1e6, "EITstar": 1.1e6}
+
+
+@dataclass(frozen=True)
+class WorkModel:
+    """Simulated seconds of planner work: ``per_state`` x checked states + ``per_iteration`` x
+    iterations + ``per_growth`` x the sum over iterations k of k ** ``exponent`` +
+    ``per_search`` x the roadmap-search sum (Lazy PRM*: iterations x the share of the map in
+    the ellipse of paths shorter than the best cost, summed over iterations).
+
+    The growth and search terms make the clock proportional to CPU time as the budget grows:
+    an iteration costs more as the tree or roadmap grows (nearest-neighbour queries, rewiring,
+    Lazy PRM*'s A* over the roadmap every iteration), which a count of checked states does not
+    see. Coefficients are CPU seconds fitted (non-negative least squares) to 8-10 s runs on
+    eight workspaces of the five study distributions on this project's 2-core machine;
+    `metareason bench clock` measures the result.
+    """
+
+    per_state: float
+    per_iteration: float
+    per_growth: float = 0.0
+    exponent: float = 0.0
+    per_search: float = 0.0
+
+    def seconds(self, states: float, iterations: float, growth: float,
+                search: float = 0.0) -> float:
+        return self.per_state * states + self.per_iteration * iterations + \
+            self.per_growth * growth + self.per_search * search
+
+
+WORK_MODEL = "v2"  # the work clock of new runs (RunConfig.work_model)
+_V2 = {"RRTstar": WorkModel(2.01e-07, 0.0, 2.77e-05, 0.25),
+       "PRMstar": WorkModel(5.06e-08, 5.06e-05, 1.89e-05, 0.25),
+       "LazyPRMstar": WorkModel(0.0, 8.15e-06, 3.54e-08, 1.0, 1.83e-07)}
+_V2["InformedRRTstar"] = _V2["SORRTstar"] = _V2["RRTstar"]
+for _name in ("BITstar", "ABITstar", "AITstar", "EITstar"):  # not fitted: v1's rate, no growth
+    _V2[_name] = WorkModel(1.0 / WORK_RATES[_name], PTC_WORK / WORK_RATES[_name])
+WORK_MODELS = {"v1": {n: WorkModel(1.0 / r, PTC_WORK / r) for n, r in WORK_RATES.items()},
+               "v2": _V2}
+
+
+def work_model(planner: str, version: str = WORK_MODEL, rate: float | None = None) -> WorkModel:
+    """The work clock of ``planner``; ``rate`` (units/s) overrides it with a v1-style clock."""
+    if rate:
+        return WorkModel(1.0 / rate, PTC_WORK / rate)
+    if version not in WORK_MODELS:
+        raise PlanningError("INVALID_CONFIG", f"work_model must be one of "
+                            f"{', '.join(sorted(WORK_MODELS))}, got {version!r}")
+    return WORK_MODELS[version][planner]
+
+
+_SEARCH_EACH_ITERATION = {"LazyPRMstar"}
 _PROPERTY_COST = {"LazyPRMstar": "best cost REAL"}
 
 
@@ -75,7 +132,8 @@ class RunConfig:
     goal_tolerance: float = 1.0  # OMPL's SE(2) distance: metres + 0.5 x |yaw difference|
     seed: int | None = None
     clock: str = "wall"  # "wall": steady clock; "work": collision-checking work (reproducible)
-    work_rate: float | None = None  # work units per simulated second; None: WORK_RATES[planner]
+    work_rate: float | None = None  # units per simulated second (a v1 clock); None: work_model
+    work_model: str = WORK_MODEL  # "v2" (CPU-proportional at every budget) or "v1" (old data)
     record_profile: bool = True  # False only to measure what recording costs
 
     def __post_init__(self):
@@ -89,6 +147,9 @@ class RunConfig:
         if not (isinstance(self.steps, int) and self.steps >= 1):
             raise PlanningError("INVALID_CONFIG", f"steps must be an integer >= 1, got "
                                 f"{self.steps!r}")
+        if self.work_model not in WORK_MODELS:
+            raise PlanningError("INVALID_CONFIG", f"work_model must be one of "
+                                f"{', '.join(sorted(WORK_MODELS))}, got {self.work_model!r}")
         if self.clock not in ("wall", "work"):
             raise PlanningError("INVALID_CONFIG", f"clock must be 'wall' or 'work', got "
                                 f"{self.clock!r}")
@@ -112,6 +173,7 @@ class PlanResult:
     solve_returned_at: float = math.nan  # steady clock when the last solve() returned
     solve_seconds: float = math.nan  # wall-clock seconds spent inside solve()
     iterations: int | None = None  # the planner's own iteration count, where it reports one
+    clock_seconds: float = math.nan  # the run's clock (work or steady) when it returned
 
 
 class StopHandle:
@@ -262,7 +324,7 @@ class PlanningContext:
         pl.setup()
         self.work = 0
         run = _Run(self, pl, pdef, planner.name, config, stop or StopHandle(), on_sample,
-                   on_first_solution)
+                   on_first_solution, math.hypot(goal[0] - start[0], goal[1] - start[1]))
         # solve() holds the GIL; a short switch interval lets other threads (a stop request,
         # a ROS executor) in between the termination condition's calls within ~1 ms.
         old_interval = sys.getswitchinterval()
@@ -312,7 +374,7 @@ def _make_motion_validator(ctx: PlanningContext):
 class _Run:
     """One planning run: the termination condition, profile sampling and stopping."""
 
-    def __init__(self, ctx, pl, pdef, name, config, stop, on_sample, on_first):
+    def __init__(self, ctx, pl, pdef, name, config, stop, on_sample, on_first, distance):
         self.ctx, self.pl, self.pdef, self.name = ctx, pl, pdef, name
         self.cfg, self.stop, self.on_sample, self.on_first = config, stop, on_sample, on_first
         T = config.steps
@@ -326,10 +388,24 @@ class _Run:
         self.solve_returned_at = math.nan  # steady clock, for stop-latency measurements
         self.solve_seconds = 0.0
         self.stop_seen_at = math.nan  # steady clock when the termination condition saw the stop
+        # Work-clock counters (see WorkModel): iterations (termination-condition calls), the
+        # checked states of this run, and the growth sum of k ** exponent.
+        self.iterations = 0
+        self.growth = 0.0
+        self.model = work_model(name, config.work_model, config.work_rate) \
+            if config.clock == "work" else None
+        self._exponent = self.model.exponent if self.model else 0.0
+        # Lazy PRM* searches its roadmap every iteration once start and goal connect: A* expands
+        # the vertices inside the ellipse of paths shorter than the best cost, so each search
+        # is charged iterations x that ellipse's share of the map.
+        self.search = 0.0
+        self._distance = float(distance)
+        xmin, ymin, xmax, ymax = ctx.workspace.bounds
+        self._area = max((xmax - xmin) * (ymax - ymin), 1e-9)
+        self._search_every_iteration = name in _SEARCH_EACH_ITERATION
         self.best_sliced = math.inf
         self.best_sliced_path = np.zeros((0, 3))
         self.dt = config.running_time / T
-        self.work_rate = (config.work_rate or WORK_RATES[name]) if config.clock == "work" else 0
         if name in _SLICED:
             self.read_cost = self._cost_from_solution
         elif name in _PROPERTY_COST:
@@ -341,24 +417,45 @@ class _Run:
 
     # -- clocks
     def now(self) -> float:
-        if self.work_rate:
-            return self.ctx.work / self.work_rate
+        if self.model is not None:
+            k = self.iterations
+            return self.model.seconds(self.ctx.work - PTC_WORK * k, k, self.growth,
+                                      self.search)
         return time.monotonic() - self.t0
 
     def _cost_from_solution(self) -> float:
-        # Each slice adds its solution; the best so far is the least of them.
-        if not self.pdef.hasExactSolution():
-            return math.inf
-        path = self.pdef.getSolutionPath()
-        cost = path.length()
-        if cost < self.best_sliced:
-            self.best_sliced = cost
-            self.best_sliced_path = _poses(path)
+        # The list holds at most the last slice's solution (cleared below), which is the best
+        # path of the roadmap when that slice ended; the least of them is kept all the same.
+        if self.pdef.hasExactSolution():
+            path = self.pdef.getSolutionPath()
+            cost = path.length()
+            if cost < self.best_sliced:
+                self.best_sliced = cost
+                self.best_sliced_path = _poses(path)
+        if self.pdef.getSolutionCount():
+            self.pdef.clearSolutionPaths()
         return self.best_sliced
 
     # -- the termination condition: called between planner iterations on the solving thread
-    def _ptc(self) -> bool:
+    def _count(self) -> None:
+        k = self.iterations = self.iterations + 1
+        if self._exponent:
+            self.growth += k ** self._exponent
+        if self._search_every_iteration and self.t_first is not None and self.model:
+            self.search += k * self._ellipse_share(self.read_cost())
         self.ctx.work += PTC_WORK
+
+    def _ellipse_share(self, cost: float) -> float:
+        """Share of the map inside the ellipse of paths no longer than ``cost`` (foci start
+        and goal), capped at 1."""
+        if not math.isfinite(cost):
+            return 1.0
+        d = self._distance
+        area = 0.25 * math.pi * cost * math.sqrt(max(cost * cost - d * d, 0.0))
+        return min(1.0, area / self._area)
+
+    def _ptc(self) -> bool:
+        self._count()
         if self.stop.is_set():
             if self.stop_seen_at != self.stop_seen_at:  # NaN: first sight
                 self.stop_seen_at = time.monotonic()
@@ -447,7 +544,7 @@ class _Run:
         self.solve_seconds += self.solve_returned_at - t
 
     def _slice_done(self, target: float) -> bool:
-        self.ctx.work += PTC_WORK
+        self._count()
         return self.stop.is_set() or self.now() >= target
 
     def _slice_target(self) -> float:
@@ -481,7 +578,7 @@ class _Run:
 
     def result(self, seconds: float) -> PlanResult:
         extra = dict(solve_returned_at=self.solve_returned_at, solve_seconds=self.solve_seconds,
-                     iterations=self._iterations())
+                     iterations=self._iterations(), clock_seconds=self.now())
         empty = np.zeros((0, 3))
         if self.t_first is None:
             return PlanResult("no_solution", self.stop_reason, empty, math.inf, None,
@@ -501,11 +598,13 @@ class _Run:
 
     def _path(self):
         """The best solution as (N, 3) poses and its cost (OMPL's SE(2) length)."""
+        if self.name in _SLICED:
+            self._cost_from_solution()  # the last slice's solution, if it left one
+            if not math.isfinite(self.best_sliced):
+                return np.zeros((0, 3)), math.inf
+            return self.best_sliced_path, float(self.best_sliced)
         if not self.pdef.hasExactSolution():
             return np.zeros((0, 3)), math.inf
-        if self.name in _SLICED:
-            self._cost_from_solution()  # the slices' solutions are not kept in cost order
-            return self.best_sliced_path, float(self.best_sliced)
         p = self.pdef.getSolutionPath()
         return _poses(p), float(p.length())
 

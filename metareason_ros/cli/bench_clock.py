@@ -1,0 +1,78 @@
+"""`metareason bench clock`: is the work clock proportional to the planner's CPU time?
+
+For each planner and budget R, runs on the work clock (same workspaces and seeds at every R) and
+reports CPU seconds / work-clock seconds per run: its median per (planner, R, work model) and,
+per run, its ratio to the same problem's 1 s value (the budget-proportionality that datasets on
+the work clock need: within 1 +/- 0.15 at every budget is the target).
+"""
+from __future__ import annotations
+
+import statistics
+import time
+
+PROBLEMS = (("forest", 84), ("two_passages", 5), ("forest", 12), ("two_passages", 40),
+            ("maze", 3), ("rooms", 7))
+
+
+def add_parser(bsub) -> None:
+    p = bsub.add_parser(
+        "clock", help="work clock vs CPU time per planner and budget",
+        description="CPU seconds per work-clock second, per planner and budget, for the "
+                    "current work model and (with --compare) the previous one; same problems "
+                    "and seeds at every budget.")
+    p.add_argument("--planners", nargs="+", default=["RRTstar", "PRMstar", "LazyPRMstar"])
+    p.add_argument("--budgets", nargs="+", type=float, default=[1.0, 2.0, 5.0])
+    p.add_argument("--problems", type=int, default=4, help=f"how many of {len(PROBLEMS)} "
+                   "fixed (distribution, seed) problems (default 4)")
+    p.add_argument("--models", nargs="+", default=["v2"], help="work models (v1, v2)")
+    p.add_argument("--json", action="store_true", help="print JSON only (the default output)")
+    p.add_argument("--out", default=None, help="also write the JSON to this file")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..core import distributions
+    from ..core.planning import PlannerSpec, PlanningContext, RunConfig
+    from .bench import machine_info
+    from .common import emit_json
+
+    if not 1 <= args.problems <= len(PROBLEMS):
+        print(f"--problems: give 1..{len(PROBLEMS)}")
+        return 2
+    t0 = time.monotonic()
+    rows = []
+    for env, seed in PROBLEMS[:args.problems]:
+        pr = distributions.sample(env, seed)
+        ctx = PlanningContext(pr.workspace)
+        for model in args.models:
+            for name in args.planners:
+                for budget in args.budgets:
+                    cfg = RunConfig(running_time=budget, steps=50, seed=3, clock="work",
+                                    work_model=model)
+                    c0 = time.process_time()
+                    res = ctx.plan(pr.start, pr.goal, PlannerSpec(name), cfg)
+                    cpu = time.process_time() - c0
+                    rows.append({"problem": f"{env}:{seed}", "model": model, "planner": name,
+                                 "budget": budget, "cpu_s": round(cpu, 3),
+                                 "clock_s": round(res.clock_seconds, 3),
+                                 "ratio": round(cpu / res.clock_seconds, 4)})
+    summary = {}
+    for model in args.models:
+        for name in args.planners:
+            mine = [r for r in rows if r["model"] == model and r["planner"] == name]
+            base = {r["problem"]: r["ratio"] for r in mine if r["budget"] == args.budgets[0]}
+            per_budget = {}
+            for budget in args.budgets:
+                sel = [r for r in mine if r["budget"] == budget]
+                rel = [r["ratio"] / base[r["problem"]] for r in sel if r["problem"] in base]
+                per_budget[f"{budget:g}"] = {
+                    "cpu_per_clock_s_median": round(statistics.median(r["ratio"] for r in sel),
+                                                    3),
+                    f"vs_{args.budgets[0]:g}s_median": round(statistics.median(rel), 3),
+                    f"vs_{args.budgets[0]:g}s_min": round(min(rel), 3),
+                    f"vs_{args.budgets[0]:g}s_max": round(max(rel), 3)}
+            summary.setdefault(model, {})[name] = per_budget
+    out = {"bench": "clock", **machine_info(), "summary": summary, "runs": rows,
+           "bench_seconds": round(time.monotonic() - t0, 1)}
+    emit_json(out, args.out)
+    return 0

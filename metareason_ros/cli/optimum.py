@@ -1,0 +1,62 @@
+"""`metareason optimum` and `metareason rerun`: relabel or re-run an existing dataset in place
+(resumable; see core/relabel.py)."""
+from __future__ import annotations
+
+import json
+import os
+
+
+def add_parser(sub) -> None:
+    p = sub.add_parser(
+        "optimum", help="lattice optima for a dataset's workspaces (resumable)",
+        description="Search the lattice optimum (A* on the C-space map, shortened, verified with "
+                    "the exact check) of every workspace of each dataset and store it beside "
+                    "the runs (optima/); reading the dataset then scores against the least of "
+                    "it and the reference runs. Rerun the same command after an interruption "
+                    "to finish.")
+    p.add_argument("--data", nargs="+", required=True, help="dataset directories")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--limit", type=int, default=None,
+                   help="at most this many new workspaces per dataset (grow in steps)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run_optimum)
+    r = sub.add_parser(
+        "rerun", help="run one planner again on a dataset's workspaces (resumable)",
+        description="Run --planner again on every workspace of each dataset with the same seeds, "
+                    "the current profile recorder and work clock, beside the original runs "
+                    "(reruns/PLANNER/). Once complete, reading the dataset takes that planner's "
+                    "runs from the rerun.")
+    r.add_argument("--data", nargs="+", required=True, help="dataset directories")
+    r.add_argument("--planner", required=True, help="OMPL planner name, e.g. PRMstar")
+    r.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    r.add_argument("--limit", type=int, default=None,
+                   help="at most this many new workspaces per dataset (grow in steps)")
+    r.add_argument("--work-model", default=None, help="work clock model (default: current)")
+    r.add_argument("--no-progress", action="store_true", help="no progress bar")
+    r.set_defaults(func=run_rerun)
+
+
+def _check(paths):
+    for path in paths:
+        if not os.path.isfile(os.path.join(path, "manifest.json")):
+            raise ValueError(f"--data {path!r}: not a dataset directory (no manifest.json)")
+
+
+def run_optimum(args) -> int:
+    from ..core.relabel import relabel
+
+    _check(args.data)
+    for path in args.data:
+        print(json.dumps({path: relabel(path, args.workers, not args.no_progress,
+                                        args.limit)}), flush=True)
+    return 0
+
+
+def run_rerun(args) -> int:
+    from ..core.relabel import rerun
+
+    _check(args.data)
+    for path in args.data:
+        print(json.dumps({path: rerun(path, args.planner, args.workers, not args.no_progress,
+                                      args.limit, args.work_model)}), flush=True)
+    return 0

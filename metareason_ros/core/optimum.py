@@ -1,0 +1,167 @@
+"""The reference optimum of a planning problem: a deterministic search, not a best-known cost.
+
+A* over the planner's own C-space cube (states: yaw bin x cell; see ``_lattice``) with an
+admissible heuristic (octile distance on the cells some yaw can occupy), every state and move
+checked by the planner's compiled checker, then shortened (a greedy string pull, then seeded
+random shortcuts between points anywhere along the path), cut where it enters the goal region,
+and verified with the exact footprint check.
+The lattice is resolution-complete: where a passage is too tight for cell-centred poses the
+search finds the wide route or nothing, so the optimum is the least of the shortened lattice
+path and the best cost any sampling planner found for the problem (``combine``). What each
+stored optimum came from is recorded (``OptimumResult.source``).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from . import _lattice
+from .planning import PlanningContext
+
+METHOD = "lattice-astar-v1"  # recorded in manifests; change it when the search changes
+SHORTCUT_ROUNDS = 8
+SHORTCUT_TRIES = 2000
+WEIGHT = 1.05  # heuristic inflation of the lattice A*: at most 5% over the lattice optimum
+
+
+@dataclass
+class OptimumResult:
+    """The optimum of one problem and where it came from (costs in OMPL's SE(2) length)."""
+
+    cost: float  # the least of lattice_cost and sampling_cost (nan when neither exists)
+    source: str  # "lattice" | "sampling" | "none"
+    lattice_cost: float  # shortened, verified lattice path; inf when the lattice has none
+    lattice_raw: float  # the lattice path before shortening
+    sampling_cost: float  # best cost of the sampling runs given to ``combine`` (inf: none)
+    expansions: int
+    seconds: float
+    method: str = METHOD
+    path: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)), repr=False)
+
+    def to_dict(self) -> dict:
+        d = asdict(self)
+        d.pop("path")
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                for k, v in d.items()}
+
+
+def lattice_optimum(ctx: PlanningContext, start, goal, tolerance: float = 1.0, *,
+                    seed: int = 1, weight: float = WEIGHT,
+                    max_expansions: int = 40_000_000) -> OptimumResult:
+    """Search the lattice of ``ctx``'s C-space cube from ``start`` to within ``tolerance`` of
+    ``goal`` (OMPL's SE(2) distance, as the planner's goal region), shorten and verify."""
+    t0 = time.monotonic()
+    ctx.check_pose(start, "start")
+    ctx.check_pose(goal, "goal")
+    cs = ctx.cspace
+    inv = 1.0 / cs.resolution
+    passable = (cs.cube.min(axis=0) < 2).astype(np.uint8)
+    h2d = _lattice.relaxed_distance(passable, cs.resolution, float(goal[0]), float(goal[1]),
+                                    float(tolerance), cs.origin_x, cs.origin_y)
+    args = (cs.cube, cs.occupied, cs.footprint, cs.origin_x, cs.origin_y, inv, cs.margin,
+            cs.radius, cs.motion_step)
+    sx, sy, syaw = (float(v) for v in start)
+    gx, gy, gyaw = (float(v) for v in goal)
+    syaw, gyaw = _wrap(syaw), _wrap(gyaw)
+    raw, states, expansions = _lattice.lattice_search(*args, h2d, sx, sy, syaw, gx, gy, gyaw,
+                                                      float(tolerance), float(weight),
+                                                      int(max_expansions))
+    if not math.isfinite(raw):
+        return OptimumResult(math.nan, "none", math.inf, math.inf, math.inf, int(expansions),
+                             time.monotonic() - t0)
+    poses = np.vstack([[sx, sy, syaw], _state_poses(cs, states)])
+    poses = _lattice.string_pull(*args, _turning_points(poses))
+    poses = _simplify(ctx, poses, seed)
+    poses = _enter_goal_region(poses, (gx, gy, gyaw), float(tolerance))
+    if not cs.path_free(poses):
+        # Never report a path the exact check rejects; the sampling runs decide instead.
+        return OptimumResult(math.nan, "none", math.inf, float(raw), math.inf,
+                             int(expansions), time.monotonic() - t0)
+    cost = float(_lattice.se2_length(poses))
+    return OptimumResult(cost, "lattice", cost, float(raw), math.inf, int(expansions),
+                         time.monotonic() - t0, path=poses)
+
+
+def combine(result: OptimumResult, sampling_costs) -> OptimumResult:
+    """The optimum given the lattice result and sampling planners' final costs."""
+    finite = [float(c) for c in sampling_costs if c is not None and math.isfinite(c)]
+    best = min(finite) if finite else math.inf
+    lat = result.lattice_cost
+    if not math.isfinite(lat) and not finite:
+        cost, source = math.nan, "none"
+    elif lat <= best:
+        cost, source = lat, "lattice"
+    else:
+        cost, source = best, "sampling"
+    return OptimumResult(cost, source, lat, result.lattice_raw, best, result.expansions,
+                         result.seconds, result.method, result.path)
+
+
+def _state_poses(cs, states: np.ndarray) -> np.ndarray:
+    n, h, w = cs.cube.shape
+    b, rem = np.divmod(states, h * w)
+    r, c = np.divmod(rem, w)
+    return np.stack([cs.origin_x + (c + 0.5) * cs.resolution,
+                     cs.origin_y + (r + 0.5) * cs.resolution,
+                     -math.pi + (b + 0.5) * (2 * math.pi / n)], axis=1)
+
+
+def _turning_points(poses: np.ndarray) -> np.ndarray:
+    """Drop the poses inside straight runs of one move (kept: ends and every change)."""
+    if len(poses) <= 2:
+        return poses
+    d = np.diff(poses, axis=0)
+    d[:, 2] = (d[:, 2] + math.pi) % (2 * math.pi) - math.pi
+    same = np.all(np.isclose(d[1:], d[:-1], atol=1e-9), axis=1)
+    keep = np.r_[True, ~same, True]
+    return np.ascontiguousarray(poses[keep])
+
+
+def _simplify(ctx: PlanningContext, poses: np.ndarray, seed: int) -> np.ndarray:
+    """Shortcut rounds (compiled, seeded) until a round gains less than a millimetre."""
+    cs = ctx.cspace
+    args = (cs.cube, cs.occupied, cs.footprint, cs.origin_x, cs.origin_y, 1.0 / cs.resolution,
+            cs.margin, cs.radius, cs.motion_step)
+    best = _lattice.se2_length(poses)
+    for r in range(SHORTCUT_ROUNDS):
+        poses = _lattice.shortcut(*args, poses, SHORTCUT_TRIES, int(seed) * 1009 + r)
+        new = _lattice.se2_length(poses)
+        if new > best - 1e-3:
+            break
+        best = new
+    return np.ascontiguousarray(poses)
+
+
+def _enter_goal_region(poses: np.ndarray, goal, tol: float) -> np.ndarray:
+    """Cut the path where it first enters the goal region (as a planner's path ends there): a
+    lattice path ends at a cell centre somewhere inside it."""
+    def dist(p):
+        return math.hypot(p[0] - goal[0], p[1] - goal[1]) + \
+            _lattice.YAW_WEIGHT * abs(_wrap(p[2] - goal[2]))
+
+    def at(a, b, f):
+        d = _wrap(b[2] - a[2])
+        return np.array([a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1]),
+                         _wrap(a[2] + f * d)])
+
+    for i in range(len(poses) - 1):
+        a, b = poses[i], poses[i + 1]
+        fs = np.linspace(0.0, 1.0, 257)
+        inside = [f for f in fs if dist(at(a, b, f)) <= tol]
+        if not inside:
+            continue
+        lo, hi = 0.0, inside[0]  # bisect the first entry (dist is continuous along a segment)
+        if dist(at(a, b, lo)) <= tol:
+            return np.ascontiguousarray(poses[:i + 1])
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            lo, hi = (lo, mid) if dist(at(a, b, mid)) <= tol else (mid, hi)
+        return np.ascontiguousarray(np.vstack([poses[:i + 1], at(a, b, hi)]))
+    return poses
+
+
+def _wrap(a: float) -> float:
+    return (float(a) + math.pi) % (2 * math.pi) - math.pi

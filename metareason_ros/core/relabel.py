@@ -1,0 +1,297 @@
+"""Work on an existing dataset without regenerating it: lattice optima for its workspaces, and
+new runs of one planner (e.g. after a recorder fix) on the same workspaces and seeds.
+
+Both write beside the original shards, never over them, in atomically renamed Parquet shards::
+
+    optima/part-*.parquet           workspace_id, the lattice optimum (JSON of OptimumResult)
+    reruns/<planner>/part-*.parquet the planner's runs again (the runs schema)
+
+so a killed job (even SIGKILL) leaves whole shards and the same command resumes with the missing
+workspaces, never one twice. ``load_dataset`` reads them: a workspace's optimum becomes the least
+of its lattice optimum and its reference runs (``reference_runs`` says which), and a planner
+whose rerun is complete is read from the rerun instead of the original runs. The manifest's
+``optimum`` and ``reruns`` entries record the method, the counts and the compute.
+"""
+from __future__ import annotations
+
+import functools
+import json
+import math
+import os
+import sys
+import time
+import uuid
+import zlib
+
+import numpy as np
+
+from . import datasets as D
+
+OPTIMA_DIR = "optima"
+RERUNS_DIR = "reruns"
+
+
+# ----------------------------------------------------------------------------- reading
+def _workspace_rows(path: str) -> dict:
+    import pyarrow.parquet as pq
+
+    d = os.path.join(path, "workspaces")
+    rows = {}
+    for name in sorted(os.listdir(d)):
+        if name.endswith(".parquet"):
+            for row in pq.read_table(os.path.join(d, name)).to_pylist():
+                rows[row["workspace_id"]] = row
+    return rows
+
+
+def _decode(row: dict):
+    from .workspace import Workspace
+
+    n = row["width"] * row["height"]
+    bits = np.frombuffer(zlib.decompress(row["occupancy"]), dtype=np.uint8)
+    occ = np.unpackbits(bits)[:n].astype(bool).reshape(row["height"], row["width"])
+    return Workspace(occ, row["resolution"], row["origin_x"], row["origin_y"])
+
+
+def _done(d: str, column: str = "workspace_id") -> set:
+    import pyarrow.parquet as pq
+
+    if not os.path.isdir(d):
+        return set()
+    for name in os.listdir(d):
+        if ".tmp-" in name:
+            os.remove(os.path.join(d, name))
+    out = set()
+    for name in sorted(os.listdir(d)):
+        if name.endswith(".parquet"):
+            out |= set(pq.read_table(os.path.join(d, name), columns=[column])
+                       .column(0).to_pylist())
+    return out
+
+
+def read_optima(path: str) -> dict:
+    """workspace_id -> the stored lattice result (dict, see OptimumResult.to_dict)."""
+    import pyarrow.parquet as pq
+
+    d = os.path.join(path, OPTIMA_DIR)
+    out = {}
+    if not os.path.isdir(d):
+        return out
+    for name in sorted(os.listdir(d)):
+        if name.endswith(".parquet"):
+            for row in pq.read_table(os.path.join(d, name)).to_pylist():
+                out[row["workspace_id"]] = json.loads(row["lattice"])
+    return out
+
+
+def read_reruns(path: str, planner: str, steps: int):
+    """The rerun rows of ``planner`` as one pyarrow table (empty table when none)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    d = os.path.join(path, RERUNS_DIR, planner)
+    schema = D._runs_schema(steps)
+    if not os.path.isdir(d):
+        return schema.empty_table()
+    files = sorted(f for f in os.listdir(d) if f.endswith(".parquet"))
+    if not files:
+        return schema.empty_table()
+    return pa.concat_tables([pq.read_table(os.path.join(d, f)) for f in files])
+
+
+# ----------------------------------------------------------------------------- units
+def optimum_unit(footprint, row: dict) -> dict:
+    """The lattice optimum of one stored workspace (runs in a worker process)."""
+    from .optimum import lattice_optimum
+    from .planning import PlanningContext, RunConfig
+
+    t_cpu = time.process_time()
+    ctx = PlanningContext(_decode(row), D.spec_robot(footprint))
+    res = lattice_optimum(ctx, row["start"], row["goal"], RunConfig().goal_tolerance,
+                          seed=int(row["workspace_id"]) + 1)
+    out = res.to_dict()
+    out["cpu_s"] = round(time.process_time() - t_cpu, 3)
+    return {"workspace_id": row["workspace_id"], "lattice": json.dumps(out)}
+
+
+def rerun_unit(spec_dict: dict, planner: str, row: dict) -> dict:
+    """The planner's runs on one stored workspace, same seeds as the original runs."""
+    from .distributions import Problem
+    from .planning import PlanningContext
+
+    t_cpu = time.process_time()
+    spec = D.GenerateSpec.from_dict(spec_dict)
+    ws = _decode(row)
+    ctx = PlanningContext(ws, spec.robot())
+    problem = Problem(ws, tuple(row["start"]), tuple(row["goal"]), row["distribution"],
+                      row["seed"])
+    runs = D._profile_runs(spec, ctx, problem, row["workspace_id"], planner)
+    return {"workspace_id": row["workspace_id"], "runs": runs,
+            "cpu_s": time.process_time() - t_cpu}
+
+
+# ----------------------------------------------------------------------------- drivers
+def relabel(path: str, workers: int | None = None, progress: bool = True,
+            limit: int | None = None) -> dict:
+    """Compute the missing lattice optima of dataset ``path`` (resumable); returns counts."""
+    import pyarrow as pa
+
+    manifest = D.read_manifest(path)
+    footprint = manifest["spec"].get("footprint")
+    rows = _workspace_rows(path)
+    out_dir = os.path.join(path, OPTIMA_DIR)
+    os.makedirs(out_dir, exist_ok=True)
+    done = _done(out_dir)
+    todo = [rows[k] for k in sorted(rows) if k not in done][:limit]
+    schema = pa.schema([("workspace_id", pa.int64()), ("lattice", pa.string())])
+
+    def write(batch):
+        ids = sorted(r["workspace_id"] for r in batch)
+        name = f"part-{ids[0]:06d}-{len(ids):04d}-{uuid.uuid4().hex[:8]}.parquet"
+        D._write_atomic(pa.Table.from_pylist(batch, schema=schema),
+                        os.path.join(out_dir, name))
+
+    stats = _drive(functools.partial(optimum_unit, footprint), todo, workers, write,
+                   progress, f"optima {os.path.basename(path.rstrip('/'))}",
+                   cpu=lambda u: json.loads(u["lattice"])["cpu_s"])
+    optima = read_optima(path)
+    from .optimum import METHOD
+
+    entry = dict(manifest.get("optimum", {}))
+    history = list(entry.get("history", []))
+    if stats["units"]:
+        history.append({"date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                        "workspaces_added": stats["units"],
+                        "core_seconds": round(stats["cpu"], 1),
+                        "wall_seconds": round(stats["wall"], 1)})
+    found = sum(1 for v in optima.values() if v.get("lattice_cost") is not None)
+    entry.update(method=METHOD, workspaces=len(optima), lattice_found=found,
+                 status="complete" if len(optima) >= len(rows) else "running",
+                 history=history)
+    _update_manifest(path, {"optimum": entry})
+    return {"workspaces": len(rows), "done": len(optima), "added": stats["units"]}
+
+
+def rerun(path: str, planner: str, workers: int | None = None, progress: bool = True,
+          limit: int | None = None, work_model: str | None = None) -> dict:
+    """Run ``planner`` again on every workspace of dataset ``path`` (resumable) with the current
+    recorder and the given work clock (default: the current one); returns counts."""
+    import pyarrow as pa
+
+    from .planning import WORK_MODEL
+
+    manifest = D.read_manifest(path)
+    spec = D.GenerateSpec.from_dict(manifest["spec"])
+    if planner not in spec.planners:
+        raise D.DatasetError(f"--planner {planner!r}: {path!r} holds runs of "
+                             f"{', '.join(spec.planners)} only")
+    model = work_model or WORK_MODEL
+    old = (manifest.get("reruns") or {}).get(planner)
+    if old and old.get("work_model") != model:
+        raise D.DatasetError(f"{path!r}: the {planner} rerun there is on work model "
+                             f"{old.get('work_model')!r}; finish it with --work-model "
+                             f"{old.get('work_model')} or remove {RERUNS_DIR}/{planner}")
+    spec_d = spec.to_dict()
+    spec_d["work_model"] = model
+    rows = _workspace_rows(path)
+    out_dir = os.path.join(path, RERUNS_DIR, planner)
+    os.makedirs(out_dir, exist_ok=True)
+    done = _done(out_dir)
+    todo = [rows[k] for k in sorted(rows) if k not in done][:limit]
+
+    def write(batch):
+        ids = sorted(u["workspace_id"] for u in batch)
+        name = f"part-{ids[0]:06d}-{len(ids):04d}-{uuid.uuid4().hex[:8]}.parquet"
+        table = pa.Table.from_pylist([r for u in batch for r in u["runs"]],
+                                     schema=D._runs_schema(spec.steps))
+        D._write_atomic(table, os.path.join(out_dir, name))
+
+    stats = _drive(functools.partial(rerun_unit, spec_d, planner), todo, workers, write,
+                   progress, f"rerun {planner} {os.path.basename(path.rstrip('/'))}",
+                   cpu=lambda u: u["cpu_s"])
+    n_done = len(_done(out_dir) & set(rows))
+    entry = dict(old or {})
+    history = list(entry.get("history", []))
+    if stats["units"]:
+        history.append({"date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                        "workspaces_added": stats["units"],
+                        "core_seconds": round(stats["cpu"], 1),
+                        "wall_seconds": round(stats["wall"], 1)})
+    entry.update(work_model=model, recorder="sliced-v2", workspaces=n_done,
+                 status="complete" if n_done >= len(rows) else "running", history=history)
+    reruns = dict(manifest.get("reruns") or {})
+    reruns[planner] = entry
+    _update_manifest(path, {"reruns": reruns})
+    return {"workspaces": len(rows), "done": n_done, "added": stats["units"]}
+
+
+def _drive(fn, todo, workers, write, progress, desc, cpu) -> dict:
+    """Run ``fn`` over ``todo`` (a spawn pool, or in-process for one worker), writing results
+    in batches; whatever finished is written, also on Ctrl-C or a failed unit."""
+    import multiprocessing as mp
+
+    workers = max(1, workers or os.cpu_count() or 1)
+    flush = max(1, min(16, len(todo) // (4 * workers) or 1))
+    stats = {"units": 0, "cpu": 0.0, "wall": 0.0}
+    pending = []
+    t0 = time.monotonic()
+    bar = D._progress(len(todo), progress, desc) if todo else None
+
+    def accept(unit):
+        pending.append(unit)
+        stats["units"] += 1
+        stats["cpu"] += cpu(unit)
+        if bar is not None:
+            bar.update(1)
+        if len(pending) >= flush:
+            write(list(pending))
+            pending.clear()
+
+    try:
+        if workers == 1:
+            for item in todo:
+                accept(fn(item))
+        elif todo:
+            pool = mp.get_context("spawn").Pool(workers)
+            try:
+                for unit in pool.imap_unordered(fn, todo):
+                    accept(unit)
+            except BaseException:
+                pool.terminate()
+                raise
+            else:
+                pool.close()
+            finally:
+                pool.join()
+    finally:
+        if pending:
+            write(list(pending))
+        if bar is not None:
+            bar.close()
+        stats["wall"] = time.monotonic() - t0
+    return stats
+
+
+def _update_manifest(path: str, entries: dict) -> None:
+    m = D.read_manifest(path)
+    m.update(entries)
+    tmp = os.path.join(path, f"manifest.json.tmp-{uuid.uuid4().hex[:8]}")
+    with open(tmp, "w", encoding="utf-8") as f:
+        json.dump(m, f, indent=2, allow_nan=False, default=str)
+    os.replace(tmp, os.path.join(path, "manifest.json"))
+
+
+def combined_optimum(row: dict, lattice: dict | None) -> tuple:
+    """(optimum, source) of a workspace: the least of its lattice optimum and its reference
+    runs' optimum; ``source`` is "lattice", "sampling" or "none"."""
+    ref = row.get("reference_optimum")
+    ref = float(ref) if ref is not None and math.isfinite(ref) else math.inf
+    lat = (lattice or {}).get("lattice_cost")
+    lat = float(lat) if lat is not None else math.inf
+    if not math.isfinite(lat) and not math.isfinite(ref):
+        return math.nan, "none"
+    return (lat, "lattice") if lat <= ref else (ref, "sampling")
+
+
+if __name__ == "__main__":  # pragma: no cover - `metareason optimum` is the entry point
+    sys.exit("use: metareason optimum --data DIR")

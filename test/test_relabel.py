@@ -1,0 +1,106 @@
+"""Relabelling a dataset with lattice optima and re-running one planner on it, in place:
+resumable, nothing lost or duplicated, the same problems and seeds as the original runs."""
+import dataclasses
+import json
+import math
+import os
+
+import numpy as np
+import pytest
+
+from metareason_ros.core.datasets import GenerateSpec, ReferenceSpec, generate, load_dataset
+from metareason_ros.core.relabel import read_optima, relabel, rerun
+
+pytestmark = pytest.mark.slow
+
+
+def _old_spec(**kw):
+    """A dataset as made before lattice optima and the v2 work clock."""
+    return GenerateSpec(env="two_passages", planner="RRTstar,PRMstar", workspaces=2,
+                        runs_per_workspace=1, running_time=0.2, steps=20, seed=9,
+                        reference=ReferenceSpec(("RRTstar",), 1, 0.4, lattice=False),
+                        work_model="v1", **kw)
+
+
+@pytest.fixture(scope="module")
+def old_dataset(tmp_path_factory):
+    out = str(tmp_path_factory.mktemp("old"))
+    generate(_old_spec(), out, workers=1, progress=False)
+    return out
+
+
+def test_old_specs_keep_their_fingerprint():
+    spec = _old_spec()
+    d = spec.to_dict()
+    assert "work_model" not in d and "lattice" not in d["reference"]
+    assert GenerateSpec.from_dict(d).fingerprint() == spec.fingerprint()
+    new = dataclasses.replace(spec, work_model="v2",
+                              reference=ReferenceSpec(("RRTstar",), 1, 0.4))
+    assert new.to_dict()["work_model"] == "v2" and new.to_dict()["reference"]["lattice"]
+
+
+def test_relabel_stores_the_least_optimum_and_resumes(old_dataset):
+    before = load_dataset(old_dataset)
+    got = relabel(old_dataset, workers=1, progress=False, limit=1)
+    assert got == {"workspaces": 2, "done": 1, "added": 1}
+    m = json.load(open(os.path.join(old_dataset, "manifest.json")))
+    assert m["optimum"]["status"] == "running"
+    assert relabel(old_dataset, workers=1, progress=False)["added"] == 1
+    assert relabel(old_dataset, workers=1, progress=False)["added"] == 0, "nothing twice"
+    m = json.load(open(os.path.join(old_dataset, "manifest.json")))
+    assert m["optimum"]["status"] == "complete" and m["optimum"]["workspaces"] == 2
+    assert m["optimum"]["method"].startswith("lattice") and len(m["optimum"]["history"]) == 2
+    optima = read_optima(old_dataset)
+    after = load_dataset(old_dataset)
+    assert len(after.costs) == len(before.costs)
+    for k, w in after.workspaces.items():
+        lat = optima[k]["lattice_cost"]
+        sampling = before.workspaces[k]["reference_optimum"]
+        assert w["sampling_optimum"] == sampling
+        assert w["reference_optimum"] == pytest.approx(min(lat, sampling))
+        assert w["reference_source"] == ("lattice" if lat <= sampling else "sampling")
+        assert optima[k]["expansions"] > 0 and optima[k]["seconds"] > 0
+
+
+def test_rerun_replaces_one_planner_only_once_complete(old_dataset, tmp_path):
+    before = load_dataset(old_dataset)
+    partial = rerun(old_dataset, "PRMstar", workers=1, progress=False, limit=1)
+    assert partial == {"workspaces": 2, "done": 1, "added": 1}
+    mid = load_dataset(old_dataset)
+    assert np.array_equal(mid.costs, before.costs, equal_nan=True), "incomplete: originals"
+    assert rerun(old_dataset, "PRMstar", workers=1, progress=False)["added"] == 1
+    m = json.load(open(os.path.join(old_dataset, "manifest.json")))
+    assert m["reruns"]["PRMstar"]["status"] == "complete"
+    assert m["reruns"]["PRMstar"]["work_model"] == "v2"
+    after = load_dataset(old_dataset)
+    key = list(zip(after.workspace_id.tolist(), after.planner.tolist(), after.run_seed.tolist()))
+    assert sorted(key) == sorted(zip(before.workspace_id.tolist(), before.planner.tolist(),
+                                     before.run_seed.tolist())), "same runs, none twice"
+    rrt = after.planner == "RRTstar"
+    assert np.array_equal(after.costs[rrt], before.costs[before.planner == "RRTstar"])
+    # the rerun is what a fresh dataset of the same spec on the v2 clock records
+    fresh_dir = str(tmp_path / "fresh")
+    generate(dataclasses.replace(_old_spec(), work_model="v2"), fresh_dir, workers=1,
+             progress=False)
+    fresh = load_dataset(fresh_dir)
+    prm = after.planner == "PRMstar"
+    assert np.array_equal(after.costs[prm], fresh.costs[fresh.planner == "PRMstar"],
+                          equal_nan=True)
+    with pytest.raises(ValueError, match="work model"):
+        rerun(old_dataset, "PRMstar", workers=1, progress=False, work_model="v1")
+    with pytest.raises(ValueError, match="holds runs of"):
+        rerun(old_dataset, "LazyPRMstar", workers=1, progress=False)
+
+
+def test_new_datasets_store_the_lattice_optimum_per_workspace(tmp_path):
+    spec = dataclasses.replace(_old_spec(), planner="RRTstar", workspaces=1, work_model="v2",
+                               reference=ReferenceSpec(("RRTstar",), 1, 0.4))
+    generate(spec, str(tmp_path), workers=1, progress=False)
+    ds = load_dataset(str(tmp_path))
+    w = ds.workspaces[0]
+    refs = json.loads(w["reference_runs"])
+    lat = [r for r in refs if r["planner"] == "lattice"][0]
+    rrt = [r for r in refs if r["planner"] == "RRTstar"][0]
+    assert math.isfinite(lat["lattice_cost"])
+    assert w["reference_optimum"] == pytest.approx(min(lat["lattice_cost"], rrt["cost"]))
+    assert w["reference_source"] in ("lattice", "sampling")
