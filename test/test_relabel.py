@@ -19,7 +19,7 @@ def _old_spec(**kw):
     return GenerateSpec(env="two_passages", planner="RRTstar,PRMstar", workspaces=2,
                         runs_per_workspace=1, running_time=0.2, steps=20, seed=9,
                         reference=ReferenceSpec(("RRTstar",), 1, 0.4, lattice=False),
-                        work_model="v1", **kw)
+                        work_model="v1", events=False, **kw)
 
 
 @pytest.fixture(scope="module")
@@ -32,11 +32,12 @@ def old_dataset(tmp_path_factory):
 def test_old_specs_keep_their_fingerprint():
     spec = _old_spec()
     d = spec.to_dict()
-    assert "work_model" not in d and "lattice" not in d["reference"]
+    assert "work_model" not in d and "events" not in d and "lattice" not in d["reference"]
     assert GenerateSpec.from_dict(d).fingerprint() == spec.fingerprint()
-    new = dataclasses.replace(spec, work_model="v2",
+    new = dataclasses.replace(spec, work_model="v2", events=True,
                               reference=ReferenceSpec(("RRTstar",), 1, 0.4))
-    assert new.to_dict()["work_model"] == "v2" and new.to_dict()["reference"]["lattice"]
+    d = new.to_dict()
+    assert d["work_model"] == "v2" and d["events"] and d["reference"]["lattice"]
 
 
 def test_relabel_stores_the_least_optimum_and_resumes(old_dataset):

@@ -85,6 +85,10 @@ class GenerateSpec:
     # The work clock's model (planning.WORK_MODELS); datasets made before v2 read as "v1" (left
     # out of the spec's dict, so their fingerprint and resume are unchanged).
     work_model: str = "v2"
+    # Keep every run's improvement events (times and costs of each new best cost), so that
+    # profiles of any budget R' <= running_time and any T derive from the same runs
+    # (ProfileDataset.at_budget). Left out of the spec's dict when False (older datasets).
+    events: bool = True
 
     @property
     def planners(self) -> list:
@@ -125,6 +129,8 @@ class GenerateSpec:
             del d["reference"]["lattice"]
         if d["work_model"] == "v1":
             del d["work_model"]
+        if not d["events"]:
+            del d["events"]
         if d["footprint"] is None:
             del d["footprint"]
         else:
@@ -138,6 +144,7 @@ class GenerateSpec:
         ref["planners"] = tuple(ref["planners"])
         ref.setdefault("lattice", False)  # written before the lattice optimum existed
         d.setdefault("work_model", "v1")  # written before the v2 work clock
+        d.setdefault("events", False)  # written before improvement events were kept
         return cls(reference=ReferenceSpec(**ref), **d)
 
     def fingerprint(self) -> str:
@@ -217,7 +224,7 @@ def profile_run_config(spec: GenerateSpec, seed: int | None) -> RunConfig:
     """How a profile run of ``spec`` plans (T steps over its running time)."""
     return RunConfig(running_time=spec.running_time, steps=spec.steps,
                      phase1_time=spec.phase1_time, seed=seed, clock=spec.clock,
-                     work_model=spec.work_model)
+                     work_model=spec.work_model, record_events=spec.events)
 
 
 def run_unit(spec_dict: dict, index: int) -> dict:
@@ -281,6 +288,8 @@ def _profile_runs(spec: GenerateSpec, ctx, problem, index: int, planner: str) ->
                "stop_reason": "", "error": "", "first_solution_time": math.nan,
                "final_cost": math.nan, "work": 0,
                "costs": [math.nan] * (spec.steps + 1), "times": [math.nan] * (spec.steps + 1)}
+        if spec.events:
+            row.update(event_times=[], event_costs=[])
         try:
             res = ctx.plan(problem.start, problem.goal, PlannerSpec(planner, spec.params), cfg)
             row.update(status="ok" if res.status == "solved" else res.status,
@@ -289,6 +298,9 @@ def _profile_runs(spec: GenerateSpec, ctx, problem, index: int, planner: str) ->
                 row.update(first_solution_time=res.profile.first_solution_time,
                            final_cost=res.profile.final_cost,
                            costs=res.profile.costs.tolist(), times=res.profile.times.tolist())
+                if spec.events:
+                    row.update(event_times=res.events[:, 0].tolist(),
+                               event_costs=res.events[:, 1].tolist())
         except (PlanningError, RuntimeError, ValueError) as exc:
             row.update(status="error", error=f"{type(exc).__name__}: {exc}")
         rows.append(row)
@@ -296,17 +308,21 @@ def _profile_runs(spec: GenerateSpec, ctx, problem, index: int, planner: str) ->
 
 
 # ----------------------------------------------------------------------------- storage
-def _runs_schema(steps: int):
+def _runs_schema(steps: int, events: bool = False):
     import pyarrow as pa
 
-    return pa.schema([
+    fields = [
         ("run_id", pa.string()), ("workspace_id", pa.int64()), ("planner", pa.string()),
         ("run", pa.int32()),
         ("seed", pa.int64()), ("status", pa.string()), ("stop_reason", pa.string()),
         ("error", pa.string()), ("first_solution_time", pa.float64()),
         ("final_cost", pa.float64()), ("work", pa.int64()),
         ("costs", pa.list_(pa.float64(), steps + 1)), ("times", pa.list_(pa.float64(), steps + 1)),
-    ])
+    ]
+    if events:
+        fields += [("event_times", pa.list_(pa.float64())),
+                   ("event_costs", pa.list_(pa.float64()))]
+    return pa.schema(fields)
 
 
 def _workspaces_schema():
@@ -388,7 +404,8 @@ class DatasetWriter:
         ws_rows = [u["workspace"] for u in units]
         run_rows = [r for u in units for r in u["runs"]]
         ws_table = pa.Table.from_pylist(ws_rows, schema=_workspaces_schema())
-        runs_table = pa.Table.from_pylist(run_rows, schema=_runs_schema(self.spec.steps))
+        runs_table = pa.Table.from_pylist(run_rows, schema=_runs_schema(self.spec.steps,
+                                                                        self.spec.events))
         _write_atomic(ws_table, os.path.join(self.ws_dir, name))
         _write_atomic(runs_table, os.path.join(self.runs_dir, name))
 
@@ -648,6 +665,37 @@ class ProfileDataset:
     running_time: float
     spec: dict
     workspaces: dict  # workspace_id -> dict (decoded occupancy under "occupied")
+    # (N,) object: per run an (n, 2) array of improvement events (time, cost), None where the
+    # dataset kept none (spec.events False) or the run failed
+    events: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.events is None:
+            self.events = np.full(len(self.costs), None, dtype=object)
+
+    def at_budget(self, running_time: float, steps: int | None = None) -> "ProfileDataset":
+        """The same runs as profiles of a shorter budget ``running_time`` with ``steps`` decision
+        steps (default: this dataset's T), derived from the improvement events
+        (profile.profile_from_events): equal to runs made with that budget."""
+        from .profile import profile_from_events
+
+        steps = int(steps or self.steps)
+        if not (0 < running_time <= self.running_time + 1e-12) or steps < 1:
+            raise DatasetError(f"running_time: {running_time!r} s must be in (0, "
+                               f"{self.running_time}] (the recorded budget), steps >= 1")
+        n = len(self.costs)
+        costs = np.full((n, steps + 1), np.nan)
+        for i in np.flatnonzero(self.ok):
+            ev = self.events[i]
+            if ev is None or len(ev) == 0:
+                raise DatasetError("at_budget: this dataset kept no improvement events; "
+                                   "generate it with events (the default for new datasets)")
+            costs[i] = profile_from_events(ev[:, 0], ev[:, 1], running_time, steps)
+        times = np.where(self.ok[:, None],
+                         np.linspace(0.0, running_time, steps + 1)[None, :], np.nan)
+        return dataclasses.replace(self, costs=costs, times=times, steps=steps,
+                                   running_time=float(running_time),
+                                   final_cost=np.where(self.ok, costs[:, -1], np.nan))
 
     def subset(self, mask) -> "ProfileDataset":
         mask = np.asarray(mask)
@@ -760,7 +808,7 @@ def load_dataset(path: str, require_complete: bool = True) -> ProfileDataset:
             return schema.empty_table()
         return pa.concat_tables([pq.read_table(os.path.join(d, f)) for f in files])
 
-    runs = read_dir("runs", _runs_schema(steps))
+    runs = read_dir("runs", _runs_schema(steps, spec.events))
     runs = _with_reruns(path, manifest, runs, steps)
     runs = runs.sort_by(
         [("workspace_id", "ascending"), ("planner", "ascending"), ("run", "ascending")])
@@ -803,7 +851,18 @@ def load_dataset(path: str, require_complete: bool = True) -> ProfileDataset:
         first_solution_time=col("first_solution_time").astype(float),
         final_cost=final, optimum=optimum, distribution=dist,
         planner=col("planner").astype(object), steps=steps,
-        running_time=spec.running_time, spec=manifest, workspaces=workspaces)
+        running_time=spec.running_time, spec=manifest, workspaces=workspaces,
+        events=_events(runs) if spec.events else None)
+
+
+def _events(runs) -> np.ndarray:
+    out = np.full(runs.num_rows, None, dtype=object)
+    times = runs.column("event_times").to_pylist()
+    costs = runs.column("event_costs").to_pylist()
+    for i, (t, c) in enumerate(zip(times, costs)):
+        if t:
+            out[i] = np.column_stack([np.asarray(t, float), np.asarray(c, float)])
+    return out
 
 
 def _stored_source(row: dict) -> str:
@@ -831,7 +890,7 @@ def _with_reruns(path: str, manifest: dict, runs, steps: int):
     for planner, entry in (manifest.get("reruns") or {}).items():
         if entry.get("status") != "complete":
             continue
-        new = read_reruns(path, planner, steps)
+        new = read_reruns(path, planner, steps, "event_times" in runs.column_names)
         mine = runs.filter(pc.equal(runs.column("planner"), planner))
         missing = set(mine.column("workspace_id").to_pylist()) - \
             set(new.column("workspace_id").to_pylist())

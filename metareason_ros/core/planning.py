@@ -37,6 +37,7 @@ ANYTIME_PLANNERS = ("RRTstar", "InformedRRTstar", "SORRTstar", "PRMstar", "LazyP
 DEFAULT_PARAMS = {"RRTstar": {"range": 100.0}, "InformedRRTstar": {"range": 100.0},
                   "SORRTstar": {"range": 100.0}}
 _SLICED = {"PRMstar"}
+SLICE = 0.005  # seconds: the longest slice of a sliced planner's run (see _Run._slice_target)
 # Work units charged per planner iteration (termination-condition call) on top of one per checked
 # state; ``PlanResult.work`` counts these units whatever the clock.
 PTC_WORK = 25
@@ -135,6 +136,9 @@ class RunConfig:
     work_rate: float | None = None  # units per simulated second (a v1 clock); None: work_model
     work_model: str = WORK_MODEL  # "v2" (CPU-proportional at every budget) or "v1" (old data)
     record_profile: bool = True  # False only to measure what recording costs
+    # Also keep every improvement (PlanResult.events): the profile of any shorter budget and
+    # any T is then derived from this one run (profile.profile_from_events).
+    record_events: bool = False
 
     def __post_init__(self):
         for name in ("running_time", "phase1_time", "goal_tolerance", "work_rate"):
@@ -174,6 +178,10 @@ class PlanResult:
     solve_seconds: float = math.nan  # wall-clock seconds spent inside solve()
     iterations: int | None = None  # the planner's own iteration count, where it reports one
     clock_seconds: float = math.nan  # the run's clock (work or steady) when it returned
+    # (n, 2): (time, cost) of the first solution (time 0) and of every new best cost, time on
+    # the profile's clock since the first solution (see profile.profile_from_events for which
+    # time is stored); None unless RunConfig.record_events
+    events: np.ndarray | None = None
 
 
 class StopHandle:
@@ -405,6 +413,9 @@ class _Run:
         self._search_every_iteration = name in _SEARCH_EACH_ITERATION
         self.best_sliced = math.inf
         self.best_sliced_path = np.zeros((0, 3))
+        self.events = [] if config.record_events else None
+        self._event_cost = math.inf
+        self._prev_rel = 0.0
         self.dt = config.running_time / T
         if name in _SLICED:
             self.read_cost = self._cost_from_solution
@@ -469,15 +480,27 @@ class _Run:
                 self._first(now, cost)
             return False
         rel = now - self.t_first
+        if self.events is not None:
+            self._event(rel, self.read_cost())
         if not self.cfg.record_profile:
             return rel >= self.cfg.running_time
         if rel < self.next_step * self.dt:
             return False
         return self._sample(rel)
 
+    def _event(self, rel: float, cost: float) -> None:
+        """A new best cost seen at clock ``rel`` is stored with the previous observation's
+        time: it came after that one, so a profile sampled at any time t > that has it."""
+        if cost < self._event_cost:
+            self.events.append((self._prev_rel, cost))
+            self._event_cost = cost
+        self._prev_rel = rel
+
     def _first(self, now: float, cost: float) -> None:
         self.t_first = now
         self.phase1_s = now
+        if self.events is not None:
+            self._event(0.0, cost)
         if self.on_first is not None:
             self.on_first(cost)
         if self.cfg.record_profile:
@@ -533,6 +556,8 @@ class _Run:
                 if now - self.t_first >= self.cfg.running_time:
                     break
                 continue
+            if self.events is not None:
+                self._event(now - self.t_first, self.read_cost())
             if self._sample(now - self.t_first):
                 break
         self._finish_after_return()
@@ -548,11 +573,17 @@ class _Run:
         return self.stop.is_set() or self.now() >= target
 
     def _slice_target(self) -> float:
+        """Where the next slice ends: the next decision step, and at least every SLICE seconds
+        on a grid from the first solution, so that the slices (and so the run) are the same
+        for every budget whose step is a multiple of SLICE (events then derive any of them)."""
         if self.t_first is None:
-            return self.now() + min(0.005, self.dt)
+            return self.now() + min(SLICE, self.dt)
         if not self.cfg.record_profile:
             return self.t_first + self.cfg.running_time
-        return self.t_first + self.next_step * self.dt
+        step = self.t_first + self.next_step * self.dt
+        rel = self.now() - self.t_first
+        grid = self.t_first + (math.floor(rel / SLICE + 1e-9) + 1) * SLICE
+        return step if step <= grid + 1e-12 else grid
 
     def _finish_after_return(self) -> None:
         if self.t_first is None:
@@ -578,7 +609,9 @@ class _Run:
 
     def result(self, seconds: float) -> PlanResult:
         extra = dict(solve_returned_at=self.solve_returned_at, solve_seconds=self.solve_seconds,
-                     iterations=self._iterations(), clock_seconds=self.now())
+                     iterations=self._iterations(), clock_seconds=self.now(),
+                     events=None if self.events is None else
+                     np.array(self.events, dtype=float).reshape(-1, 2))
         empty = np.zeros((0, 3))
         if self.t_first is None:
             return PlanResult("no_solution", self.stop_reason, empty, math.inf, None,

@@ -50,6 +50,28 @@ class Profile:
                 "stop_step": int(self.stop_step), "planner": self.planner, "meta": self.meta}
 
 
+def profile_from_events(times, costs, running_time: float, steps: int) -> np.ndarray:
+    """The T + 1 costs a run would have recorded with budget ``running_time`` and ``steps``,
+    from its improvement events (``PlanResult.events``: the first solution at time 0, then each
+    new best cost with the time of the observation before it, so that the sample at step i
+    holds exactly the events with time < i x dt).
+
+    On the work clock and the same seed this equals the direct run of that budget: exactly for
+    RRT*, Lazy PRM* and the other planners that run in one ``solve()``, and for PRM* (run in
+    slices) when both budgets' steps R / T are multiples of planning.SLICE (5 ms), as the
+    1, 2 and 5 s budgets at T = 200 are. The caller checks that the events cover
+    ``running_time`` (the recording's budget).
+    """
+    times = np.asarray(times, dtype=float)
+    costs = np.asarray(costs, dtype=float)
+    if len(times) == 0 or times[0] != 0.0:
+        raise ValueError("events: the first event must be the first solution, at time 0")
+    t = np.arange(steps + 1, dtype=float) * (running_time / steps)
+    idx = np.searchsorted(times, t, side="left") - 1
+    idx[0] = 0
+    return costs[np.maximum(idx, 0)]
+
+
 def normalised_time(steps: int) -> np.ndarray:
     """t_i = i / T for i = 0..T."""
     return np.arange(steps + 1, dtype=float) / steps

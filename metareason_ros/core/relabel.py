@@ -84,13 +84,13 @@ def read_optima(path: str) -> dict:
     return out
 
 
-def read_reruns(path: str, planner: str, steps: int):
+def read_reruns(path: str, planner: str, steps: int, events: bool = False):
     """The rerun rows of ``planner`` as one pyarrow table (empty table when none)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     d = os.path.join(path, RERUNS_DIR, planner)
-    schema = D._runs_schema(steps)
+    schema = D._runs_schema(steps, events)
     if not os.path.isdir(d):
         return schema.empty_table()
     files = sorted(f for f in os.listdir(d) if f.endswith(".parquet"))
@@ -203,7 +203,7 @@ def rerun(path: str, planner: str, workers: int | None = None, progress: bool = 
         ids = sorted(u["workspace_id"] for u in batch)
         name = f"part-{ids[0]:06d}-{len(ids):04d}-{uuid.uuid4().hex[:8]}.parquet"
         table = pa.Table.from_pylist([r for u in batch for r in u["runs"]],
-                                     schema=D._runs_schema(spec.steps))
+                                     schema=D._runs_schema(spec.steps, spec.events))
         D._write_atomic(table, os.path.join(out_dir, name))
 
     stats = _drive(functools.partial(rerun_unit, spec_d, planner), todo, workers, write,
