@@ -98,6 +98,7 @@ def main() -> None:
                  "lattice": lat.lattice_cost if math.isfinite(lat.lattice_cost) else None,
                  "lattice_raw": lat.lattice_raw if math.isfinite(lat.lattice_raw) else None,
                  "lattice_seconds": round(lat.seconds, 3), "expansions": lat.expansions,
+                 "relaxed": lat.relaxed if math.isfinite(lat.relaxed) else None,
                  "long_best": min(costs) if costs else None, "long_runs": runs}
         done[(env, k)] = entry
         print(json.dumps(entry), flush=True)

@@ -39,7 +39,10 @@ def run(args) -> int:
     if not 1 <= args.problems <= len(PROBLEMS):
         print(f"--problems: give 1..{len(PROBLEMS)}")
         return 2
+    import os
+
     t0 = time.monotonic()
+    load_start = os.getloadavg()[0]
     rows = []
     for env, seed in PROBLEMS[:args.problems]:
         pr = distributions.sample(env, seed)
@@ -73,6 +76,8 @@ def run(args) -> int:
                     f"vs_{args.budgets[0]:g}s_max": round(max(rel), 3)}
             summary.setdefault(model, {})[name] = per_budget
     out = {"bench": "clock", **machine_info(), "summary": summary, "runs": rows,
+           "load_average_1min": {"start": round(load_start, 2),
+                                 "end": round(os.getloadavg()[0], 2)},
            "bench_seconds": round(time.monotonic() - t0, 1)}
     emit_json(out, args.out)
     return 0

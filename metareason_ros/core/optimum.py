@@ -39,6 +39,9 @@ class OptimumResult:
     expansions: int
     seconds: float
     method: str = METHOD
+    # octile distance from the start's cell to the goal region over the cells some yaw can
+    # occupy: the relaxation the heuristic uses (a passage it avoids is closed at every yaw)
+    relaxed: float = math.nan
     path: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)), repr=False)
 
     def to_dict(self) -> dict:
@@ -66,12 +69,14 @@ def lattice_optimum(ctx: PlanningContext, start, goal, tolerance: float = 1.0, *
     sx, sy, syaw = (float(v) for v in start)
     gx, gy, gyaw = (float(v) for v in goal)
     syaw, gyaw = _wrap(syaw), _wrap(gyaw)
+    relaxed = float(h2d[int((sy - cs.origin_y) * inv) * cs.cube.shape[2]
+                        + int((sx - cs.origin_x) * inv)])
     raw, states, expansions = _lattice.lattice_search(*args, h2d, sx, sy, syaw, gx, gy, gyaw,
                                                       float(tolerance), float(weight),
                                                       int(max_expansions))
     if not math.isfinite(raw):
         return OptimumResult(math.nan, "none", math.inf, math.inf, math.inf, int(expansions),
-                             time.monotonic() - t0)
+                             time.monotonic() - t0, relaxed=relaxed)
     poses = np.vstack([[sx, sy, syaw], _state_poses(cs, states)])
     poses = _lattice.string_pull(*args, _turning_points(poses))
     poses = _simplify(ctx, poses, seed)
@@ -79,10 +84,10 @@ def lattice_optimum(ctx: PlanningContext, start, goal, tolerance: float = 1.0, *
     if not cs.path_free(poses):
         # Never report a path the exact check rejects; the sampling runs decide instead.
         return OptimumResult(math.nan, "none", math.inf, float(raw), math.inf,
-                             int(expansions), time.monotonic() - t0)
+                             int(expansions), time.monotonic() - t0, relaxed=relaxed)
     cost = float(_lattice.se2_length(poses))
     return OptimumResult(cost, "lattice", cost, float(raw), math.inf, int(expansions),
-                         time.monotonic() - t0, path=poses)
+                         time.monotonic() - t0, relaxed=relaxed, path=poses)
 
 
 def combine(result: OptimumResult, sampling_costs) -> OptimumResult:
@@ -97,7 +102,7 @@ def combine(result: OptimumResult, sampling_costs) -> OptimumResult:
     else:
         cost, source = best, "sampling"
     return OptimumResult(cost, source, lat, result.lattice_raw, best, result.expansions,
-                         result.seconds, result.method, result.path)
+                         result.seconds, result.method, result.relaxed, result.path)
 
 
 def _state_poses(cs, states: np.ndarray) -> np.ndarray:
