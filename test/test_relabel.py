@@ -105,3 +105,26 @@ def test_new_datasets_store_the_lattice_optimum_per_workspace(tmp_path):
     assert math.isfinite(lat["lattice_cost"])
     assert w["reference_optimum"] == pytest.approx(min(lat["lattice_cost"], rrt["cost"]))
     assert w["reference_source"] in ("lattice", "sampling")
+
+
+def test_reproduce_reuses_the_committed_datasets():
+    """`metareason reproduce`'s published calls give the committed datasets' fingerprints, so it
+    resumes them (no regeneration) and then adds the optima and the PRM* rerun beside them."""
+    import argparse
+
+    from metareason_ros.cli.generate import spec_from_args
+    from metareason_ros.cli.main import build_parser
+    from metareason_ros.cli.reproduce import SIZES, generate_argv
+    from metareason_ros.core.datasets import read_manifest
+
+    root = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data",
+                        "published")
+    none = argparse.Namespace(workers=None, ray=None, runs=None, workspaces=None,
+                              predictor_workspaces=None)
+    calls, train, pred = generate_argv(root, SIZES["published"], none)
+    assert len(calls) == len(train) + len(pred) == 8
+    parser = build_parser()
+    for argv in calls:
+        args = parser.parse_args(argv)
+        assert spec_from_args(args).fingerprint() == read_manifest(args.out)["fingerprint"], \
+            args.out

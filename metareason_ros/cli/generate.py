@@ -45,6 +45,9 @@ def add_parser(sub) -> None:
     p.add_argument("--no-lattice-optimum", action="store_true",
                    help="skip the lattice optimum search of each workspace (the stored optimum "
                         "is then the reference runs' best; `metareason optimum` adds it later)")
+    p.add_argument("--no-events", action="store_true",
+                   help="keep only the T + 1 samples per run, not its improvement events "
+                        "(which derive the profiles of every shorter budget from one run)")
     p.add_argument("--work-model", choices=("v1", "v2"), default="v2",
                    help="work clock model: v2 (default) stays proportional to CPU time at "
                         "every budget; v1 only to grow datasets recorded on it")
@@ -78,7 +81,7 @@ def spec_from_args(args):
                         workspaces=args.workspaces, runs_per_workspace=args.runs_per_workspace,
                         running_time=args.running_time, steps=args.steps,
                         phase1_time=args.phase1_time, seed=args.seed, clock=args.clock,
-                        work_model=args.work_model,
+                        work_model=args.work_model, events=not args.no_events,
                         reference=ReferenceSpec(tuple(args.reference_planners),
                                                 args.reference_seeds, ref_time,
                                                 args.reference_tolerance,

@@ -33,9 +33,10 @@ WS = (0.8, 0.6, 0.4, 0.2)
 # Published sizes = scripts/generate_datasets.sh (same specs, so its datasets are reused).
 SIZES = {
     # the committed datasets: 376 workspaces per training distribution (forest 368, maze 320,
-    # rooms 360: each grown until scripts/dataset_sizes.py said it met issue 7's sizes), 80 per
-    # predictor distribution
-    "published": dict(workspaces=376, runs=4,
+    # rooms 360: the sizes scripts/dataset_sizes.py checks), 80 per predictor distribution;
+    # runs on the v1 work clock without the lattice search at generation ("legacy"), then the
+    # lattice optima and PRM*'s rerun beside them (as scripts/generate_datasets.sh)
+    "published": dict(workspaces=376, runs=4, legacy=True,
                       workspaces_per_env={"forest": 368, "maze": 320, "rooms": 360},
                       running_time=1.0, steps=200, ref_time=3.0,
                       ref_planners=("RRTstar", "BITstar"), pred_workspaces=80,
@@ -82,31 +83,48 @@ def _cli(argv: list) -> None:
         raise RuntimeError(f"`metareason {' '.join(argv)}` failed with exit code {rc}")
 
 
-def _generate(root: str, s: dict, args) -> tuple[list, list]:
-    extra = (["--workers", str(args.workers)] if args.workers else []) + (
-        ["--ray", args.ray] if args.ray else [])
+def generate_argv(root: str, s: dict, args) -> tuple[list, list, list]:
+    """The `metareason generate` calls of sizes ``s`` (one argv per distribution), and the
+    training and predictor dataset directories."""
+    workers = ["--workers", str(args.workers)] if args.workers else []
+    extra = workers + (["--ray", args.ray] if args.ray else [])
+    if s.get("legacy"):
+        extra += ["--work-model", "v1", "--no-lattice-optimum", "--no-events"]
     per_env = s.get("workspaces_per_env", {})
     runs = str(args.runs or s["runs"])
-    train_dirs, pred_dirs = [], []
+    calls, train_dirs, pred_dirs = [], [], []
     for env in TRAINING_ENVS:
         out = os.path.join(root, env)
         ws = str(args.workspaces or per_env.get(env, s["workspaces"]))
-        _cli(["generate", "--env", env, "--planner", ",".join(PLANNERS), "--workspaces", ws,
-              "--runs-per-workspace", runs, "--running-time", str(s["running_time"]),
-              "--steps", str(s["steps"]), "--reference-planners", *s["ref_planners"],
-              "--reference-seeds", "1", "--reference-time", str(s["ref_time"]),
-              "--seed", str(s["seed"]), "--clock", "work", "--no-progress", "--out", out, *extra])
+        calls.append(["generate", "--env", env, "--planner", ",".join(PLANNERS), "--workspaces",
+                      ws, "--runs-per-workspace", runs, "--running-time", str(s["running_time"]),
+                      "--steps", str(s["steps"]), "--reference-planners", *s["ref_planners"],
+                      "--reference-seeds", "1", "--reference-time", str(s["ref_time"]),
+                      "--seed", str(s["seed"]), "--clock", "work", "--no-progress", "--out",
+                      out, *extra])
         train_dirs.append(out)
     for env in PREDICTOR_ENVS:
         out = os.path.join(root, env)
-        _cli(["generate", "--env", env, "--planner", "RRTstar", "--workspaces",
-              str(args.predictor_workspaces or s["pred_workspaces"]), "--runs-per-workspace",
-              "1", "--running-time",
-              str(s["pred_running_time"]), "--steps", str(s["pred_steps"]),
-              "--reference-planners", *s["pred_ref_planners"], "--reference-seeds", "1",
-              "--reference-time", str(s["pred_ref_time"]), "--seed", str(s["seed"]),
-              "--clock", "work", "--no-progress", "--out", out, *extra])
+        calls.append(["generate", "--env", env, "--planner", "RRTstar", "--workspaces",
+                      str(args.predictor_workspaces or s["pred_workspaces"]),
+                      "--runs-per-workspace", "1", "--running-time",
+                      str(s["pred_running_time"]), "--steps", str(s["pred_steps"]),
+                      "--reference-planners", *s["pred_ref_planners"], "--reference-seeds", "1",
+                      "--reference-time", str(s["pred_ref_time"]), "--seed", str(s["seed"]),
+                      "--clock", "work", "--no-progress", "--out", out, *extra])
         pred_dirs.append(out)
+    return calls, train_dirs, pred_dirs
+
+
+def _generate(root: str, s: dict, args) -> tuple[list, list]:
+    calls, train_dirs, pred_dirs = generate_argv(root, s, args)
+    for argv in calls:
+        _cli(argv)
+    if s.get("legacy"):
+        workers = ["--workers", str(args.workers)] if args.workers else []
+        _cli(["optimum", "--data", *train_dirs, *pred_dirs, "--no-progress", *workers])
+        _cli(["rerun", "--planner", "PRMstar", "--data", *train_dirs, "--no-progress",
+              *workers])
     return train_dirs, pred_dirs
 
 
@@ -272,6 +290,10 @@ def report(out: str, meta: dict) -> str:
 def run(args) -> int:
     import sys
 
+    for opt in ("workspaces", "predictor_workspaces", "runs", "workers"):
+        value = getattr(args, opt)  # None: not given (the sizes' default)
+        if value is not None and value < 1:  # 0 must not silently mean the default
+            raise ValueError(f"--{opt.replace('_', '-')}: must be >= 1, got {value}")
     sizes = "quick" if args.quick else "published"
     s = SIZES[sizes]
     out = args.out or os.path.join("reports", "quick" if args.quick else "")
