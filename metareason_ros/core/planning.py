@@ -22,6 +22,7 @@ import math
 import sys
 import threading
 import time
+import weakref
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -212,13 +213,34 @@ class StopHandle:
         return self._event.is_set()
 
 
+class _WorkCounter:
+    """The work units of the run in progress. The checkers OMPL holds count here rather than on
+    the PlanningContext: a closure over the context, held by its SpaceInformation (C++), is a
+    reference cycle Python's collector cannot see, and every context (its C-space map, ~30 MB)
+    would stay in memory for the life of the process."""
+
+    __slots__ = ("n",)
+
+    def __init__(self):
+        self.n = 0
+
+
 class PlanningContext:
     """Everything built once per (workspace, robot): the C-space map and OMPL's space set-up."""
+
+    @property
+    def work(self) -> int:
+        return self._counter.n
+
+    @work.setter
+    def work(self, value: int) -> None:
+        self._counter.n = value
 
     def __init__(self, workspace: Workspace, robot: Robot | None = None, *, n_yaw: int = 64,
                  margin: float = 0.25):
         from ._ompl import ob
 
+        self._counter = _WorkCounter()
         self.workspace = workspace
         self.robot = robot or Robot.l_shape()
         self.cspace = CSpaceMap.build(workspace, self.robot, n_yaw=n_yaw, margin=margin)
@@ -255,10 +277,10 @@ class PlanningContext:
         pi = math.pi
         exact = self._exact_free
         occ, fp, margin = cs.occupied, cs.footprint, cs.margin
-        ctx = self
+        counter = self._counter  # not ctx itself: see _WorkCounter
 
         def is_valid(s):
-            ctx.work += 1
+            counter.n += 1
             x = s.getX()
             y = s.getY()
             u = (x - ox) * inv
@@ -361,19 +383,21 @@ def _make_motion_validator(ctx: PlanningContext):
     args = (cs.cube, cs.occupied, cs.footprint, cs.origin_x, cs.origin_y, 1.0 / cs.resolution,
             cs.margin, cs.radius, cs.motion_step)
     motion = ctx._motion_free
+    counter = ctx._counter
+    si = weakref.ref(ctx.si)  # the validator is owned by si: a strong reference is a cycle
 
     class CompiledMotionValidator(ob.MotionValidator):
         def checkMotion(self, s1, s2, *last_valid):
             r = motion(*args, s1.getX(), s1.getY(), s1.getYaw(), s2.getX(), s2.getY(),
                        s2.getYaw())
-            ctx.work += r if r > 0 else -r
+            counter.n += r if r > 0 else -r
             if r > 0:
                 return True
             if last_valid:  # the (State*, double) overload: report the start as last valid
                 lv = last_valid[0]
                 lv.second = 0.0
                 if lv.first is not None:
-                    ctx.si.copyState(lv.first, s1)
+                    si().copyState(lv.first, s1)
             return False
 
     return CompiledMotionValidator(ctx.si)
