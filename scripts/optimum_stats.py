@@ -5,12 +5,16 @@
 Per dataset (and planner): the share of workspaces whose optimum came from the lattice search
 (reference_source), the lattice's median gain over the sampling references, and the share of
 runs whose final cost beats the stored optimum by more than 0.5% (the target is <= 1%), with
-the same figure against the sampling references alone.
+the same figure against the sampling references alone; the mean q at the end of the budget
+(against the scoring optimum, Q = 30 levels) and the oracle's mean utility over w = 0.8, 0.6,
+0.4, 0.2 scored against the leave-one-out scoring optimum and against the stored optimum.
 """
 import argparse
 import json
 
 import numpy as np
+
+W = (0.8, 0.6, 0.4, 0.2)
 
 from metareason_ros.core.datasets import load_dataset
 
@@ -30,16 +34,24 @@ def stats(path: str) -> dict:
     stored = np.array([ws[i]["reference_optimum"] for i in ds.workspace_id])
     sampling = np.array([ws[i].get("sampling_optimum", ws[i]["reference_optimum"])
                          for i in ds.workspace_id])
+    from metareason_ros.core.profile import normalised_time, quality, utility
+
+    def oracle_u(mask, optimum):
+        q = quality(ds.costs[mask], ds.costs[mask, 0], optimum)
+        u = utility(q, normalised_time(ds.steps), np.array(W)[:, None, None])
+        return float(np.nanmax(u, axis=-1).mean())
+
     for p in sorted(set(ds.planner)):
         m = (ds.planner == p) & ds.ok
         f = ds.final_cost[m]
+        q_end = quality(ds.costs[m], ds.costs[m, 0], ds.optimum[m])[:, -1]
         out["planners"][p] = {
             "runs": int(m.sum()),
             "beat_stored_by_0.5pct": round(float(np.mean(f < stored[m] * 0.995)), 4),
             "beat_sampling_by_0.5pct": round(float(np.mean(f < sampling[m] * 0.995)), 4),
-            "mean_q_end_vs_stored": round(float(np.mean(np.clip(
-                (ds.costs[m, 0] - f) / np.maximum(ds.costs[m, 0] - stored[m], 1e-9), 0, 1))),
-                3)}
+            "mean_q_end": round(float(np.mean(q_end)), 3),
+            "oracle_mean_U_scoring_optimum": round(oracle_u(m, ds.optimum[m]), 4),
+            "oracle_mean_U_stored_optimum": round(oracle_u(m, stored[m]), 4)}
     return out
 
 
