@@ -8,8 +8,9 @@ import os
 import numpy as np
 import pytest
 
-from metareason_ros.core.datasets import GenerateSpec, ReferenceSpec, generate, load_dataset
-from metareason_ros.core.relabel import read_optima, relabel, rerun
+from metareason_ros.core.datasets import (GenerateSpec, ReferenceSpec, generate, load_dataset,
+                                          read_optima)
+from metareason_ros.core.relabel import relabel, rerun
 
 pytestmark = pytest.mark.slow
 

@@ -43,6 +43,8 @@ from .planning import ANYTIME_PLANNERS, PlannerSpec, PlanningContext, PlanningEr
 from .robot import FootprintError, Robot, robot_of, same_robot
 
 FORMAT_VERSION = 1
+OPTIMA_DIR = "optima"  # lattice optima stored beside the runs (core/relabel.py)
+RERUNS_DIR = "reruns"  # one planner's runs again, reruns/<planner>/ (core/relabel.py)
 
 
 class DatasetError(ValueError):
@@ -814,8 +816,6 @@ def load_dataset(path: str, require_complete: bool = True) -> ProfileDataset:
         [("workspace_id", "ascending"), ("planner", "ascending"), ("run", "ascending")])
     wst = read_dir("workspaces", _workspaces_schema())
     workspaces = {}
-    from .relabel import combined_optimum, read_optima
-
     optima = read_optima(path)
     for row in wst.to_pylist():
         if row["workspace_id"] in optima:
@@ -865,6 +865,48 @@ def _events(runs) -> np.ndarray:
     return out
 
 
+def read_optima(path: str) -> dict:
+    """workspace_id -> the stored lattice result (dict, see OptimumResult.to_dict)."""
+    import pyarrow.parquet as pq
+
+    d = os.path.join(path, OPTIMA_DIR)
+    out = {}
+    if not os.path.isdir(d):
+        return out
+    for name in sorted(os.listdir(d)):
+        if name.endswith(".parquet"):
+            for row in pq.read_table(os.path.join(d, name)).to_pylist():
+                out[row["workspace_id"]] = json.loads(row["lattice"])
+    return out
+
+
+def read_reruns(path: str, planner: str, steps: int, events: bool = False):
+    """The rerun rows of ``planner`` as one pyarrow table (empty table when none)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    d = os.path.join(path, RERUNS_DIR, planner)
+    schema = _runs_schema(steps, events)
+    if not os.path.isdir(d):
+        return schema.empty_table()
+    files = sorted(f for f in os.listdir(d) if f.endswith(".parquet"))
+    if not files:
+        return schema.empty_table()
+    return pa.concat_tables([pq.read_table(os.path.join(d, f)) for f in files])
+
+
+def combined_optimum(row: dict, lattice: dict | None) -> tuple:
+    """(optimum, source) of a workspace: the least of its lattice optimum and its reference
+    runs' optimum; ``source`` is "lattice", "sampling" or "none"."""
+    ref = row.get("reference_optimum")
+    ref = float(ref) if ref is not None and math.isfinite(ref) else math.inf
+    lat = (lattice or {}).get("lattice_cost")
+    lat = float(lat) if lat is not None else math.inf
+    if not math.isfinite(lat) and not math.isfinite(ref):
+        return math.nan, "none"
+    return (lat, "lattice") if lat <= ref else (ref, "sampling")
+
+
 def _stored_source(row: dict) -> str:
     """Where a workspace row's stored optimum came from (a lattice entry in its reference runs
     when the dataset computed one, else the sampling reference runs)."""
@@ -884,8 +926,6 @@ def _with_reruns(path: str, manifest: dict, runs, steps: int):
     """Replace a planner's runs by its complete rerun (core/relabel.py), if there is one."""
     import pyarrow as pa
     import pyarrow.compute as pc
-
-    from .relabel import read_reruns
 
     for planner, entry in (manifest.get("reruns") or {}).items():
         if entry.get("status") != "complete":

@@ -16,9 +16,7 @@ from __future__ import annotations
 
 import functools
 import json
-import math
 import os
-import sys
 import time
 import uuid
 import zlib
@@ -26,9 +24,7 @@ import zlib
 import numpy as np
 
 from . import datasets as D
-
-OPTIMA_DIR = "optima"
-RERUNS_DIR = "reruns"
+from .datasets import OPTIMA_DIR, RERUNS_DIR, read_optima
 
 
 # ----------------------------------------------------------------------------- reading
@@ -67,36 +63,6 @@ def _done(d: str, column: str = "workspace_id") -> set:
             out |= set(pq.read_table(os.path.join(d, name), columns=[column])
                        .column(0).to_pylist())
     return out
-
-
-def read_optima(path: str) -> dict:
-    """workspace_id -> the stored lattice result (dict, see OptimumResult.to_dict)."""
-    import pyarrow.parquet as pq
-
-    d = os.path.join(path, OPTIMA_DIR)
-    out = {}
-    if not os.path.isdir(d):
-        return out
-    for name in sorted(os.listdir(d)):
-        if name.endswith(".parquet"):
-            for row in pq.read_table(os.path.join(d, name)).to_pylist():
-                out[row["workspace_id"]] = json.loads(row["lattice"])
-    return out
-
-
-def read_reruns(path: str, planner: str, steps: int, events: bool = False):
-    """The rerun rows of ``planner`` as one pyarrow table (empty table when none)."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
-
-    d = os.path.join(path, RERUNS_DIR, planner)
-    schema = D._runs_schema(steps, events)
-    if not os.path.isdir(d):
-        return schema.empty_table()
-    files = sorted(f for f in os.listdir(d) if f.endswith(".parquet"))
-    if not files:
-        return schema.empty_table()
-    return pa.concat_tables([pq.read_table(os.path.join(d, f)) for f in files])
 
 
 # ----------------------------------------------------------------------------- units
@@ -279,19 +245,3 @@ def _update_manifest(path: str, entries: dict) -> None:
     with open(tmp, "w", encoding="utf-8") as f:
         json.dump(m, f, indent=2, allow_nan=False, default=str)
     os.replace(tmp, os.path.join(path, "manifest.json"))
-
-
-def combined_optimum(row: dict, lattice: dict | None) -> tuple:
-    """(optimum, source) of a workspace: the least of its lattice optimum and its reference
-    runs' optimum; ``source`` is "lattice", "sampling" or "none"."""
-    ref = row.get("reference_optimum")
-    ref = float(ref) if ref is not None and math.isfinite(ref) else math.inf
-    lat = (lattice or {}).get("lattice_cost")
-    lat = float(lat) if lat is not None else math.inf
-    if not math.isfinite(lat) and not math.isfinite(ref):
-        return math.nan, "none"
-    return (lat, "lattice") if lat <= ref else (ref, "sampling")
-
-
-if __name__ == "__main__":  # pragma: no cover - `metareason optimum` is the entry point
-    sys.exit("use: metareason optimum --data DIR")
