@@ -43,6 +43,7 @@ from .planning import ANYTIME_PLANNERS, PlannerSpec, PlanningContext, PlanningEr
 from .robot import FootprintError, Robot, robot_of, same_robot
 
 FORMAT_VERSION = 1
+TASKS_PER_WORKER = 25  # workspaces a pool worker process plans before it is replaced
 OPTIMA_DIR = "optima"  # lattice optima stored beside the runs (core/relabel.py)
 RERUNS_DIR = "reruns"  # one planner's runs again, reruns/<planner>/ (core/relabel.py)
 
@@ -592,7 +593,9 @@ def _run_pool(spec, todo, workers, accept) -> None:
     import multiprocessing as mp
 
     ctx = mp.get_context("spawn")  # fresh interpreters: no inherited OMPL or thread state
-    pool = ctx.Pool(workers)
+    # fresh worker processes now and then: OMPL's Python bindings keep some memory of every
+    # planner a process made, which adds up over hundreds of workspaces
+    pool = ctx.Pool(workers, maxtasksperchild=TASKS_PER_WORKER)
     try:
         for unit in pool.imap_unordered(functools.partial(run_unit, spec.to_dict()), todo):
             accept(unit)

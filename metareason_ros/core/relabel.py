@@ -214,11 +214,10 @@ def _drive(fn, todo, workers, write, progress, desc, cpu) -> dict:
             pending.clear()
 
     try:
-        if workers == 1:
-            for item in todo:
-                accept(fn(item))
-        elif todo:
-            pool = mp.get_context("spawn").Pool(workers)
+        if todo:
+            # worker processes even for one worker, replaced every TASKS_PER_WORKER
+            # workspaces (see datasets._run_pool), so that a long job's memory stays flat
+            pool = mp.get_context("spawn").Pool(workers, maxtasksperchild=D.TASKS_PER_WORKER)
             try:
                 for unit in pool.imap_unordered(fn, todo):
                     accept(unit)
