@@ -590,6 +590,12 @@ def _progress(total, enabled, desc):
 
 def _run_pool(spec, todo, workers, accept) -> None:
     import functools
+
+    pool_map(functools.partial(run_unit, spec.to_dict()), todo, workers, accept)
+
+
+def pool_map(fn, todo, workers, accept) -> None:
+    """``accept(fn(item))`` for every item, in any order, on a pool of ``workers`` processes."""
     import multiprocessing as mp
 
     ctx = mp.get_context("spawn")  # fresh interpreters: no inherited OMPL or thread state
@@ -597,7 +603,7 @@ def _run_pool(spec, todo, workers, accept) -> None:
     # planner a process made, which adds up over hundreds of workspaces
     pool = ctx.Pool(workers, maxtasksperchild=TASKS_PER_WORKER)
     try:
-        for unit in pool.imap_unordered(functools.partial(run_unit, spec.to_dict()), todo):
+        for unit in pool.imap_unordered(fn, todo):
             accept(unit)
     except BaseException:
         # Ctrl-C or a failed unit: stop the workers now (concurrent.futures would run the whole

@@ -124,12 +124,7 @@ def relabel(path: str, workers: int | None = None, progress: bool = True,
     from .optimum import METHOD
 
     entry = dict(manifest.get("optimum", {}))
-    history = list(entry.get("history", []))
-    if stats["units"]:
-        history.append({"date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-                        "workspaces_added": stats["units"],
-                        "core_seconds": round(stats["cpu"], 1),
-                        "wall_seconds": round(stats["wall"], 1)})
+    history = _history(entry, stats)
     found = sum(1 for v in optima.values() if v.get("lattice_cost") is not None)
     entry.update(method=METHOD, workspaces=len(optima), lattice_found=found,
                  status="complete" if len(optima) >= len(rows) else "running",
@@ -177,12 +172,7 @@ def rerun(path: str, planner: str, workers: int | None = None, progress: bool = 
                    cpu=lambda u: u["cpu_s"])
     n_done = len(_done(out_dir) & set(rows))
     entry = dict(old or {})
-    history = list(entry.get("history", []))
-    if stats["units"]:
-        history.append({"date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-                        "workspaces_added": stats["units"],
-                        "core_seconds": round(stats["cpu"], 1),
-                        "wall_seconds": round(stats["wall"], 1)})
+    history = _history(entry, stats)
     entry.update(work_model=model, recorder="sliced-v2", workspaces=n_done,
                  status="complete" if n_done >= len(rows) else "running", history=history)
     reruns = dict(manifest.get("reruns") or {})
@@ -191,11 +181,20 @@ def rerun(path: str, planner: str, workers: int | None = None, progress: bool = 
     return {"workspaces": len(rows), "done": n_done, "added": stats["units"]}
 
 
-def _drive(fn, todo, workers, write, progress, desc, cpu) -> dict:
-    """Run ``fn`` over ``todo`` (a spawn pool, or in-process for one worker), writing results
-    in batches; whatever finished is written, also on Ctrl-C or a failed unit."""
-    import multiprocessing as mp
+def _history(entry: dict, stats: dict) -> list:
+    """An entry's compute history, plus this call when it added workspaces."""
+    history = list(entry.get("history", []))
+    if stats["units"]:
+        history.append({"date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                        "workspaces_added": stats["units"],
+                        "core_seconds": round(stats["cpu"], 1),
+                        "wall_seconds": round(stats["wall"], 1)})
+    return history
 
+
+def _drive(fn, todo, workers, write, progress, desc, cpu) -> dict:
+    """Run ``fn`` over ``todo`` on worker processes (datasets.pool_map), writing results
+    in batches; whatever finished is written, also on Ctrl-C or a failed unit."""
     workers = max(1, workers or os.cpu_count() or 1)
     flush = max(1, min(16, len(todo) // (4 * workers) or 1))
     stats = {"units": 0, "cpu": 0.0, "wall": 0.0}
@@ -214,20 +213,8 @@ def _drive(fn, todo, workers, write, progress, desc, cpu) -> dict:
             pending.clear()
 
     try:
-        if todo:
-            # worker processes even for one worker, replaced every TASKS_PER_WORKER
-            # workspaces (see datasets._run_pool), so that a long job's memory stays flat
-            pool = mp.get_context("spawn").Pool(workers, maxtasksperchild=D.TASKS_PER_WORKER)
-            try:
-                for unit in pool.imap_unordered(fn, todo):
-                    accept(unit)
-            except BaseException:
-                pool.terminate()
-                raise
-            else:
-                pool.close()
-            finally:
-                pool.join()
+        if todo:  # worker processes even for one worker: memory stays flat (datasets.pool_map)
+            D.pool_map(fn, todo, workers, accept)
     finally:
         if pending:
             write(list(pending))
