@@ -131,3 +131,27 @@ def test_route_features_see_a_gap_that_only_the_thin_disc_passes(tmp_path):
         out = float(model.net(torch.from_numpy(encode(ws, start, goal))[None],
                               torch.tensor([scalars], dtype=torch.float32))[0])
     assert model.predict(ws, start, goal) == pytest.approx(base * math.exp(out), rel=1e-6)
+
+
+def test_a_pickled_cnn_file_with_a_matching_hash_is_refused_and_never_runs(tmp_path):
+    """cnn.pt carrying a pickle that would run code, its manifest's weights_sha256 matching the
+    file (so the hash check passes): torch.load(weights_only=True) refuses it, the error names
+    the file, the payload never runs, and the node's loader refuses it too (auto does not fall
+    back past a damaged file)."""
+    import torch
+    from _payloads import cnn_files
+
+    from metareason_ros.core.normalisers import load_normaliser
+    from metareason_ros.nodes.loading import ModelLoadError, load_normaliser as node_load
+
+    marker = tmp_path / "ran"
+    pt = cnn_files(tmp_path, marker)
+    with pytest.raises(NormaliserFileError) as ei:
+        load_normaliser("cnn", str(tmp_path))
+    assert f"{pt}: cannot load the weights" in str(ei.value)
+    for name in ("cnn", "auto"):
+        with pytest.raises(ModelLoadError, match="cannot load the weights"):
+            node_load(name, model_dir=str(tmp_path))
+    assert not marker.exists()
+    torch.load(pt, weights_only=False)  # the control: an unrestricted load runs it
+    assert marker.is_dir()

@@ -1,6 +1,7 @@
 """The fast checker against the exact polygon check: conservative, and rarely over-cautious."""
 import math
 import os
+import zlib
 
 import numpy as np
 import pytest
@@ -44,7 +45,8 @@ def test_fast_checker_is_conservative_and_tight(name):
     ws = MAPS[name]()
     robot = Robot.l_shape()
     cs = CSpaceMap.build(ws, robot)
-    rng = np.random.default_rng(abs(hash(name)) % 2**32)
+    # a stable seed per map: hash() of a str changes with every process (PYTHONHASHSEED)
+    rng = np.random.default_rng(zlib.crc32(name.encode()))
     n = N_STATES // len(MAPS)
     xmin, ymin, xmax, ymax = ws.bounds
     x = rng.uniform(xmin, xmax, n)

@@ -79,28 +79,98 @@ def _wait_for_first_part(proc, runs: str, timeout: float) -> None:
         time.sleep(0.05)
 
 
-def test_kill_and_resume(local_dataset, tmp_path):
+def _runs_shards(runs: str) -> dict:
+    """runs shard name -> the workspace ids it holds."""
+    return {f: set(pq.read_table(os.path.join(runs, f), columns=["workspace_id"])
+                   .column(0).to_pylist())
+            for f in sorted(os.listdir(runs)) if f.endswith(".parquet")}
+
+
+def _runs_by_id(path: str) -> dict:
+    """The runs table's columns in run_id order (NaN as None, so == compares them)."""
+    t = pq.read_table(os.path.join(path, "runs")).sort_by("run_id")
+    cols = ("run_id", "workspace_id", "planner", "run", "seed", "status", "costs", "work")
+    return {c: [[None if v != v else v for v in x] if isinstance(x, list) else x
+                for x in t.column(c).to_pylist()] for c in cols}
+
+
+def _children(pid):
+    out = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat", encoding="utf-8") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid and fields[0] != "Z":
+                out.append(int(entry))
+    return out
+
+
+def test_sigkill_and_resume_with_two_workers_repeatedly(local_dataset, tmp_path):
+    """SIGKILL to the command and its pool (as an OOM kill or a lost machine would), twice: once
+    after the first shard landed, once while the resumed call's workers were starting; the third
+    call completes the dataset. Nothing lost, nothing twice: the same run ids, seeds and
+    profiles as the uninterrupted run (local_dataset: same spec, same seed, two workers, the
+    work clock), each workspace in exactly one shard, no temporary file left."""
     out = str(tmp_path / "resume")
-    cmd = [sys.executable, "-m", "metareason_ros.cli.main", "generate", *ARGS, "--out", out,
-           "--workers", "1", "--no-progress"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     runs = os.path.join(out, "runs")
-    _wait_for_first_part(proc, runs, 120)
-    assert proc.poll() is None, "should still be running when killed"
-    proc.send_signal(signal.SIGKILL)
-    proc.wait()
-    done_before = len([f for f in os.listdir(runs) if f.endswith(".parquet")])
-    assert 1 <= done_before < 4
+    cmd = [sys.executable, "-m", "metareason_ros.cli.main", "generate", *ARGS, "--out", out,
+           "--workers", "2", "--no-progress"]
+
+    def start(extra=()):
+        log = open(tmp_path / "stderr.txt", "ab")
+        try:  # a session of its own: killpg takes the pool's workers with it
+            return subprocess.Popen(cmd + list(extra), stdout=subprocess.PIPE, stderr=log,
+                                    start_new_session=True)
+        finally:
+            log.close()
+
+    def kill(proc):
+        assert proc.poll() is None, "the call ended before it could be killed"
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(60)
+        shards = _runs_shards(runs)
+        ids = [i for s in shards.values() for i in s]
+        assert len(ids) == len(set(ids)), shards  # no workspace in two shards
+        return set(ids)
+
+    # 1: killed once its first workspace is on disk
+    proc = start()
+    _wait_for_first_part(proc, runs, 300)
+    done1 = kill(proc)
+    assert 1 <= len(done1) < 4
     with pytest.raises(DatasetError, match="not complete"):
         load_dataset(out)
-    again = subprocess.run(cmd + ["--json"], capture_output=True, text=True, timeout=300)
-    assert again.returncode == 0, again.stderr[-2000:]
-    summary = json.loads(again.stdout.strip().splitlines()[-1])
-    assert summary["workspaces_done_before"] == done_before
-    assert summary["runs_this_call"] == 2 * (4 - done_before)
-    ds = load_dataset(out)
-    _assert_complete(ds)
-    assert np.array_equal(ds.costs, load_dataset(local_dataset).costs)
+    # 2: resumed, and killed again while its two workers start
+    proc = start()
+    deadline = time.monotonic() + 300
+    while len(_children(proc.pid)) < 2 and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    done2 = kill(proc)
+    assert done2 >= done1 and len(done2) < 4
+    # 3: resumed to the end
+    proc = start(["--json"])
+    stdout, _ = proc.communicate(timeout=600)
+    assert proc.returncode == 0, (tmp_path / "stderr.txt").read_text()[-3000:]
+    summary = json.loads(stdout.decode().strip().splitlines()[-1])
+    assert summary["workspaces_done_before"] == len(done2)
+    assert summary["runs_this_call"] == 2 * (4 - len(done2))
+    _assert_complete(load_dataset(out))
+    got, want = _runs_by_id(out), _runs_by_id(local_dataset)
+    assert len(got["run_id"]) == len(set(got["run_id"])) == 8  # each run once
+    assert got == want  # the same runs: ids, workspaces, seeds, statuses, profiles
+    assert np.array_equal(load_dataset(out).optimum, load_dataset(local_dataset).optimum)
+    shards = _runs_shards(runs)
+    assert sorted(i for s in shards.values() for i in s) == [0, 1, 2, 3]
+    assert sorted(os.listdir(os.path.join(out, "workspaces"))) == sorted(shards)
+    leftovers = [f for d in ("runs", "workspaces") for f in os.listdir(os.path.join(out, d))
+                 if ".tmp-" in f]
+    assert not leftovers
+    manifest = json.load(open(os.path.join(out, "manifest.json")))
+    assert manifest["status"] == "complete" and manifest["counts"]["runs"] == 8
+    assert manifest["history"][-1]["workspaces_added"] == 4 - len(done2)
 
 
 def test_ctrl_c_drops_the_queue_and_keeps_what_is_done(tmp_path):
@@ -121,7 +191,7 @@ def test_ctrl_c_drops_the_queue_and_keeps_what_is_done(tmp_path):
         runs = os.path.join(out, "runs")
         _wait_for_first_part(proc, runs, 180)
         proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=30) == 130, proc.stderr.read()[-2000:]
+        assert proc.wait(timeout=120) == 130, proc.stderr.read()[-2000:]
     finally:
         try:
             os.killpg(proc.pid, signal.SIGKILL)

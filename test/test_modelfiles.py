@@ -156,3 +156,29 @@ def test_manifest_paths_are_relative_inside_the_working_directory(tmp_path, monk
     assert manifest_path("data/forest/") == os.path.join("data", "forest")
     assert manifest_path(str(tmp_path / "elsewhere")) == str(tmp_path / "elsewhere")
     assert manifest_path("../elsewhere") == str(tmp_path / "elsewhere")
+
+
+def test_a_policy_file_carrying_a_pickle_payload_is_refused_and_never_runs(tmp_path):
+    """An .npz whose manifest is complete and lists an object array holding a pickle that would
+    run code: load_model, the registry and the node's loader all refuse it, naming the file
+    and the array, and the payload never runs (the same file does run it when loaded with
+    pickle allowed: the file is a live payload)."""
+    from _payloads import policy_npz
+
+    from metareason_ros.nodes.loading import ModelLoadError, load_policy as node_load_policy
+
+    marker = tmp_path / "ran"
+    path = policy_npz(tmp_path / "policies" / "RRTstar" / "dos.npz", marker)
+    for load in (lambda: load_model(path), lambda: load_policy(path, method="dos"),
+                 lambda: load_policy_for(tmp_path, "dos", "RRTstar", 0.8)):
+        with pytest.raises(ModelFileError) as ei:
+            load()
+        assert path in str(ei.value) and "array 'values' cannot be loaded without pickle" in \
+            str(ei.value)
+    with pytest.raises(ModelLoadError, match="without pickle"):
+        node_load_policy("dos", planner="RRTstar", w=0.8, model_dir=str(tmp_path))
+    with pytest.raises(ModelLoadError, match="without pickle"):  # auto must not skip past it
+        node_load_policy("auto", planner="RRTstar", w=0.8, model_dir=str(tmp_path))
+    assert not marker.exists()
+    np.load(path, allow_pickle=True)["values"]  # the control: unpickling runs it
+    assert marker.is_dir()

@@ -1,8 +1,17 @@
 """End to end over DDS: planner_node and metareasoner_node as real processes, a monitor node in
-this process. Localhost discovery and a domain id of this module's own (random in 30..90).
+this process. Localhost discovery; every stack of nodes has a ROS domain id of its own.
 
-The tests share one planner and one meta-reasoner (module fixture) and run in file order: some
-kill and restart the meta-reasoner, the last ones signal the nodes.
+Each test sets up the node state it needs, in any order:
+- ``stack``: a planner and a meta-reasoner shared by the tests that leave them as they found
+  them (the fixture restarts a node that died, puts the good map back if it is not the one held,
+  waits until no episode is in flight and resets every parameter a test may change, in setup
+  and teardown, whether or not the test passed);
+- ``make_stack``: a stack of the test's own, for tests that kill nodes, change the map or the
+  policy, or need a planner that never had a map or a meta-reasoner.
+
+Timing: the planner runs on the work clock (``clock: work``), so which step a decision lands
+on does not depend on how loaded the machine is; waits are generous timeouts, never bounds on
+speed (that is `metareason bench ros`).
 """
 import math
 import os
@@ -21,30 +30,67 @@ from metareason_ros.nodes import protocol as proto
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 CONFIG = os.path.join(ROOT, "config", "metareason.yaml")
+MODELS = os.path.join(ROOT, "models")
 RUNNING_TIME = 1.0
 STEPS = 50
 # The meta-reasoner runs a real model file (fixed time, as `metareason train` writes it) found
-# by policy "auto" in a model directory of the test's own: stop step per w.
-FIXED_TIME = {0.2: 45, 0.5: 30, 0.8: 20}
+# by policy "auto" in a model directory of the test's own: stop step per w. Early steps: the
+# stop's round trip has the rest of the running time to land in.
+FIXED_TIME = {0.2: 40, 0.5: 20, 0.8: 10}
 W = 0.8
-MAP_PARAMS = {"map_image.resolution": 1.0}  # both nodes read images of the 1 m test maps
 PLANNER_PARAMS = {"running_time": RUNNING_TIME, "steps": STEPS, "phase1_time": 5.0,
-                  "map_wait_time": 60.0, **MAP_PARAMS}
-CALL_TIMEOUT = 60.0
-STARTUP = 90.0  # generous: the machine is shared
+                  "clock": "work", "map_wait_time": 60.0}
+# What the shared stack's fixture puts back after every test (the settable parameters tests
+# change); the meta-reasoner's w likewise.
+PLANNER_RESET = {"planner": "RRTstar", "planner_params": "", "running_time": RUNNING_TIME,
+                 "steps": STEPS, "phase1_time": 5.0, "goal_tolerance": 1.0}
+MR_RESET = {"w": W}
+# planner-only stacks: nothing stops their episodes early, so a short running time
+SHORT = {"running_time": 0.3}
+CALL_TIMEOUT = 120.0
+WAIT = 60.0  # for a message that must come: generous, the machine is shared
+STARTUP = 120.0
+
+_RUN_DOMAIN = os.environ.get("ROS_DOMAIN_ID")  # conftest's, for this test process
+_RUN_ENV = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
+_TAKEN = set()
+
+
+def new_domain() -> int:
+    """A domain id no other stack of this run has had (harness.pick_domain_id, 30..90)."""
+    for _ in range(10000):
+        d = harness.pick_domain_id(30, 90)
+        if d not in _TAKEN and str(d) != _RUN_DOMAIN:
+            _TAKEN.add(d)
+            return d
+    raise RuntimeError("no unused ROS domain id left in 30..90")
+
+
+def _restore_env():
+    """harness.Monitor points this process's ROS env at its domain; put the run's back."""
+    for k, v in _RUN_ENV.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
 
 
 @pytest.fixture(scope="module")
-def domain_id():
-    return harness.pick_domain_id(30, 90)
-
-
-@pytest.fixture(scope="module")
-def sample():
+def bundled():
+    """The bundled sample map (1 m cells), its start and goal: the shared stack's map."""
     ws = Workspace.from_yaml(SAMPLE_MAP)
     with open(SAMPLE_MAP, encoding="utf-8") as f:
         meta = yaml.safe_load(f)
     return ws, tuple(meta["start"]), tuple(meta["goal"])
+
+
+@pytest.fixture(scope="module")
+def sample(bundled):
+    """The sample map at 2 m cells (max-pooled: no wall gets thinner), same start and goal:
+    the map of the tests' own stacks, whose collision structures build 8 times faster."""
+    ws, start, goal = bundled
+    occ = ws.occupied.reshape(ws.height // 2, 2, ws.width // 2, 2).any(axis=(1, 3))
+    return Workspace(occ, 2.0 * ws.resolution, ws.origin_x, ws.origin_y), start, goal
 
 
 def write_models(model_dir):
@@ -59,13 +105,28 @@ def write_models(model_dir):
 
 
 class Stack:
-    def __init__(self, domain, tmp, ws):
-        self.domain, self.tmp, self.ws = domain, tmp, ws
-        self.mr_params = {"policy": "auto", "w": W, **MAP_PARAMS,
-                          "model_dir": write_models(os.path.join(tmp, "models"))}
-        self.planner = self.start("planner_node", PLANNER_PARAMS)
-        self.mr = self.start("metareasoner_node", self.mr_params)
-        self.mon = harness.Monitor(domain, "test_monitor")
+    """A planner and/or a meta-reasoner on a domain of their own, and a monitor there.
+
+    ``mr_params`` entries override the defaults; a value of None drops the parameter (the
+    node's own default: e.g. model_dir None = the shipped models)."""
+
+    def __init__(self, tmp, ws, *, planner=True, metareasoner=True, planner_params=None,
+                 mr_params=None):
+        os.makedirs(tmp, exist_ok=True)
+        self.domain = new_domain()
+        self.tmp, self.ws = tmp, ws
+        map_params = {"map_image.resolution": ws.resolution}  # images of this map
+        self.planner_params = {**PLANNER_PARAMS, **map_params, **(planner_params or {})}
+        mr = {"policy": "auto", "w": W, **map_params, "model_dir": None, **(mr_params or {})}
+        if "model_dir" not in (mr_params or {}):
+            mr["model_dir"] = write_models(os.path.join(tmp, "models"))
+        self.mr_params = {k: v for k, v in mr.items() if v is not None}
+        self.planner = self.start("planner_node", self.planner_params) if planner else None
+        self.mr = self.start("metareasoner_node", self.mr_params) if metareasoner else None
+        try:
+            self.mon = harness.Monitor(self.domain, "test_monitor")
+        finally:
+            _restore_env()
 
     def start(self, kind, params, name=None):
         return harness.start_node(kind, self.domain, params, params_file=CONFIG,
@@ -74,29 +135,138 @@ class Stack:
     def log(self, proc):
         return harness.read_log(proc)
 
+    def logs(self):
+        return "\n".join(f"--- {os.path.basename(p.log_path)}\n{self.log(p)[-3000:]}"
+                         for p in (self.planner, self.mr) if p is not None)
+
+    def ready(self, publish_map=True, since=None):
+        """Until make_plan is offered and (publish_map) both nodes hold the sample map."""
+        t0 = time.monotonic() if since is None else since
+        if publish_map:
+            self.mon.publish_map(self.ws)
+        if self.planner is not None:
+            assert self.mon.wait_service(STARTUP), self.logs()
+            self.handshake()
+            if publish_map:
+                assert self.mon.wait_status("planner_node: map", "ready", STARTUP, since=t0), \
+                    self.logs()
+        if self.mr is not None and publish_map:
+            assert self.mon.wait_status("metareasoner_node: map", "received", STARTUP,
+                                        since=t0), self.logs()
+        if self.mr is not None and self.planner is not None:
+            mon = self.mon
+            assert mon.wait_for(lambda: mon.node.count_publishers(proto.TOPIC_STOP) >= 1
+                                and mon.node.count_subscribers(proto.TOPIC_PROFILE) >= 2,
+                                WAIT), self.logs()
+
+    def handshake(self):
+        """Until one make_plan answer has come back. wait_for_service sees the server, but
+        Fast DDS drops a response whose reader the server has not matched yet ("failed to send
+        response (timeout)" in the node's log), which on a loaded machine can be the first
+        call's. A request in another frame is answered at once (WRONG_FRAME), before any map
+        or plan state is touched."""
+        for _ in range(24):
+            path, _ = self.mon.call(self.mon.request((1.0, 1.0, 0.0), (2.0, 2.0, 0.0),
+                                                     frame_id="handshake"), timeout=5.0)
+            if path is not None:
+                return
+        raise AssertionError("make_plan never answered\n" + self.logs())
+
+    def set_parameters(self, node, values):
+        """Monitor.set_parameters, again if the answer was lost as above (a set is idempotent)."""
+        for _ in range(6):
+            res = self.mon.set_parameters(node, values)
+            if res is not None:
+                return res
+        return None
+
+    def close(self):
+        codes = {}
+        for name in ("planner", "mr"):
+            proc = getattr(self, name)
+            if proc is not None:
+                codes[name] = harness.stop_node(proc, signal.SIGINT)
+        self.mon.close()
+        return codes
+
+    # -- for the shared stack's fixture
+    def last_map_status(self, node):
+        st = self.mon.statuses(f"{node}: map")
+        return st[-1][1].message if st else ""
+
+    def revive(self):
+        """Restart a node that died; put the sample map back if a node does not hold it."""
+        restarted = False
+        for attr, kind, params in (("planner", "planner_node", self.planner_params),
+                                   ("mr", "metareasoner_node", self.mr_params)):
+            proc = getattr(self, attr)
+            if proc is not None and proc.poll() is not None:
+                setattr(self, attr, self.start(kind, params, name=f"{kind}_{time.time_ns()}"))
+                restarted = True
+        good = (self.last_map_status("planner_node").startswith("ready: ")
+                and self.last_map_status("planner_node").endswith(" from map")
+                and self.last_map_status("metareasoner_node").startswith("received ")
+                and self.last_map_status("metareasoner_node").endswith(" from map"))
+        if restarted or not good:
+            self.ready()
+
+    def idle(self) -> bool:
+        """No episode in flight: every episode that was requested has ended."""
+        def done():
+            with self.mon.lock:
+                req = {e["episode_id"] for _, e in self.mon.episodes if e["event"] == "request"}
+                end = {e["episode_id"] for _, e in self.mon.episodes if e["event"] == "end"}
+            return req <= end
+        return self.mon.wait_for(done, CALL_TIMEOUT)
+
+    def reset_parameters(self):
+        assert self.set_parameters("planner_node", PLANNER_RESET) == \
+            [(True, "")] * len(PLANNER_RESET)
+        assert self.set_parameters("metareasoner_node", MR_RESET) == \
+            [(True, "")] * len(MR_RESET)
+
 
 @pytest.fixture(scope="module")
-def stack(domain_id, sample, tmp_path_factory):
-    saved = {k: os.environ.get(k) for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")}
-    tmp = str(tmp_path_factory.mktemp("nodes"))
-    ws = sample[0]
-    s = Stack(domain_id, tmp, ws)
+def shared_stack(bundled, tmp_path_factory):
+    s = Stack(str(tmp_path_factory.mktemp("shared")), bundled[0])
     try:
-        s.mon.publish_map(ws)
-        assert s.mon.wait_service(STARTUP), s.log(s.planner)[-3000:]
-        assert s.mon.wait_status("planner_node: map", "ready", STARTUP), s.log(s.planner)[-3000:]
-        assert s.mon.wait_status("metareasoner_node: map", "received", STARTUP), \
-            s.log(s.mr)[-3000:]
+        s.ready()
         yield s
     finally:
-        for p in (s.planner, s.mr):
-            harness.stop_node(p, signal.SIGINT)
-        s.mon.close()
-        for k, v in saved.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+        s.close()
+
+
+@pytest.fixture
+def stack(shared_stack):
+    """The shared stack, in the state every test of it expects, before and after."""
+    s = shared_stack
+    s.revive()
+    assert s.idle(), "an episode of an earlier test is still running"
+    s.reset_parameters()
+    if s.mon._stop_pub is not None:
+        s.mon.node.destroy_publisher(s.mon._stop_pub)
+        s.mon._stop_pub = None
+    yield s
+    s.revive()
+    assert s.idle(), "the test left an episode running"
+    s.reset_parameters()
+
+
+@pytest.fixture
+def make_stack(sample, tmp_path):
+    """make(**Stack kwargs, publish_map=True, ready=True): a stack of the test's own."""
+    made = []
+
+    def make(*, publish_map=True, ready=True, ws=None, **kw):
+        s = Stack(str(tmp_path / f"stack{len(made)}"), sample[0] if ws is None else ws, **kw)
+        made.append(s)
+        if ready:
+            s.ready(publish_map)
+        return s
+
+    yield make
+    for s in made:
+        s.close()
 
 
 def _plan(stack, start, goal, **kw):
@@ -106,23 +276,45 @@ def _plan(stack, start, goal, **kw):
     return path, seconds, t0
 
 
-def _end(stack, since):
-    end = stack.mon.wait_for(lambda: stack.mon.last_episode_end(since), 10.0)
+def _end(stack, since, episode_id=None):
+    def find():
+        ends = [e for t, e in stack.mon.episodes if t >= since and e["event"] == "end"
+                and (episode_id is None or e["episode_id"] == episode_id)]
+        return ends[-1] if ends else None
+    end = stack.mon.wait_for(find, WAIT)
     assert end is not None, "no episode end"
     return end
 
 
-def _failure(stack, since, code):
-    """The make_plan diagnostics status with this code after ``since`` (waits for it)."""
+def _arrival(stack, episode_id, event):
+    """When the monitor received ``event`` of the episode (time.monotonic())."""
+    with stack.mon.lock:
+        return next(t for t, e in stack.mon.episodes
+                    if e["episode_id"] == episode_id and e["event"] == event)
+
+
+def _request_event(stack, since):
+    req = stack.mon.wait_for(lambda: [e for t, e in stack.mon.episodes
+                                      if t >= since and e["event"] == "request"], WAIT)
+    assert req, "no episode request event"
+    return req[0]["episode_id"]
+
+
+def _episodes_since(stack, since):
+    with stack.mon.lock:
+        return {e["episode_id"] for t, e in stack.mon.episodes if t >= since}
+
+
+def _failure(stack, since, code, source="make_plan"):
+    """The planner's diagnostics status with this code after ``since`` (waits for it)."""
     def find():
-        for _, st in stack.mon.statuses("planner_node: make_plan", since):
+        for _, st in stack.mon.statuses(f"planner_node: {source}", since):
             kv = {v.key: v.value for v in st.values}
             if kv.get("code") == code:
                 return st
         return None
-    st = stack.mon.wait_for(find, 10.0)
-    assert st is not None, (code, [(s.message) for _, s in stack.mon.statuses("make_plan",
-                                                                              since)])
+    st = stack.mon.wait_for(find, WAIT)
+    assert st is not None, (code, [s.message for _, s in stack.mon.statuses(source, since)])
     return st
 
 
@@ -135,93 +327,6 @@ def _occupied_point(ws):
     return float(x), float(y)
 
 
-# ----------------------------- the demo path, and parameters
-def test_plan_profile_and_metareasoner_stop(stack, sample):
-    ws, start, goal = sample
-    path, seconds, t0 = _plan(stack, start, goal)
-    assert path.poses, "no path"
-    assert path.header.frame_id == "map"
-    poses = conv.path_from_msg(path)
-    assert poses[0] == pytest.approx(start, abs=1e-6)
-    assert math.hypot(poses[-1][0] - goal[0], poses[-1][1] - goal[1]) <= 1.0
-    end = _end(stack, t0)
-    eid = end["episode_id"]
-    events = stack.mon.episode_events(eid)
-    assert set(events) == {"request", "start", "end"}
-    assert events["start"]["start"] == pytest.approx(start) and events["start"]["goal"] == \
-        pytest.approx(goal)
-    # profile: steps 0..k, each once, for T = STEPS, costs never rising, times in step order
-    samples = stack.mon.wait_for(lambda: (lambda s: s if len(s) == end["stop_step"] + 1
-                                          else None)(stack.mon.samples(eid)), 5.0)
-    assert samples, (end, len(stack.mon.samples(eid)))
-    steps = [s.step for s in samples]
-    assert steps == list(range(end["stop_step"] + 1))
-    assert all(s.steps == STEPS and s.running_time_s == RUNNING_TIME for s in samples)
-    assert samples[0].cost == pytest.approx(end["first_cost"]) and samples[0].time_s == 0.0
-    costs = [s.cost for s in samples]
-    assert all(b <= a + 1e-9 for a, b in zip(costs, costs[1:]))
-    times = [s.time_s for s in samples]
-    dt = RUNNING_TIME / STEPS
-    assert all(t >= i * dt - 1e-9 for i, t in enumerate(times)) and times == sorted(times)
-    # the meta-reasoner answered the steps and stopped at its step, before the running time
-    decisions = stack.mon.wait_for(lambda: stack.mon.decisions_for(eid), 5.0)
-    first_stop = next(d for d in decisions if d.stop)
-    assert first_stop.step == FIXED_TIME[W]
-    assert all(not d.stop for d in decisions if d.step < first_stop.step)
-    assert end["stop_reason"] == "metareasoner" and end["decision_step"] == first_stop.step
-    assert first_stop.step <= end["stop_step"] < STEPS
-    assert end["phase2_time_s"] < RUNNING_TIME
-    assert end["planning_time_s"] < end["first_solution_s"] + RUNNING_TIME
-    # the policy came from the model file, found by "auto"
-    config = [s for _, s in stack.mon.statuses("metareasoner_node: config")]
-    assert config and config[-1].message.startswith("policy fixed_time")
-    # the normaliser used the map (grid geodesic > straight line) and q is in [0, 1]
-    line = math.hypot(goal[0] - start[0], goal[1] - start[1])
-    assert first_stop.predicted_optimum > line
-    assert all(0.0 <= d.q <= 1.0 for d in decisions)
-
-
-def test_rviz_goal_pose_plans_from_the_initial_pose_onto_plan(stack, sample):
-    from geometry_msgs.msg import PoseWithCovarianceStamped
-
-    ws, start, goal = sample
-    mon = stack.mon
-    assert mon.wait_for(lambda: mon.goal_pub.get_subscription_count() >= 1
-                        and mon.initial_pose_pub.get_subscription_count() >= 1, 30.0)
-    initial = PoseWithCovarianceStamped()
-    initial.header.frame_id = "map"
-    initial.pose.pose = conv.xyyaw_to_pose(*start)
-    mon.initial_pose_pub.publish(initial)
-    time.sleep(0.5)  # "2D Pose Estimate" comes first, then "2D Goal Pose"
-    t0 = time.monotonic()
-    mon.goal_pub.publish(conv.pose_stamped(*goal, frame_id="map"))
-    plans = mon.wait_for(lambda: [p for t, p in mon.plans if t >= t0 and p.poses], CALL_TIMEOUT)
-    assert plans, [m.message for _, m in mon.statuses("goal_pose", t0)]
-    poses = conv.path_from_msg(plans[-1])
-    assert poses[0] == pytest.approx(start, abs=1e-6) and plans[-1].header.frame_id == "map"
-    end = _end(stack, t0)
-    assert end["source"] == "goal_pose" and end["stop_reason"] == "metareasoner"
-
-
-def test_parameter_change_takes_effect_at_the_next_episode(stack, sample):
-    ws, start, goal = sample
-    t0 = time.monotonic()
-    fut = stack.mon.call_async(stack.mon.request(start, goal))
-    req = stack.mon.wait_for(lambda: [e for t, e in stack.mon.episodes
-                                      if t >= t0 and e["event"] == "request"], 30.0)
-    eid = req[0]["episode_id"]
-    assert stack.mon.wait_for(lambda: len(stack.mon.decisions_for(eid)) >= 1, 30.0)
-    assert stack.mon.set_parameters("metareasoner_node", {"w": 0.5}) == [(True, "")]
-    bad = stack.mon.set_parameters("metareasoner_node", {"w": 1.5})
-    assert bad and not bad[0][0]
-    assert stack.mon.wait_for(fut.done, CALL_TIMEOUT)
-    assert _end(stack, t0)["decision_step"] == FIXED_TIME[W]  # this episode: as it began
-    path, _, t1 = _plan(stack, start, goal)
-    assert path.poses
-    assert _end(stack, t1)["decision_step"] == FIXED_TIME[0.5]  # the next one
-
-
-# ----------------------------- faults
 def _children(pid):
     """Process ids whose parent is ``pid`` (from /proc: no procps needed)."""
     out = []
@@ -237,20 +342,126 @@ def _children(pid):
     return out
 
 
-def test_a_crashed_planning_worker_fails_one_request_and_is_replaced(stack, sample):
+def _line(goal, start):
+    return math.hypot(goal[0] - start[0], goal[1] - start[1])
+
+
+# ----------------------------- the demo path, and parameters
+def test_plan_profile_and_metareasoner_stop(stack, bundled):
+    ws, start, goal = bundled
+    path, seconds, t0 = _plan(stack, start, goal)
+    assert path.poses, "no path"
+    assert path.header.frame_id == "map"
+    poses = conv.path_from_msg(path)
+    assert poses[0] == pytest.approx(start, abs=1e-6)
+    assert math.hypot(poses[-1][0] - goal[0], poses[-1][1] - goal[1]) <= 1.0
+    end = _end(stack, t0)
+    eid = end["episode_id"]
+    events = stack.mon.episode_events(eid)
+    assert set(events) == {"request", "start", "end"}
+    assert events["start"]["start"] == pytest.approx(start) and events["start"]["goal"] == \
+        pytest.approx(goal)
+    # profile: steps 0..k, each once, for T = STEPS, costs never rising, times in step order
+    samples = stack.mon.wait_for(lambda: (lambda s: s if len(s) == end["stop_step"] + 1
+                                          else None)(stack.mon.samples(eid)), WAIT)
+    assert samples, (end, len(stack.mon.samples(eid)))
+    steps = [s.step for s in samples]
+    assert steps == list(range(end["stop_step"] + 1))
+    assert all(s.steps == STEPS and s.running_time_s == RUNNING_TIME for s in samples)
+    assert samples[0].cost == pytest.approx(end["first_cost"]) and samples[0].time_s == 0.0
+    costs = [s.cost for s in samples]
+    assert all(b <= a + 1e-9 for a, b in zip(costs, costs[1:]))
+    times = [s.time_s for s in samples]
+    dt = RUNNING_TIME / STEPS
+    assert all(t >= i * dt - 1e-9 for i, t in enumerate(times)) and times == sorted(times)
+    # the meta-reasoner answered the steps and stopped at its step, before the running time
+    decisions = stack.mon.wait_for(lambda: stack.mon.decisions_for(eid), WAIT)
+    first_stop = next(d for d in decisions if d.stop)
+    assert first_stop.step == FIXED_TIME[W]
+    assert all(not d.stop for d in decisions if d.step < first_stop.step)
+    assert end["stop_reason"] == "metareasoner" and end["decision_step"] == first_stop.step
+    assert first_stop.step <= end["stop_step"] < STEPS
+    # the policy came from the model file, found by "auto"
+    config = [s for _, s in stack.mon.statuses("metareasoner_node: config")]
+    assert config and config[-1].message.startswith("policy fixed_time")
+    # the normaliser used the map (grid geodesic > straight line) and q is in [0, 1]
+    assert first_stop.predicted_optimum > _line(goal, start)
+    assert all(0.0 <= d.q <= 1.0 for d in decisions)
+
+
+def test_rviz_goal_pose_plans_from_the_initial_pose_onto_plan(stack, bundled):
+    from geometry_msgs.msg import PoseWithCovarianceStamped
+
+    ws, start, goal = bundled
+    mon = stack.mon
+    assert mon.wait_for(lambda: mon.goal_pub.get_subscription_count() >= 1
+                        and mon.initial_pose_pub.get_subscription_count() >= 1, WAIT)
+    initial = PoseWithCovarianceStamped()
+    initial.header.frame_id = "map"
+    initial.pose.pose = conv.xyyaw_to_pose(*start)
+    mon.initial_pose_pub.publish(initial)  # "2D Pose Estimate", then "2D Goal Pose"
+    # initialpose and goal_pose are two topics: DDS orders neither against the other, so while
+    # the planner answers that it has no start yet, the goal is sent again
+    plan, t_goal = None, None
+    for _ in range(50):
+        t_goal = time.monotonic()
+        mon.goal_pub.publish(conv.pose_stamped(*goal, frame_id="map"))
+        got = mon.wait_for(lambda: [p for t, p in mon.plans if t >= t_goal], CALL_TIMEOUT)
+        assert got, [m.message for _, m in mon.statuses("goal_pose", t_goal)]
+        if got[-1].poses:
+            plan = got[-1]
+            break
+        st = _failure(stack, t_goal, "START_INVALID", source="goal_pose")
+        assert "no start for goal_pose" in st.message  # the only way it may fail
+        time.sleep(0.1)
+    assert plan is not None, "the initial pose never reached the planner"
+    poses = conv.path_from_msg(plan)
+    assert poses[0] == pytest.approx(start, abs=1e-6) and plan.header.frame_id == "map"
+    end = _end(stack, t_goal)
+    assert end["source"] == "goal_pose" and end["stop_reason"] == "metareasoner"
+    assert end["start"] == pytest.approx(start)
+
+
+def test_parameter_change_takes_effect_at_the_next_episode(stack, bundled):
+    ws, start, goal = bundled
+    # a long episode (the stop at step 10 of 5 s of work): the change lands while it runs
+    assert stack.set_parameters("planner_node", {"running_time": 5.0}) == [(True, "")]
+    t0 = time.monotonic()
+    fut = stack.mon.call_async(stack.mon.request(start, goal))
+    eid = _request_event(stack, t0)
+    assert stack.mon.wait_for(lambda: len(stack.mon.decisions_for(eid)) >= 1, WAIT)
+    assert stack.set_parameters("metareasoner_node", {"w": 0.5}) == [(True, "")]
+    t_set = time.monotonic()
+    bad = stack.set_parameters("metareasoner_node", {"w": 1.5})
+    assert bad and not bad[0][0] and "Parameter w out of range" in bad[0][1]
+    assert stack.mon.wait_for(fut.done, CALL_TIMEOUT)
+    end = _end(stack, t0, eid)
+    assert _arrival(stack, eid, "end") > t_set, "the episode ended before the change"
+    assert end["decision_step"] == FIXED_TIME[W]  # this episode: as it began
+    assert stack.set_parameters("planner_node", {"running_time": RUNNING_TIME}) == \
+        [(True, "")]
+    path, _, t1 = _plan(stack, start, goal)
+    assert path.poses
+    assert _end(stack, t1)["decision_step"] == FIXED_TIME[0.5]  # the next one
+
+
+# ----------------------------- faults
+def test_a_crashed_planning_worker_fails_one_request_and_is_replaced(make_stack, sample):
     ws, start, goal = sample
+    stack = make_stack(planner_params={"running_time": 3.0})  # killed well inside phase 2
     workers = _children(stack.planner.pid)
     assert len(workers) == 1, workers  # planning runs in a process of its own
     t0 = time.monotonic()
     fut = stack.mon.call_async(stack.mon.request(start, goal))
-    req = stack.mon.wait_for(lambda: [e for t, e in stack.mon.episodes
-                                      if t >= t0 and e["event"] == "request"], 30.0)
-    assert stack.mon.wait_for(lambda: len(stack.mon.samples(req[0]["episode_id"])) >= 2, 30.0)
+    eid = _request_event(stack, t0)
+    assert stack.mon.wait_for(lambda: len(stack.mon.samples(eid)) >= 2, WAIT)
     os.kill(workers[0], signal.SIGKILL)  # as if OMPL had crashed mid-plan
     assert stack.mon.wait_for(fut.done, CALL_TIMEOUT)
     assert not fut.result().plan.poses
     st = _failure(stack, t0, "PLANNER_CRASHED")
-    assert "exit code -9" in st.message
+    assert "exit code -9" in st.message and st.level == st.ERROR
+    end = _end(stack, t0, eid)
+    assert end["status"] == "failed" and end["stop_reason"] == "PLANNER_CRASHED"
     # the node lives on: the next request starts a new worker, rebuilds the map, plans
     path, _, t1 = _plan(stack, start, goal)
     assert path.poses
@@ -258,32 +469,35 @@ def test_a_crashed_planning_worker_fails_one_request_and_is_replaced(stack, samp
     assert stack.planner.poll() is None
     new = _children(stack.planner.pid)
     assert len(new) == 1 and new != workers
+    assert "map rebuilt in the new planning worker" in stack.log(stack.planner)
 
 
-# The killed meta-reasoner's DDS participant lingers until its lease expires (~20 s), so the
-# tests that do not need a meta-reasoner run next, and the one that needs none at all after them.
-def test_metareasoner_killed_mid_episode(stack, sample):
+def test_metareasoner_killed_mid_episode(make_stack, sample):
+    """The planner does not wait for a meta-reasoner that died: it plans to its running time,
+    answers, and says the meta-reasoner answered only some steps."""
     ws, start, goal = sample
-    res = stack.mon.set_parameters("metareasoner_node", {"w": 0.2})  # stop at step 45
-    assert res == [(True, "")]
+    # "none" never stops: the episode can only end by its running time, killed or not
+    stack = make_stack(planner_params={"running_time": 2.0}, mr_params={"policy": "none"})
     t0 = time.monotonic()
     fut = stack.mon.call_async(stack.mon.request(start, goal))
-    req = stack.mon.wait_for(lambda: [e for t, e in stack.mon.episodes
-                                      if t >= t0 and e["event"] == "request"], 30.0)
-    eid = req[0]["episode_id"]
-    assert stack.mon.wait_for(lambda: len(stack.mon.decisions_for(eid)) >= 3, 30.0)
+    eid = _request_event(stack, t0)
+    assert stack.mon.wait_for(lambda: len(stack.mon.decisions_for(eid)) >= 3, WAIT)
     stack.mr.kill()
-    stack.mr.wait(10)
+    stack.mr.wait(30)
+    t_kill = time.monotonic()
     assert stack.mon.wait_for(fut.done, CALL_TIMEOUT)
     assert fut.result().plan.poses
-    end = _end(stack, t0)
-    assert end["episode_id"] == eid and end["stop_reason"] == "running_time"
-    assert end["stop_step"] == STEPS
-    assert end["phase2_time_s"] < RUNNING_TIME + 0.5  # returned by the running time
+    end = _end(stack, t0, eid)
+    assert _arrival(stack, eid, "end") > t_kill, "the episode ended before the kill"
+    assert end["stop_reason"] == "running_time" and end["stop_step"] == STEPS
+    answered = end["decisions"]
+    assert 3 <= answered < STEPS + 1
+    assert (f"episode {eid}: the meta-reasoner answered {answered} of {STEPS + 1} steps"
+            in stack.log(stack.planner))
 
 
-def test_bad_requests_get_an_empty_path_and_the_reason(stack, sample):
-    ws, start, goal = sample
+def test_bad_requests_get_an_empty_path_and_the_reason(stack, bundled):
+    ws, start, goal = bundled
     occ = _occupied_point(ws)
     xmax = ws.bounds[2]
     cases = [
@@ -296,21 +510,26 @@ def test_bad_requests_get_an_empty_path_and_the_reason(stack, sample):
         ("WRONG_FRAME", start, goal, {"frame_id": "odom"}),
         ("WRONG_FRAME", start, goal, {"goal_frame": "base_link"}),
     ]
+    t_start = time.monotonic()
     for code, s, g, kw in cases:
         path, seconds, t0 = _plan(stack, s, g, **kw)
         assert not path.poses, code
         assert path.header.frame_id == "map"
         st = _failure(stack, t0, code)
         assert code in st.message and st.level == st.ERROR
-        assert seconds < 5.0, (code, seconds)
     log = stack.log(stack.planner)
     assert "START_OCCUPIED" in log and "WRONG_FRAME" in log
-    path, _, _ = _plan(stack, start, goal)
+    path, _, t1 = _plan(stack, start, goal)
     assert path.poses
+    good = _end(stack, t1)["episode_id"]
+    # nothing was planned for the bad ones: the good request's is the only episode (its events
+    # come after any earlier episode's on the same topic)
+    assert _episodes_since(stack, t_start) == {good}
 
 
-def test_bad_maps_are_rejected_with_the_field_and_a_good_one_restores(stack, sample):
+def test_bad_maps_are_rejected_with_the_field_and_a_good_one_restores(make_stack, sample):
     ws, start, goal = sample
+    stack = make_stack(metareasoner=False, planner_params=SHORT)
     good = conv.workspace_to_occupancy_grid(ws, "map")
     for mutate, code_text in [
         (lambda m: setattr(m, "data", list(m.data)[:-7]), "data: length"),
@@ -321,57 +540,95 @@ def test_bad_maps_are_rejected_with_the_field_and_a_good_one_restores(stack, sam
         mutate(bad)
         t0 = time.monotonic()
         stack.mon.publish_raw_map(bad)
-        st = stack.mon.wait_status("planner_node: map", "INVALID_MAP", 30.0, since=t0)
+        st = stack.mon.wait_status("planner_node: map", "INVALID_MAP", WAIT, since=t0)
         assert st is not None and code_text in st.message
         path, _, t1 = _plan(stack, start, goal)
         assert not path.poses
         assert code_text in _failure(stack, t1, "INVALID_MAP").message
+        assert not _episodes_since(stack, t1)  # nothing planned on a rejected map
     # the same map as an occupancy image (map_image path), then again as the grid
     t0 = time.monotonic()
     stack.mon.image_pub.publish(conv.workspace_to_image(ws))
-    assert stack.mon.wait_status("planner_node: map", "from map_image", 60.0, since=t0)
+    assert stack.mon.wait_status("planner_node: map", "from map_image", WAIT, since=t0)
     path, _, _ = _plan(stack, start, goal)
     assert path.poses
     t0 = time.monotonic()
     stack.mon.publish_raw_map(good)
-    assert stack.mon.wait_status("planner_node: map", "ready", 60.0, since=t0)
+    assert stack.mon.wait_status("planner_node: map", "ready: 250x250@2 from map", WAIT,
+                                 since=t0)
 
 
-def test_two_concurrent_requests_one_is_busy(stack, sample):
-    ws, start, goal = sample
+def test_two_concurrent_requests_one_is_busy(stack, bundled):
+    ws, start, goal = bundled
+    # a long first episode (the stop at step 10 of 5 s of work): the second request is sent
+    # while it runs, and is answered BUSY at once, not queued behind it
+    assert stack.set_parameters("planner_node", {"running_time": 5.0}) == [(True, "")]
     t0 = time.monotonic()
-    futs = [stack.mon.call_async(stack.mon.request(start, goal)) for _ in range(2)]
-    assert stack.mon.wait_for(lambda: all(f.done() for f in futs), CALL_TIMEOUT)
-    paths = [f.result().plan for f in futs]
-    assert sorted(bool(p.poses) for p in paths) == [False, True]
+    first = stack.mon.call_async(stack.mon.request(start, goal))
+    eid = _request_event(stack, t0)
+    second = stack.mon.call_async(stack.mon.request(start, goal))
+    assert stack.mon.wait_for(second.done, CALL_TIMEOUT)
+    t_busy = time.monotonic()
+    assert not second.result().plan.poses
     st = _failure(stack, t0, "BUSY")
-    assert "one plan at a time" in st.message
+    assert "one plan at a time" in st.message and st.level == st.WARN
+    assert stack.mon.wait_for(first.done, CALL_TIMEOUT)
+    assert first.result().plan.poses
+    assert _arrival(stack, eid, "end") > t_busy  # answered while the first one ran
+    assert _episodes_since(stack, t0) == {eid}  # the busy one was never planned
     path, _, _ = _plan(stack, start, goal)  # and the node is free again
     assert path.poses
 
 
 def test_invalid_planner_parameters_are_rejected(stack, tmp_path):
-    bad = stack.mon.set_parameters("planner_node", {"planner": "RRTfoo"})
+    bad = stack.set_parameters("planner_node", {"planner": "RRTfoo"})
     assert bad and not bad[0][0] and "RRTfoo" in bad[0][1]
-    bad = stack.mon.set_parameters("planner_node", {"planner_params": "rangee=3"})
+    bad = stack.set_parameters("planner_node", {"planner_params": "rangee=3"})
     assert bad and not bad[0][0] and "rangee" in bad[0][1]
-    bad = stack.mon.set_parameters("planner_node", {"running_time": -1.0})
-    assert bad and not bad[0][0]
-    bad = stack.mon.set_parameters("planner_node", {"frame_id": "odom"})
+    bad = stack.set_parameters("planner_node", {"running_time": -1.0})
+    assert bad and not bad[0][0] and "running_time" in bad[0][1]
+    bad = stack.set_parameters("planner_node", {"clock": "sundial"})
+    assert bad and not bad[0][0] and "clock" in bad[0][1]
+    bad = stack.set_parameters("planner_node", {"frame_id": "odom"})
     assert bad and not bad[0][0]  # read-only
-    ok = stack.mon.set_parameters("planner_node", {"running_time": RUNNING_TIME})
+    ok = stack.set_parameters("planner_node", {"running_time": RUNNING_TIME})
     assert ok == [(True, "")]
-    # at start-up: exit 2 with the reason, no traceback
-    for params, text in (({"running_time": -1.0}, "running_time"),
-                         ({"planner": "RRTfoo"}, "RRTfoo")):
-        proc = harness.start_node("planner_node", stack.domain, params,
-                                  log_path=str(tmp_path / f"bad_{text}.log"))
-        assert proc.wait(60) == 2
+    # at start-up: exit 2 with the reason, no traceback (on a domain of their own)
+    domain = new_domain()
+    cases = (({"running_time": -1.0}, "running_time"), ({"planner": "RRTfoo"}, "RRTfoo"))
+    procs = [harness.start_node("planner_node", domain, params,
+                                log_path=str(tmp_path / f"bad_{text}.log"))
+             for params, text in cases]
+    for proc, (params, text) in zip(procs, cases):
+        assert proc.wait(STARTUP) == 2
         out = harness.read_log(proc)
-        assert text in out and "Traceback" not in out
+        assert text in out and "Traceback" not in out, out
 
 
-def test_metareasoner_fails_fast_on_a_bad_model_file(stack, tmp_path):
+@pytest.mark.parametrize("node", ["planner_node", "metareasoner_node"])
+def test_bad_map_image_parameters_are_rejected_naming_the_parameter(stack, tmp_path, node):
+    cases = [({"map_image.mode": "fancy"}, "map_image.mode"),
+             ({"map_image.origin": [0.0, 0.0, 0.5]}, "map_image.origin"),
+             ({"map_image.free_thresh": 0.9}, "map_image.free_thresh"),
+             ({"map_image.resolution": 0.0}, "map_image.resolution")]
+    for values, name in cases:
+        res = stack.set_parameters(node, values)
+        assert res and not res[0][0] and name in res[0][1], (values, res)
+    # at start-up: exit 2 naming the parameter, no traceback
+    domain = new_domain()
+    procs = [harness.start_node(node, domain, {"policy": "fraction", **values}
+                                if node == "metareasoner_node" else values,
+                                log_path=str(tmp_path / f"{node}_{i}.log"))
+             for i, (values, _) in enumerate(cases)]
+    for proc, (values, name) in zip(procs, cases):
+        assert proc.wait(STARTUP) == 2, harness.read_log(proc)[-2000:]
+        out = harness.read_log(proc)
+        assert name in out and "Traceback" not in out, out
+
+
+def test_metareasoner_fails_fast_on_a_bad_model_file(tmp_path):
+    from _payloads import cnn_files, policy_npz
+
     good = write_models(str(tmp_path / "good"))
     with open(os.path.join(good, "policies", "RRTstar", "fixed_time.npz"), "rb") as f:
         data = f.read()
@@ -379,6 +636,11 @@ def test_metareasoner_fails_fast_on_a_bad_model_file(stack, tmp_path):
     corrupt.parent.mkdir(parents=True)
     corrupt.write_bytes(data[:len(data) // 2])  # a truncated copy of a good file
     missing = str(tmp_path / "policies" / "RRTstar" / "rnn.npz")
+    # model files that carry a pickle payload: refused, and the payload never runs
+    marker = tmp_path / "payload_ran"
+    pickled_policy = policy_npz(tmp_path / "pickled" / "policies" / "RRTstar" / "dos.npz",
+                                marker)
+    pickled_cnn = cnn_files(tmp_path / "pickled_cnn", marker)
     cases = [({"policy": "rnn", "model_dir": str(tmp_path)}, missing, "no such file"),
              ({"policy": "auto", "model_dir": str(tmp_path)}, str(corrupt), "corrupt"),
              ({"policy": "fraction", "model_dir": str(tmp_path), "normaliser": "cnn"},
@@ -388,27 +650,35 @@ def test_metareasoner_fails_fast_on_a_bad_model_file(stack, tmp_path):
              # the shipped CNN learned the L shape: refused by name for another robot
              ({"policy": "fraction", "normaliser": "cnn",
                "footprint": [-0.25, -0.2, 0.25, -0.2, 0.25, 0.2, -0.25, 0.2]},
-              "normaliser 'cnn'", "not of this robot's")]
-    procs = [harness.start_node("metareasoner_node", stack.domain, params,
+              "normaliser 'cnn'", "not of this robot's"),
+             ({"policy": "dos", "model_dir": str(tmp_path / "pickled")}, pickled_policy,
+              "without pickle"),
+             ({"policy": "fraction", "normaliser": "cnn",
+               "model_dir": str(tmp_path / "pickled_cnn")}, pickled_cnn,
+              "cannot load the weights")]
+    domain = new_domain()
+    procs = [harness.start_node("metareasoner_node", domain, params,
                                 log_path=str(tmp_path / f"mr_{i}.log"))
              for i, (params, _, _) in enumerate(cases)]  # in parallel: each imports torch
     # the params file's wildcard section reaches the node (a bad footprint there stops it)
     wildcard = tmp_path / "wildcard.yaml"
     wildcard.write_text("/**:\n  ros__parameters:\n    footprint: [0.0, 0.0, 1.0, 0.0]\n")
-    procs.append(harness.start_node("metareasoner_node", stack.domain, {"policy": "fraction"},
+    procs.append(harness.start_node("metareasoner_node", domain, {"policy": "fraction"},
                                     params_file=str(wildcard),
                                     log_path=str(tmp_path / "mr_wildcard.log")))
     cases.append(({}, "footprint", "at least 3"))
     for proc, (params, path, text) in zip(procs, cases):
-        assert proc.wait(90) == 2
+        assert proc.wait(STARTUP) == 2
         out = harness.read_log(proc)
         assert path in out and text in out and "Traceback" not in out, out
+    assert not marker.exists(), "a model file's pickle payload ran"
 
 
-def test_shipped_params_file_reaches_a_namespaced_node(stack, tmp_path):
+def test_shipped_params_file_reaches_a_namespaced_node(make_stack, tmp_path):
     """The params file's node sections are keyed /**/<node>: a node under a namespace (the launch
     file's namespace:=robot1) still gets them (a plain 'metareasoner_node:' key would not match
     /robot1/metareasoner_node and the edited values would silently be the defaults)."""
+    stack = make_stack(planner=False, metareasoner=False, ready=False)  # a monitor alone
     cfg = yaml.safe_load(open(CONFIG, encoding="utf-8"))
     cfg["/**/metareasoner_node"]["ros__parameters"].update(
         {"levels": 17, "policy": "fraction", "normaliser": "straight_line"})
@@ -430,17 +700,17 @@ def test_shipped_params_file_reaches_a_namespaced_node(stack, tmp_path):
         assert got is not None, harness.read_log(proc)[-3000:]
         st, values = got
         assert st.message == "policy fraction, normaliser straight_line"
-        assert ("metareasoner_node", "/robot1") in \
-            stack.mon.node.get_node_names_and_namespaces()
+        assert stack.mon.wait_for(lambda: ("metareasoner_node", "/robot1") in
+                                  stack.mon.node.get_node_names_and_namespaces(), WAIT)
     finally:
-        harness.stop_node(proc)
+        code = harness.stop_node(proc)
+    assert code == 0  # SIGINT: a clean exit
 
 
-def test_without_metareasoner_and_with_stale_decisions(stack, sample):
+def test_without_metareasoner_and_with_stale_decisions(make_stack, sample):
     ws, start, goal = sample
-    assert stack.mr.poll() is not None  # killed by the previous test
-    assert stack.mon.wait_for(lambda: stack.mon.node.count_publishers(proto.TOPIC_STOP) == 0,
-                              30.0)
+    stack = make_stack(metareasoner=False, planner_params=SHORT)
+    assert stack.mon.node.count_publishers(proto.TOPIC_STOP) == 0
     path, _, t0 = _plan(stack, start, goal)
     assert path.poses
     first = _end(stack, t0)
@@ -450,14 +720,12 @@ def test_without_metareasoner_and_with_stale_decisions(stack, sample):
     # decisions that must not stop the current episode: an earlier episode's, a future step's,
     # an unknown episode's, a malformed one, a duplicate of the earlier episode's
     pub = stack.mon.stop_publisher()
-    assert stack.mon.wait_for(lambda: pub.get_subscription_count() >= 1, 30.0)
+    assert stack.mon.wait_for(lambda: pub.get_subscription_count() >= 1, WAIT)
     t1 = time.monotonic()
     fut = stack.mon.call_async(stack.mon.request(start, goal))
-    req = stack.mon.wait_for(lambda: [e for t, e in stack.mon.episodes
-                                      if t >= t1 and e["event"] == "request"], 30.0)
-    eid = req[0]["episode_id"]
+    eid = _request_event(stack, t1)
     assert eid != first["episode_id"]
-    assert stack.mon.wait_for(lambda: len(stack.mon.samples(eid)) >= 3, 30.0)
+    assert stack.mon.wait_for(lambda: len(stack.mon.samples(eid)) >= 3, WAIT)
     malformed = proto.decision_msg(eid, 1, True)
     malformed.data = [float(eid), 1.0]
     for msg in (proto.decision_msg(first["episode_id"], 1, True),
@@ -468,18 +736,19 @@ def test_without_metareasoner_and_with_stale_decisions(stack, sample):
         pub.publish(msg)
     assert stack.mon.wait_for(fut.done, CALL_TIMEOUT)
     assert fut.result().plan.poses
-    end = _end(stack, t1)
-    assert end["episode_id"] == eid
+    end = _end(stack, t1, eid)
     assert end["stop_reason"] == "running_time" and end["stop_step"] == STEPS
-    log = stack.log(stack.planner)
-    assert "ignored a decision for step 50" in log and "malformed decision" in log
-    assert log.count("no meta-reasoner") == 1  # warned once
-    stack.mon.node.destroy_publisher(pub)
-    stack.mon._stop_pub = None
+    log = stack.mon.wait_for(lambda: (lambda text: text if "malformed decision" in text
+                                      else None)(stack.log(stack.planner)), WAIT)
+    assert log and "ignored a decision for step 50" in log
+    assert "ignored a malformed decision: decision: expected 6 values" in log
+    # the stop publisher made the planner think a meta-reasoner is there: warned once only
+    assert log.count("no meta-reasoner") == 1
 
 
-def test_metareasoner_started_after_the_planner_and_map(stack, sample):
+def test_metareasoner_started_after_the_planner_and_map(make_stack, sample):
     ws, start, goal = sample
+    stack = make_stack(metareasoner=False)
     t0 = time.monotonic()
     stack.mr = stack.start("metareasoner_node", stack.mr_params, name="metareasoner_node_late")
     # the map is transient-local: the late meta-reasoner still gets it
@@ -487,12 +756,12 @@ def test_metareasoner_started_after_the_planner_and_map(stack, sample):
         stack.log(stack.mr)[-3000:]
     mon = stack.mon
     assert mon.wait_for(lambda: mon.node.count_publishers(proto.TOPIC_STOP) >= 1
-                        and mon.node.count_subscribers(proto.TOPIC_PROFILE) >= 2, 30.0)
+                        and mon.node.count_subscribers(proto.TOPIC_PROFILE) >= 2, WAIT)
     # The planner discovers the new participant on its own schedule (slower under load): an
     # episode that begins before it has matched the meta-reasoner runs to its running time.
-    # The next one is stopped by it.
+    # A later one is stopped by it.
     ends = []
-    for _ in range(3):
+    for _ in range(10):
         path, _, t1 = _plan(stack, start, goal)
         assert path.poses
         ends.append(_end(stack, t1))
@@ -500,16 +769,18 @@ def test_metareasoner_started_after_the_planner_and_map(stack, sample):
             break
     end = ends[-1]
     assert end["stop_reason"] == "metareasoner", ends
+    assert all(e["stop_reason"] == "running_time" for e in ends[:-1]), ends
     assert end["decision_step"] == FIXED_TIME[W]
     decisions = stack.mon.decisions_for(end["episode_id"])
-    line = math.hypot(goal[0] - start[0], goal[1] - start[1])
-    assert decisions and decisions[0].predicted_optimum > line  # computed on the map
+    assert decisions and decisions[0].predicted_optimum > _line(goal, start)  # on the map
 
 
-def test_metareasoner_reads_the_planners_map_inputs_and_rejects_the_same_bad_maps(stack, sample):
+def test_metareasoner_reads_the_planners_map_inputs_and_rejects_the_same_bad_maps(make_stack,
+                                                                                 sample):
     """The normaliser's map: bad grids (and a map in another frame) are rejected by both nodes
     naming the same field; an occupancy image on map_image reaches the meta-reasoner too."""
     ws, start, goal = sample
+    stack = make_stack()
     mon = stack.mon
     for mutate, code_text in [
         (lambda m: setattr(m, "data", list(m.data)[:-7]), "data: length"),
@@ -520,39 +791,217 @@ def test_metareasoner_reads_the_planners_map_inputs_and_rejects_the_same_bad_map
         t0 = time.monotonic()
         mon.publish_raw_map(bad)
         for node in ("planner_node", "metareasoner_node"):
-            st = mon.wait_status(f"{node}: map", "INVALID_MAP", 30.0, since=t0)
+            st = mon.wait_status(f"{node}: map", "INVALID_MAP", WAIT, since=t0)
             assert st is not None and code_text in st.message, (node, code_text)
     t0 = time.monotonic()
     mon.image_pub.publish(conv.workspace_to_image(ws))  # read with the map_image.* parameters
-    st = mon.wait_status("metareasoner_node: map", "from map_image", 60.0, since=t0)
-    assert st is not None and f"received {ws.width}x{ws.height}@1 " in st.message
-    assert mon.wait_status("planner_node: map", "from map_image", 60.0, since=t0)
+    st = mon.wait_status("metareasoner_node: map", "from map_image", WAIT, since=t0)
+    assert st is not None and f"received {ws.width}x{ws.height}@2 " in st.message
+    assert mon.wait_status("planner_node: map", "from map_image", WAIT, since=t0)
     path, _, t1 = _plan(stack, start, goal)
     assert path.poses
     decisions = mon.decisions_for(_end(stack, t1)["episode_id"])
-    line = math.hypot(goal[0] - start[0], goal[1] - start[1])
-    assert decisions and decisions[0].predicted_optimum > line  # the image's map, not none
+    assert decisions and decisions[0].predicted_optimum > _line(goal, start)  # not none
+
+
+# ----------------------------- error codes that need a planner of their own
+def test_no_map_yet_is_no_map(make_stack, sample):
+    ws, start, goal = sample
+    stack = make_stack(metareasoner=False, publish_map=False, planner_params=SHORT)
+    path, _, t0 = _plan(stack, start, goal)
+    assert not path.poses and path.header.frame_id == "map"
+    st = _failure(stack, t0, "NO_MAP")
+    assert "no map received yet on 'map' or 'map_image'" in st.message
+    assert st.level == st.ERROR
+    assert "make_plan request 2 failed: NO_MAP" in stack.log(stack.planner)  # 1: handshake
+    assert not _episodes_since(stack, 0.0)  # nothing planned
+    # and the first map ends it
+    t1 = time.monotonic()
+    stack.mon.publish_map(ws)
+    assert stack.mon.wait_status("planner_node: map", "ready", STARTUP, since=t1)
+    path, _, _ = _plan(stack, start, goal)
+    assert path.poses
+
+
+def test_no_route_within_phase1_time_is_timeout(make_stack, sample):
+    """A map whose wall has no passage: no first solution within phase1_time (of work), so
+    TIMEOUT, an episode that ends without a start, and no profile."""
+    ws, start, goal = sample
+    stack = make_stack(metareasoner=False, publish_map=False,
+                       planner_params={"phase1_time": 0.3})
     t0 = time.monotonic()
-    mon.publish_raw_map(conv.workspace_to_occupancy_grid(ws, "map"))
-    assert mon.wait_status("metareasoner_node: map", "from map", 60.0, since=t0)
-    assert mon.wait_status("planner_node: map", "ready", 60.0, since=t0)
+    stack.mon.publish_map(_closed(ws))
+    assert stack.mon.wait_status("planner_node: map", "ready", STARTUP, since=t0), stack.logs()
+    path, _, t1 = _plan(stack, start, goal)
+    assert not path.poses
+    st = _failure(stack, t1, "TIMEOUT")
+    assert "no path found within phase1_time = 0.3 s" in st.message and st.level == st.ERROR
+    end = _end(stack, t1)
+    assert end["status"] == "no_solution" and end["stop_reason"] == "phase1_timeout"
+    assert set(stack.mon.episode_events(end["episode_id"])) == {"request", "end"}
+    assert not stack.mon.samples(end["episode_id"])
+
+
+def _closed(ws):
+    """The map with its wall's two passages closed: start and goal free, no route between."""
+    occ = ws.occupied.copy()
+    cols = np.flatnonzero(occ.any(axis=0))
+    occ[:, cols.min():cols.max() + 1] = True
+    return Workspace(occ, ws.resolution, ws.origin_x, ws.origin_y)
+
+
+def test_sigterm_before_a_first_solution_is_canceled(make_stack, sample):
+    """A plan still in phase 1 (no route: it would search its 600 s of work) when SIGTERM
+    comes: answered at once with an empty path and CANCELED, and the node exits 0."""
+    ws, start, goal = sample
+    stack = make_stack(metareasoner=False, publish_map=False,
+                       planner_params={"phase1_time": 600.0})
+    t0 = time.monotonic()
+    stack.mon.publish_map(_closed(ws))
+    assert stack.mon.wait_status("planner_node: map", "ready", STARTUP, since=t0), stack.logs()
+    t1 = time.monotonic()
+    fut = stack.mon.call_async(stack.mon.request(start, goal))
+    eid = _request_event(stack, t1)
+    assert harness.stop_node(stack.planner, signal.SIGTERM, timeout=60.0) == 0
+    assert stack.mon.wait_for(fut.done, WAIT)
+    assert not fut.result().plan.poses
+    st = _failure(stack, t1, "CANCELED")
+    assert "planning was stopped before a first solution" in st.message
+    end = _end(stack, t1, eid)
+    assert end["status"] == "no_solution" and end["stop_reason"] == "stopped_in_phase1"
+    out = stack.log(stack.planner)
+    assert "Traceback" not in out and "shutting down" in out
+
+
+def test_metareasoner_survives_malformed_messages_and_says_why(make_stack, sample):
+    from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+    from std_msgs.msg import Float64MultiArray
+
+    ws, start, goal = sample
+    stack = make_stack()
+    mon = stack.mon
+    prof_pub = mon.node.create_publisher(Float64MultiArray, proto.TOPIC_PROFILE,
+                                         proto.PROFILE_QOS)
+    ep_pub = mon.node.create_publisher(DiagnosticStatus, proto.TOPIC_EPISODE, proto.EPISODE_QOS)
+    assert mon.wait_for(lambda: prof_pub.get_subscription_count() >= 2  # mr + monitor
+                        and ep_pub.get_subscription_count() >= 2, WAIT)
+    short = Float64MultiArray()
+    short.data = [1.0, 2.0, 3.0]
+    nan_id = proto.profile_msg(7, 0, STEPS, 0.0, 10.0, 10.0, 1.0)
+    nan_id.data = [math.nan] + list(nan_id.data)[1:]
+    wrong_name = proto.episode_msg("request", {"episode_id": 5})
+    wrong_name.name = "somebody/else"
+    no_id = DiagnosticStatus(name=proto.EPISODE_NAME, message="request")
+    fake = 424242  # an episode whose start carries no usable first cost or steps
+    fake_request = proto.episode_msg("request", {"episode_id": fake, "start": "a b c",
+                                                 "goal": (1.0, 2.0)})
+    fake_start = proto.episode_msg("start", {"episode_id": fake})
+    fake_start.values = list(fake_start.values) + [KeyValue(key="first_cost", value="abc"),
+                                                   KeyValue(key="steps", value="x")]
+    for msg in (short, nan_id):
+        prof_pub.publish(msg)
+    for msg in (wrong_name, no_id, fake_request, fake_start):
+        ep_pub.publish(msg)
+    expected = ["ignored a profile message: profile sample: expected 7 values",
+                "ignored a profile message: profile sample: episode_id, step and steps must be "
+                "finite",
+                "ignored an episode message: episode: status name is 'somebody/else'",
+                "ignored an episode message: episode: no episode_id",
+                f"episode {fake}: start without first_cost/steps"]
+    log = mon.wait_for(lambda: (lambda text: text if all(e in text for e in expected)
+                                else None)(stack.log(stack.mr)), WAIT)
+    assert log, [e for e in expected if e not in stack.log(stack.mr)]
+    assert "Traceback" not in log
+    assert not [d for d in mon.decisions if d[1].episode_id in (fake, 7)]  # nothing decided
+    # alive, and the next real episode is stopped by it at its step
+    assert stack.mr.poll() is None
+    path, _, t0 = _plan(stack, start, goal)
+    assert path.poses
+    end = _end(stack, t0)
+    assert end["stop_reason"] == "metareasoner" and end["decision_step"] == FIXED_TIME[W]
+
+
+# ----------------------------- the main job with the shipped models
+def test_shipped_models_plan_inside_the_nodes(make_stack, bundled):
+    """The package's models/ (found by default): the DOS policy and the CNN normaliser run in
+    the meta-reasoner process; its predicted optimum is the CNN's on this map, and its decisions
+    are the DOS policy's on the profile the planner published."""
+    from metareason_ros.core.normalisers import load_normaliser
+    from metareason_ros.core.policies import EpisodeContext, load_policy_for
+
+    ws, start, goal = bundled  # the bundled sample map, as `metareason demo` publishes it
+    stack = make_stack(ws=ws, mr_params={"model_dir": None, "policy": "auto",
+                                         "normaliser": "auto"})
+    config = [s for _, s in stack.mon.statuses("metareasoner_node: config")]
+    assert config, stack.logs()
+    cfg = {kv.key: kv.value for kv in config[-1].values}
+    assert config[-1].message == "policy dos, normaliser cnn", cfg
+    assert config[-1].level == config[-1].OK, cfg  # not WARN: no built-in stand-in runs
+    assert cfg["model_dir"] == MODELS
+    path, _, t0 = _plan(stack, start, goal)
+    assert path.poses
+    end = _end(stack, t0)
+    eid = end["episode_id"]
+    ep = stack.mon.wait_for(lambda: [s for _, s in stack.mon.statuses(
+        "metareasoner_node: episode") if {kv.key: kv.value for kv in s.values}.get(
+        "episode_id") == str(eid)], WAIT)
+    assert ep, stack.logs()
+    info = {kv.key: kv.value for kv in ep[-1].values}
+    assert info["policy"] == "dos" and info["normaliser"] == "cnn"
+    assert info["normaliser_method"] == "cnn"  # the CNN predicted, no fallback
+    assert "auto: chose 'dos'" in info["policy_note"]
+    # the CNN's prediction for this map, start and goal, as this process makes it
+    cnn = load_normaliser("cnn", MODELS)
+    events = stack.mon.episode_events(eid)
+    predicted = cnn.predict(ws, events["request"]["start"], events["request"]["goal"])
+    decisions = stack.mon.wait_for(lambda: stack.mon.decisions_for(eid), WAIT)
+    assert decisions[0].predicted_optimum == pytest.approx(predicted, rel=1e-5)
+    assert predicted != pytest.approx(_line(goal, start), rel=1e-3)  # not the straight line
+    # replay the published profile through the shipped DOS policy: the same decisions
+    samples = stack.mon.wait_for(lambda: (lambda s: s if len(s) == end["stop_step"] + 1
+                                          else None)(stack.mon.samples(eid)), WAIT)
+    assert samples
+    policy = load_policy_for(MODELS, "dos", "RRTstar", W)
+    policy.reset(EpisodeContext(w=W, predicted_optimum=decisions[0].predicted_optimum,
+                                first_cost=events["start"]["first_cost"], steps=STEPS,
+                                levels=30, running_time=RUNNING_TIME))
+    by_step = {d.step: d.stop for d in decisions}
+    replay, stopped = {}, False
+    for s in samples:
+        if s.step not in by_step:
+            continue
+        stopped = stopped or bool(policy.decide(s.step, s.cost))
+        replay[s.step] = stopped
+    assert replay == {k: by_step[k] for k in replay} and len(replay) == len(by_step)
+    if end["stop_reason"] == "metareasoner":
+        assert end["decision_step"] == min(k for k, v in by_step.items() if v)
+    else:
+        assert end["stop_reason"] == "running_time" and not any(by_step.values())
 
 
 # ----------------------------- shutdown
-def test_nodes_shut_down_cleanly_on_signals(stack, sample):
+def test_nodes_shut_down_cleanly_on_sigterm(make_stack, sample):
+    """SIGTERM (what `ros2 launch` and systemd send): mid-episode, the planner stops the plan,
+    still answers it, closes its worker and exits 0; the meta-reasoner exits 0 too."""
     ws, start, goal = sample
+    stack = make_stack(planner_params={"running_time": 10.0}, mr_params={"policy": "none"})
+    workers = _children(stack.planner.pid)
+    assert len(workers) == 1
     t0 = time.monotonic()
     fut = stack.mon.call_async(stack.mon.request(start, goal))
-    req = stack.mon.wait_for(lambda: [e for t, e in stack.mon.episodes
-                                      if t >= t0 and e["event"] == "request"], 30.0)
-    eid = req[0]["episode_id"]
-    assert stack.mon.wait_for(lambda: len(stack.mon.samples(eid)) >= 2, 30.0)
-    assert harness.stop_node(stack.planner, signal.SIGTERM) == 0  # mid-episode
-    assert harness.stop_node(stack.mr, signal.SIGINT) == 0
-    assert stack.mon.wait_for(fut.done, 10.0)  # the stopped plan was still answered
+    eid = _request_event(stack, t0)
+    assert stack.mon.wait_for(lambda: len(stack.mon.samples(eid)) >= 2, WAIT)
+    assert harness.stop_node(stack.planner, signal.SIGTERM, timeout=60.0) == 0  # mid-episode
+    assert harness.stop_node(stack.mr, signal.SIGTERM, timeout=60.0) == 0
+    assert stack.mon.wait_for(fut.done, WAIT)  # the stopped plan was still answered
+    assert fut.result().plan.poses
+    end = _end(stack, t0, eid)
+    assert end["stop_reason"] == "shutdown" and end["stop_step"] < STEPS
+    assert not os.path.exists(f"/proc/{workers[0]}"), "the planning worker outlived its node"
     for proc in (stack.planner, stack.mr):
         out = stack.log(proc)
         assert "Traceback" not in out and "exception" not in out.lower(), out[-3000:]
+        assert "shutting down" in out or proc is stack.mr
 
 
 # ----------------------------- the main job's command
@@ -565,13 +1014,13 @@ def test_metareason_demo_command(tmp_path):
 
     models = write_models(str(tmp_path / "models"))
     png = tmp_path / "demo.png"
-    domain = harness.pick_domain_id(30, 90)
+    domain = new_domain()
     proc = subprocess.run(
-        [sys.executable, "-m", "metareason_ros.cli.main", "demo", "--running-time",
-         str(RUNNING_TIME), "--steps", str(STEPS), "--w", str(W), "--model-dir", models,
+        [sys.executable, "-m", "metareason_ros.cli.main", "demo", "--running-time", "2.0",
+         "--steps", str(STEPS), "--w", str(W), "--model-dir", models,
          "--json", "--out", str(png), "--domain-id", str(domain), "--log-dir",
-         str(tmp_path / "logs")],
-        capture_output=True, text=True, timeout=240, cwd=ROOT, env=harness.ros_env(domain))
+         str(tmp_path / "logs"), "--timeout", str(STARTUP)],
+        capture_output=True, text=True, timeout=600, cwd=ROOT, env=harness.ros_env(domain))
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     assert out["status"] == "solved" and out["node_exit_codes"] == [0, 0]

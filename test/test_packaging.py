@@ -41,9 +41,23 @@ def _metareason(*args, timeout=180):
 
 
 def test_cli_help_lists_subcommands():
+    """`metareason --help` lists exactly the commands of cli/main.py's table, in its order (a
+    command whose module failed to land would be missing), and each one answers --help."""
+    import re
+
+    from metareason_ros.cli.main import SUBCOMMANDS
+
     proc = _metareason("--help")
     assert proc.returncode == 0
-    assert "plan" in proc.stdout and "bench" in proc.stdout
+    section = proc.stdout.split("<command>", 2)[2].split("\noptions:")[0]
+    listed = re.findall(r"^    (\S+)", section, flags=re.M)
+    assert listed == list(SUBCOMMANDS), listed
+    procs = [subprocess.Popen([sys.executable, "-m", "metareason_ros.cli.main", c, "--help"],
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                              cwd=ROOT) for c in listed]
+    for c, p in zip(listed, procs):
+        out, err = p.communicate(timeout=180)
+        assert p.returncode == 0 and out.startswith(f"usage: metareason {c} "), (c, err[-500:])
 
 
 @pytest.mark.slow

@@ -25,7 +25,9 @@ def _exact_path_ok(ws, robot, path):
 def test_profile_improves_and_path_is_collision_free(planner, two_passage_problem,
                                                     two_passage_context):
     pr, ctx = two_passage_problem, two_passage_context
-    res = ctx.plan(pr.start, pr.goal, PlannerSpec(planner), RunConfig(running_time=2.5, seed=3))
+    # the work clock and a seed: the same run on a loaded machine as on an idle one
+    res = ctx.plan(pr.start, pr.goal, PlannerSpec(planner),
+                   RunConfig(running_time=2.5, seed=3, clock="work"))
     assert res.status == "solved" and res.stop_reason == "running_time"
     prof = res.profile
     assert len(prof.costs) == 201 and prof.stop_step == 200
@@ -41,22 +43,34 @@ def test_profile_improves_and_path_is_collision_free(planner, two_passage_proble
 
 
 @pytest.mark.parametrize("planner", ["RRTstar", "PRMstar", "LazyPRMstar", "BITstar"])
-def test_stop_request_ends_run_early(planner, two_passage_problem, two_passage_context):
+def test_stop_request_from_another_thread_ends_run_early(planner, two_passage_problem,
+                                                          two_passage_context):
+    """StopHandle.stop() from another thread ends solve(): the run returns with reason
+    'stopped' long before its running time, and the steps after the stop are NaN. On the work
+    clock, so a loaded machine changes nothing; how fast the stop lands is `metareason bench`'s
+    stop_latency_ms, not a test bound."""
     pr, ctx = two_passage_problem, two_passage_context
     stop = StopHandle()
-    started = {}
+    reached = threading.Event()
+    T = 200
 
-    def on_first(cost):  # stop from another thread 0.3 s into phase 2
-        started["t"] = threading.Timer(0.3, stop.stop)
-        started["t"].start()
+    def on_sample(step, t, cost):  # the solving thread only signals; another thread stops
+        if step == 5:
+            reached.set()
+        return False
 
-    res = ctx.plan(pr.start, pr.goal, PlannerSpec(planner), RunConfig(running_time=10.0),
-                   stop=stop, on_first_solution=on_first)
+    stopper = threading.Thread(target=lambda: reached.wait(600) and stop.stop(), daemon=True)
+    stopper.start()
+    # a run that ignored the stop would plan its 20 s of work and end with "running_time"
+    res = ctx.plan(pr.start, pr.goal, PlannerSpec(planner),
+                   RunConfig(running_time=20.0, steps=T, seed=4, clock="work"),
+                   stop=stop, on_sample=on_sample)
+    stopper.join(5)
     assert res.status == "solved" and res.stop_reason == "stopped"
-    assert (res.solve_returned_at - stop.requested_at) < 0.06
+    assert stop.requested_at is not None and res.solve_returned_at >= stop.requested_at
     prof = res.profile
     k = prof.stop_step
-    assert 3 <= k <= 12  # 0.3 s into a 10 s run of 200 steps of 50 ms
+    assert 5 <= k < T  # after the step that triggered it, before the running time
     # Documented: steps after the stop were never observed and are NaN.
     assert np.all(np.isfinite(prof.costs[:k + 1])) and np.all(np.isnan(prof.costs[k + 1:]))
     assert np.all(np.isnan(prof.times[k + 1:]))
@@ -71,8 +85,8 @@ def test_policy_callback_stops_at_its_step(two_passage_problem, two_passage_cont
         seen.append(step)
         return step == 37
 
-    res = ctx.plan(pr.start, pr.goal, PlannerSpec("RRTstar"), RunConfig(running_time=4.0),
-                   on_sample=on_sample)
+    res = ctx.plan(pr.start, pr.goal, PlannerSpec("RRTstar"),
+                   RunConfig(running_time=4.0, clock="work"), on_sample=on_sample)
     assert res.stop_reason == "policy" and res.profile.stop_step == 37
     assert seen == list(range(38))
 

@@ -1,7 +1,7 @@
 """The planning worker process: same answers as planning in-process, stops, and crashes."""
 import os
 import signal
-import time
+import threading
 
 import numpy as np
 import pytest
@@ -45,10 +45,14 @@ def test_worker_stops_on_request_and_reports_bad_poses(worker, two_passage_probl
         if i == 5:
             stop.stop("metareasoner")
 
-    res = worker.plan(p.start, p.goal, PlannerSpec("PRMstar"), RunConfig(running_time=2.0,
-                      steps=100), stop=stop, on_sample=on_sample)
+    # the work clock: the worker runs on while the stop crosses to it, however loaded the
+    # machine; it ends with the stop's reason, after step 5 and before its running time
+    res = worker.plan(p.start, p.goal, PlannerSpec("PRMstar"),
+                      RunConfig(running_time=20.0, steps=100, clock="work"), stop=stop,
+                      on_sample=on_sample)
     assert res.status == "solved" and res.stop_reason == "metareasoner"
-    assert 5 <= res.profile.stop_step <= 8
+    assert 5 <= res.profile.stop_step < 100
+    assert np.isnan(res.profile.costs[res.profile.stop_step + 1:]).all()
     with pytest.raises(PlanningError) as err:
         worker.check_pose((-10.0, 5.0, 0.0), "goal")
     assert err.value.code == "GOAL_OUTSIDE_MAP"
@@ -58,7 +62,24 @@ def test_worker_stops_on_request_and_reports_bad_poses(worker, two_passage_probl
     assert worker.alive  # errors are answers, not crashes
 
 
+def test_an_exception_inside_the_worker_is_a_planner_error_answer(worker, two_passage_problem):
+    """README: PLANNER_ERROR is an exception inside the worker, with its message; the worker
+    lives on with the map it had. (A request the node cannot send: a build without its
+    header fields.)"""
+    with pytest.raises(PlanningError) as err:
+        worker._request({"op": "build"}, {"occupied": np.zeros((4, 4), np.uint8)}, 60.0)
+    assert err.value.code == "PLANNER_ERROR" and "KeyError" in err.value.message
+    assert "resolution" in err.value.message
+    assert worker.alive
+    with pytest.raises(PlanningError) as err:
+        worker.check_pose((-10.0, 5.0, 0.0), "start")
+    assert err.value.code == "START_OUTSIDE_MAP"  # still the two-passage map
+    worker.check_pose(two_passage_problem.start, "start")
+
+
 def test_a_killed_worker_fails_the_run_in_flight(two_passage_problem):
+    """The caller notices the death at once, not at the run's end or the hang timeout: the run
+    has an hour of work left (the hang timeout is three hours) and the call still returns."""
     p = two_passage_problem
     w = PlanningWorker()
     try:
@@ -68,12 +89,24 @@ def test_a_killed_worker_fails_the_run_in_flight(two_passage_problem):
             if i == 3:
                 os.kill(w.pid, signal.SIGKILL)
 
-        t0 = time.monotonic()
-        with pytest.raises(WorkerCrashed) as err:
-            w.plan(p.start, p.goal, PlannerSpec("RRTstar"), RunConfig(running_time=5.0,
-                   steps=100), on_sample=kill_at)
-        assert time.monotonic() - t0 < 4.0  # noticed at once, not at a timeout
-        assert err.value.code == "PLANNER_CRASHED" and "exit code -9" in err.value.message
+        outcome = {}
+
+        def call():
+            try:
+                w.plan(p.start, p.goal, PlannerSpec("RRTstar"),
+                       RunConfig(running_time=3600.0, steps=100_000, clock="work"),
+                       on_sample=kill_at)
+                outcome["returned"] = True
+            except WorkerCrashed as exc:
+                outcome["error"] = exc
+
+        thread = threading.Thread(target=call, daemon=True)
+        thread.start()
+        thread.join(120)  # generous: only a caller waiting for a timeout takes longer
+        assert not thread.is_alive(), "plan() still waiting after the worker was killed"
+        err = outcome.get("error")
+        assert err is not None, outcome
+        assert err.code == "PLANNER_CRASHED" and "exit code -9" in err.message
         assert not w.alive
         with pytest.raises(WorkerCrashed):
             w.check_pose(p.start, "start")

@@ -30,9 +30,9 @@ def test_published_sizes_are_the_committed_datasets():
         assert m["counts"]["workspaces"] == want, env
 
 
-def test_dataset_sizes_counts_the_committed_datasets_as_the_readme_says():
+def test_dataset_sizes_counts_the_committed_datasets_as_the_docs_say():
     """scripts/dataset_sizes.py on the committed data: counts that add up, an exit status that
-    says whether the targets are met, and the README's ranges are its numbers."""
+    says whether the targets are met, and the ranges docs/results.md quotes are its numbers."""
     import re
 
     r = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "dataset_sizes.py"),
@@ -54,11 +54,13 @@ def test_dataset_sizes_counts_the_committed_datasets_as_the_readme_says():
             held.append(row["held_out_profiles"])
     assert (r.returncode == 0) == result["meets"] == all(
         d["meets"] for d in result["distributions"].values())
-    readme = open(os.path.join(ROOT, "README.md")).read()
-    m = re.search(r"per \(distribution, planner\) (\d+)-(\d+) training and (\d+)-(\d+) held-out",
-                  readme)
-    assert m, "README: the per-(distribution, planner) sizes sentence is gone"
-    assert [int(x) for x in m.groups()] == [min(train), max(train), min(held), max(held)]
+    # the results page (docs/results.md, linked from the README) quotes these ranges
+    text = " ".join(open(os.path.join(ROOT, "docs", "results.md")).read().split())
+    m = re.search(r"per \(distribution, planner\) ([\d,]+)-([\d,]+) training and ([\d,]+)-"
+                  r"([\d,]+) held-out", text)
+    assert m, "docs/results.md: the per-(distribution, planner) sizes sentence is gone"
+    assert [int(x.replace(",", "")) for x in m.groups()] == \
+        [min(train), max(train), min(held), max(held)]
 
 
 def test_reproduce_quick_end_to_end(tmp_path):
@@ -77,34 +79,49 @@ def test_reproduce_quick_end_to_end(tmp_path):
     report = (out / "REPORT.md").read_text()
     for heading in ("Table I", "Table II", "Table III"):
         assert heading in report
-    # the models it trained are real model files the node can load
-    from metareason_ros.core.normalisers import load_normaliser
-    from metareason_ros.core.policies import load_policy_for
+    # the models it trained are real model files the node loads (its own loader: no fallback
+    # to a built-in stand-in), and the CNN predicts a held-out problem of the quick data
+    import math
+
+    from metareason_ros.core.datasets import load_dataset
+    from metareason_ros.core.normalisers import StraightLine
+    from metareason_ros.nodes.loading import load_normaliser, load_policy
 
     models = out / "models"
-    assert load_normaliser("cnn", str(models)).predict is not None
+    cnn = load_normaliser("cnn", model_dir=str(models))
+    assert cnn.name == "cnn" and not cnn.fallback
+    ds = load_dataset(str(out / "data" / "two_passages"))
+    held = ds.held_out_mask()
+    wid = int(ds.workspace_id[held][0] if held.any() else ds.workspace_id[0])
+    problem = (ds.workspace(wid), tuple(ds.workspaces[wid]["start"]),
+               tuple(ds.workspaces[wid]["goal"]))
+    predicted = cnn.obj.predict(*problem)
+    assert math.isfinite(predicted) and predicted >= 0.9 * StraightLine().predict(*problem)
     # its manifest names the distribution of every dataset it learned from
     cnn_data = json.load(open(models / "normaliser" / "cnn.json"))["training_data"]
     assert {d["env"] for d in cnn_data} >= {"two_passages", "forest", "maze", "bugtrap", "rooms"}
     for planner in ("RRTstar", "PRMstar", "LazyPRMstar"):
         for method in ("model_based", "mlp", "rnn", "dos", "fixed_time", "best_fixed_time"):
-            load_policy_for(str(models), method, planner, 0.8)
+            loaded = load_policy(method, planner=planner, w=0.8, model_dir=str(models))
+            assert loaded.name == method and not loaded.fallback, (planner, method)
 
     # the ceiling study on the same data: rules fitted on the held-out profiles themselves.
     # The in-sample best fixed time maximises mean held-out utility over all fixed steps, so
-    # it is at least every fixed-step rule trained elsewhere, in every cell.
+    # it is at least every fixed-step rule trained elsewhere, in every cell. (Without the
+    # learning curve, `--fractions` with no value: its extra DOS fits doubled this step's time
+    # and assert nothing the @test columns do not.)
     ceiling_out = tmp_path / "ceiling"
     dirs = [str(out / "data" / e) for e in ("two_passages", "forest", "maze", "bugtrap", "rooms")]
     r = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "ceiling.py"), "--data",
                         *dirs, "--models", str(models), "--planner", "RRTstar", "--fractions",
-                        "0.5", "--out", str(ceiling_out)], capture_output=True, text=True,
+                        "--out", str(ceiling_out)], capture_output=True, text=True,
                        env=env, timeout=900)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     study = json.load(open(str(ceiling_out) + ".json"))
     cells = study["results"]["RRTstar"]["cells"]
     assert set(cells) == {"0.8", "0.6", "0.4", "0.2"}
     for w, rows in cells.items():
-        for col in ("dos@test", "dos@test/gt", "model_based@test", "dos@0.5"):
+        for col in ("dos@test", "dos@test/gt", "model_based@test"):
             assert rows[col]["mean"] <= rows["oracle"]["mean"] + 1e-9, (w, col)
         for fixed in ("fixed_time", "best_fixed_time"):
             assert rows["best_fixed_time@test"]["mean"] >= rows[fixed]["mean"] - 1e-9, (w, fixed)

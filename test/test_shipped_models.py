@@ -23,10 +23,59 @@ def test_models_are_small_enough_for_git():
     assert 0 < total <= 30 * 2**20, total
 
 
+def _row(ws, w):
+    """The row of a per-w table trained for exactly this w (the shipped grids hold 0.8, 0.2)."""
+    k = int(np.argmin(np.abs(np.asarray(ws, float) - w)))
+    assert abs(ws[k] - w) < 1e-9, (list(ws), w)
+    return k
+
+
+def _rescaled(step, trained, steps):
+    return int(step) if not trained or trained == steps else int(round(step * steps / trained))
+
+
+def _expected_stop(method, planner, w, man, arrays, costs, ctx):
+    """The stop step recomputed another way than the node's per-step reset/decide calls: from
+    the file's own arrays for the table rules, the batched computation for the learned ones."""
+    from metareason_ros.core.policies.simple import CostConvergencePolicy
+    from metareason_ros.core.profile import normalised_time, quality
+
+    T = len(costs) - 1
+    if method in ("model_based", "mlp", "rnn", "dos"):
+        fresh = load_policy_for(MODELS, method, planner, w)
+        return int(fresh.stop_steps(costs[None], [ctx])[0])
+    if method == "fixed_time":
+        k = _row(arrays["ws"], w)
+        return min(T, _rescaled(arrays["values"][k], man["params"].get("steps"), T))
+    if method == "fixed_quality":
+        k = _row(arrays["ws"], w)
+        threshold = int(arrays["values"][k])
+        trained_q = man["params"].get("levels") or ctx.levels
+        if trained_q != ctx.levels:
+            threshold = int(np.ceil(threshold * ctx.levels / trained_q - 1e-9))
+        q = quality(costs, ctx.first_cost, ctx.predicted_optimum, ctx.levels)
+        hit = np.flatnonzero(np.rint(q * ctx.levels) >= threshold)
+        return int(hit[0]) if len(hit) else T
+    if method == "best_fixed_time":
+        mean_q = arrays["mean_q"]
+        trained = len(mean_q) - 1
+        best = int(np.argmax(w * mean_q - (1 - w) * normalised_time(trained)))
+        return min(T, _rescaled(best, trained, T))
+    if method == "cost_convergence_tuned":
+        k = _row(arrays["ws"], w)
+        return int(CostConvergencePolicy._stops(costs[None], int(arrays["windows"][k]),
+                                                float(arrays["epsilons"][k]))[0])
+    raise AssertionError(f"no recomputation for {method}")
+
+
 @pytest.mark.parametrize("planner", PLANNERS)
 def test_every_policy_loads_validates_and_decides(planner):
+    from metareason_ros.core.modelfiles import load_model
+
     profile = next(p for p in RECORDED["profiles"] if p["planner"] == planner)
     costs = np.asarray(profile["costs"])
+    T = len(costs) - 1
+    stops = {}
     for method in REQUIRED:
         path = os.path.join(MODELS, "policies", planner, f"{method}.npz")
         man = read_manifest(path)
@@ -34,14 +83,19 @@ def test_every_policy_loads_validates_and_decides(planner):
         for key in ("format_version", "seed", "command"):
             assert key in man, (path, key)
         assert man.get("data") or man.get("training_data"), path
+        man, arrays = load_model(path, method)
         for w in (0.8, 0.2):
+            ctx = EpisodeContext(w=w, predicted_optimum=profile["optimum"],
+                                 first_cost=float(costs[0]), steps=T, levels=30,
+                                 running_time=profile["running_time"])
             policy = load_policy_for(MODELS, method, planner, w)
-            policy.reset(EpisodeContext(w=w, predicted_optimum=profile["optimum"],
-                                        first_cost=float(costs[0]), steps=len(costs) - 1,
-                                        levels=30, running_time=profile["running_time"]))
-            stop = next((i for i, c in enumerate(costs) if policy.decide(i, float(c))),
-                        len(costs) - 1)
-            assert 0 <= stop <= len(costs) - 1
+            policy.reset(ctx)  # as the meta-reasoner node does: reset, then one call per step
+            stop = next((i for i, c in enumerate(costs) if policy.decide(i, float(c))), T)
+            assert stop == _expected_stop(method, planner, w, man, arrays, costs, ctx), \
+                (method, w)
+            stops[method, w] = stop
+    # the learned rules read the profile: not all of them wait for the end of the running time
+    assert any(stops[m, 0.2] < T for m in ("model_based", "mlp", "rnn", "dos")), stops
 
 
 def test_cnn_normaliser_loads_and_predicts_sensibly():
@@ -50,8 +104,40 @@ def test_cnn_normaliser_loads_and_predicts_sensibly():
 
     cnn = load_normaliser("cnn", MODELS)
     man = cnn.manifest
-    assert man["format_version"] == 1 and man["metrics"]["held_out_accuracy"] > 80
+    assert man["format_version"] == 1
     p = distributions.sample("two_passages", 123456)
     predicted = cnn.predict(p.workspace, p.start, p.goal)
     straight = StraightLine().predict(p.workspace, p.start, p.goal)
     assert straight * 0.9 < predicted < straight * 3.0
+
+
+def test_cnn_held_out_accuracy_is_what_its_manifest_says():
+    """The manifest's held-out accuracy (the README quotes it), recomputed. The labels are the
+    ones the shipped CNN was trained and scored on, frozen in test/data (the datasets' optima
+    may be relabelled later; the model and its manifest must then be refreshed together): on
+    the held-out problems of two predictor distributions the shipped CNN scores the manifest's
+    per-distribution figure, and the overall figure is the problem-weighted mean of the
+    per-distribution ones over n_held_out problems."""
+    from metareason_ros.core.cnn_normaliser import accuracy
+    from metareason_ros.core.datasets import is_held_out, load_dataset
+
+    with open(os.path.join(ROOT, "test", "data", "cnn_held_out_labels.json")) as f:
+        frozen = json.load(f)["distributions"]
+    cnn = load_normaliser("cnn", MODELS)
+    metrics = cnn.manifest["metrics"]
+    per = metrics["held_out_accuracy_per_distribution"]
+    counts = {env: len(rows) for env, rows in frozen.items()}
+    assert set(counts) == set(per) and sum(counts.values()) == metrics["n_held_out"]
+    mean = sum(counts[e] * per[e] for e in counts) / sum(counts.values())
+    assert metrics["held_out_accuracy"] == pytest.approx(mean, abs=1e-9)
+    dirs = {d["env"]: d["dir"] for d in cnn.manifest["training_data"]}
+    for env in ("predictor_1", "predictor_3"):
+        ds = load_dataset(os.path.join(ROOT, dirs[env]))
+        rows = frozen[env]
+        held = sorted(wid for wid, w in ds.workspaces.items()
+                      if is_held_out(ds.workspace(wid), w["start"], w["goal"]))
+        assert [wid for wid, _ in rows] == held, env  # the split is the content hash's
+        predicted = [cnn.predict(ds.workspace(wid), tuple(ds.workspaces[wid]["start"]),
+                                 tuple(ds.workspaces[wid]["goal"])) for wid, _ in rows]
+        got = accuracy(predicted, [label for _, label in rows])
+        assert got == pytest.approx(per[env], abs=1e-4), env

@@ -60,6 +60,9 @@ def run(args) -> int:
     from ..core.policies.simple import RandomStopPolicy
 
     t_start = time.monotonic()
+    for w in args.w:  # U = w q - (1 - w) t: a trained policy serves 0 < w < 1 only
+        if not 0.0 < w < 1.0:
+            raise ValueError(f"--w: each trade-off must lie strictly between 0 and 1, got {w:g}")
     pdir = _policy_dir(args.models)
     if not os.path.isdir(pdir):
         raise ValueError(f"--models: {args.models} is not a directory")

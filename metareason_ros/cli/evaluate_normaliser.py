@@ -184,7 +184,12 @@ def evaluate_normalisers(data_dirs, models: str, names, ws, planner="RRTstar",
     from ..core.datasets import load_dataset
     from ..core.normalisers import GroundTruth
 
-    datasets = [load_dataset(d) for d in data_dirs]
+    datasets = []
+    for d in data_dirs:
+        try:
+            datasets.append(load_dataset(d))
+        except ValueError as exc:  # DatasetError: name the option it came from
+            raise ValueError(f"--data: {exc}") from exc
     problems = _problems(datasets, everything)
     if not problems:
         raise ValueError("--data: no held-out problem with a reference optimum in these "

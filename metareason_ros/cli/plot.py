@@ -37,6 +37,8 @@ def plot_workspaces(args) -> int:
     from ..core.plotting import _pyplot, draw_workspace
     from ..core.robot import Robot
 
+    if args.per_env < 1:
+        raise ValueError(f"--per-env: must be >= 1, got {args.per_env}")
     envs = args.envs or [e for e in MAIN_ENVS if e in distributions.DISTRIBUTIONS]
     plt = _pyplot()
     fig, axes = plt.subplots(len(envs), args.per_env, squeeze=False,
@@ -73,7 +75,10 @@ def plot_profiles(args) -> int:
     from ..core.plotting import _pyplot
     from ..core.profile import normalised_time, quality
 
-    ds = load_dataset(args.data)
+    try:
+        ds = load_dataset(args.data)
+    except ValueError as exc:  # DatasetError: name the option it came from
+        raise ValueError(f"--data: {exc}") from exc
     ok = ds.ok & (ds.planner == (args.planner or ds.planner[0]))
     if not ok.any():
         raise ValueError(f"--data {args.data!r}: no successful runs to plot")
