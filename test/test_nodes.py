@@ -767,10 +767,16 @@ def test_metareasoner_started_after_the_planner_and_map(make_stack, sample):
         ends.append(_end(stack, t1))
         if ends[-1]["stop_reason"] == "metareasoner":
             break
-    end = ends[-1]
-    assert end["stop_reason"] == "metareasoner", ends
+    assert ends[-1]["stop_reason"] == "metareasoner", ends
     assert all(e["stop_reason"] == "running_time" for e in ends[:-1]), ends
-    assert end["decision_step"] == FIXED_TIME[W]
+    # The first episode it stops may have begun while the two were still matching (its first
+    # profile steps lost): it stops at the first step it saw at or after the policy's. The
+    # next one is seen whole.
+    assert ends[-1]["decision_step"] >= FIXED_TIME[W], ends
+    path, _, t1 = _plan(stack, start, goal)
+    assert path.poses
+    end = _end(stack, t1)
+    assert end["stop_reason"] == "metareasoner" and end["decision_step"] == FIXED_TIME[W], end
     decisions = stack.mon.decisions_for(end["episode_id"])
     assert decisions and decisions[0].predicted_optimum > _line(goal, start)  # on the map
 
