@@ -4,11 +4,13 @@
 /**/planner_node:
   ros__parameters:
     planner: RRTstar              # RRTstar InformedRRTstar SORRTstar PRMstar LazyPRMstar BITstar ABITstar AITstar EITstar
-    planner_params: ""            # OMPL parameters, e.g. "range=100 goal_bias=0.05" (RRT* family default range=100)
+    planner_params: ""            # OMPL parameters, e.g. "range=100 goal_bias=0.05" (RRT* family default range = 0.2 x the map's larger side)
     running_time: 1.0             # s of phase 2 (after the first solution; the shipped models learned from 1 s)
     steps: 200                    # decision steps T (T + 1 profile samples)
     phase1_time: 5.0              # s allowed to find a first solution
-    goal_tolerance: 1.0           # OMPL SE(2) distance (m + 0.5 rad)
+    goal_tolerance: 0.0           # OMPL SE(2) distance (m + 0.5 rad) before the last stretch to the exact goal; 0 = min(1, 2 map cells)
+    path_resolution: 0.0          # m between consecutive path poses; 0 = the map's resolution
+    autostart: true               # configure + activate at start-up; false: wait for a lifecycle manager
     clock: wall                   # wall (steady clock) or work (repeatable with a seed)
     seed: -1                      # OMPL seed; -1 = not seeded
     map_wait_time: 30.0           # s a request waits for a map that is being built
@@ -25,6 +27,7 @@
     normaliser: auto              # auto (cnn if models/normaliser/cnn.pt, else geodesic) | cnn geodesic straight_line
     levels: 30                    # Q
     stop_fraction: 0.3            # the built-in 'fraction' policy's stop point
+    autostart: true               # configure (load models) + activate at start-up
 
 # Both nodes. Keep this section last: `--ros-args -p` values join the file's wildcard section,
 # and a section later in the file wins over an earlier one (rcl applies them in order), so with
@@ -34,10 +37,17 @@
   ros__parameters:
     # read-only: the robot's footprint [x0, y0, x1, y1, ...] in metres, robot frame, every value
     # a float (the paper's L shape): the planner plans for it, the normaliser predicts its optimum
+    # (or Nav2's string "[[x0, y0], [x1, y1], ...]"; footprint: "[]" with robot_radius: R for a
+    # round robot); footprint_padding grows it on every side, as Nav2's
     footprint: [-6.0, -6.0, 34.0, -6.0, 34.0, 6.0, 6.0, 6.0, 6.0, 22.0, -6.0, 22.0]
+    robot_radius: 0.0             # read-only: > 0 for a round robot (then footprint "[]")
+    footprint_padding: 0.0        # read-only: metres added around the footprint
+    message_format: auto          # read-only: typed (metareason_msgs) | arrays (Float64MultiArray) | auto
     # the map input (map or map_image): the planner plans on it, the normaliser predicts on it
     frame_id: map                 # read-only: frame of maps, requests and paths
     unknown_is_occupied: true
+    occupied_threshold: 65        # OccupancyGrid values >= this are obstacles
+    map_subscribe_transient_local: true   # read-only: false for a volatile publisher (a costmap)
     map_image:                    # for occupancy images on map_image (as a map_server YAML)
       resolution: 0.05
       origin: [0.0, 0.0, 0.0]

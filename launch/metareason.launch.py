@@ -6,12 +6,16 @@
         map:=$(ros2 pkg prefix metareason_ros)/share/metareason_ros/maps/two_passages.yaml
     ros2 launch metareason_ros metareason.launch.py params_file:=my_params.yaml namespace:=robot1
     ros2 launch metareason_ros metareason.launch.py footprint:="-0.25 -0.2 0.25 -0.2 0.25 0.2 -0.25 0.2"
+    ros2 launch metareason_ros metareason.launch.py managed:=true map:=/path/to/map.yaml
 
 Parameters come from config/metareason.yaml (installed under share/metareason_ros/config) or
 ``params_file``; ``w``, ``policy``, ``planner`` and ``footprint`` (both nodes) given here
 override it. With ``map:=FILE`` a
 nav2_map_server map_server (and its lifecycle manager) publishes FILE on ``map``; without it the
-nodes wait for the robot's own map on ``map`` (or an image on ``map_image``).
+nodes wait for the robot's own map on ``map`` (or an image on ``map_image``). With
+``managed:=true`` both nodes start unconfigured (autostart false) and one nav2_lifecycle_manager
+brings up map_server (with map:=), planner_node and metareasoner_node in that order, bond off
+(these nodes do not run bond heartbeats).
 """
 import os
 
@@ -39,14 +43,27 @@ def _nodes(context):
     if footprint:  # one footprint for both nodes: "x0 y0 x1 y1 ..." (commas and brackets allowed)
         values = footprint.replace(",", " ").replace("[", " ").replace("]", " ").split()
         overrides_planner["footprint"] = overrides_mr["footprint"] = [float(v) for v in values]
+    managed = LaunchConfiguration("managed").perform(context).lower() in ("true", "1")
+    with_map = bool(LaunchConfiguration("map").perform(context))
+    if managed:
+        overrides_planner["autostart"] = overrides_mr["autostart"] = False
     common = dict(namespace=namespace, output="screen", emulate_tty=True,
                   arguments=["--ros-args", "--log-level", log_level])
-    return [
+    nodes = [
         Node(package="metareason_ros", executable="planner_node", name="planner_node",
              parameters=[params_file, overrides_planner], **common),
         Node(package="metareason_ros", executable="metareasoner_node",
              name="metareasoner_node", parameters=[params_file, overrides_mr], **common),
     ]
+    if managed or with_map:
+        names = (["map_server"] if with_map else []) + \
+            (["planner_node", "metareasoner_node"] if managed else [])
+        nodes.append(Node(package="nav2_lifecycle_manager", executable="lifecycle_manager",
+                          name="lifecycle_manager_metareason", namespace=namespace,
+                          output="screen",
+                          parameters=[{"autostart": True, "node_names": names,
+                                       "bond_timeout": 0.0}]))
+    return nodes
 
 
 def generate_launch_description():
@@ -68,12 +85,11 @@ def generate_launch_description():
                               description="robot footprint for both nodes, 'x0 y0 x1 y1 ...' "
                                           "in metres (default: the params file's)"),
         DeclareLaunchArgument("log_level", default_value="info"),
+        DeclareLaunchArgument("managed", default_value="false",
+                              description="true: nav2_lifecycle_manager brings the nodes up "
+                                          "(autostart false, bond off)"),
         OpaqueFunction(function=_nodes),
         Node(package="nav2_map_server", executable="map_server", name="map_server",
              namespace=LaunchConfiguration("namespace"), output="screen",
              parameters=[{"yaml_filename": map_yaml}], condition=with_map),
-        Node(package="nav2_lifecycle_manager", executable="lifecycle_manager",
-             name="lifecycle_manager_map", namespace=LaunchConfiguration("namespace"),
-             output="screen", parameters=[{"autostart": True, "node_names": ["map_server"]}],
-             condition=with_map),
     ])

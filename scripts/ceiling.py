@@ -29,10 +29,10 @@ import time
 import numpy as np
 
 from metareason_ros.cli.common import finite
-from metareason_ros.core.evaluation import evaluate, summarise
+from metareason_ros.core.evaluation.protocol import evaluate, summarise
 from metareason_ros.core.policies.data import load_many
 from metareason_ros.core.policies.registry import load_policy_for
-from metareason_ros.core.training import train_method
+from metareason_ros.core.evaluation.training import train_method
 
 WS = (0.8, 0.6, 0.4, 0.2)
 SHIPPED = ("fixed_time", "best_fixed_time", "model_based", "dos")

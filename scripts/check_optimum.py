@@ -18,15 +18,15 @@ import time
 
 import numpy as np
 
-from metareason_ros.core.datasets import dataset_robot, load_dataset
-from metareason_ros.core.optimum import lattice_optimum
-from metareason_ros.core.planning import PlannerSpec, PlanningContext, RunConfig
+from metareason_ros.core.data.datasets import dataset_robot, load_dataset
+from metareason_ros.core.optimum.lattice import lattice_optimum
+from metareason_ros.core.planning.planner import PlannerSpec, PlanningContext, RunConfig
 
 ENVS = ("two_passages", "forest", "maze", "bugtrap", "rooms")
 
 
 def _problems(data_dir, per_env):
-    from metareason_ros.core.workspace import Workspace
+    from metareason_ros.core.world.workspace import Workspace
     from metareason_ros.data import SAMPLE_MAP
     import yaml
 

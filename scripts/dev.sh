@@ -19,6 +19,9 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   .venv/bin/python -m pip install -q --no-deps -e .
   echo "$want" > "$stamp"
 fi
+# The metareason_msgs interfaces (rosidl, C/C++): rebuilt only when their sources change; without
+# a compiler it says what to install and goes on (the rest of the package does not need them).
+.venv/bin/python scripts/build_msgs.py
 # DDS stays on this machine: localhost discovery, and a domain id of this run's own.
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( ($$ % 100) + 1 ))}"

@@ -16,7 +16,7 @@ import numpy as np
 
 W = (0.8, 0.6, 0.4, 0.2)
 
-from metareason_ros.core.datasets import load_dataset
+from metareason_ros.core.data.datasets import load_dataset
 
 
 def stats(path: str) -> dict:
@@ -34,7 +34,7 @@ def stats(path: str) -> dict:
     stored = np.array([ws[i]["reference_optimum"] for i in ds.workspace_id])
     sampling = np.array([ws[i].get("sampling_optimum", ws[i]["reference_optimum"])
                          for i in ds.workspace_id])
-    from metareason_ros.core.profile import normalised_time, quality, utility
+    from metareason_ros.core.planning.profile import normalised_time, quality, utility
 
     def oracle_u(mask, optimum):
         q = quality(ds.costs[mask], ds.costs[mask, 0], optimum)

@@ -13,7 +13,7 @@ from collections import Counter
 
 import numpy as np
 
-from metareason_ros.core import datasets
+from metareason_ros.core.data import datasets
 
 
 def stats(ds) -> dict:

@@ -10,8 +10,8 @@ the best route (the label is an upper bound, not the optimum); the dataset is no
 import argparse
 import json
 
-from metareason_ros.core.datasets import dataset_robot, load_dataset
-from metareason_ros.core.planning import PlannerSpec, PlanningContext, RunConfig
+from metareason_ros.core.data.datasets import dataset_robot, load_dataset
+from metareason_ros.core.planning.planner import PlannerSpec, PlanningContext, RunConfig
 
 
 def main() -> None:

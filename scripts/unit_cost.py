@@ -12,10 +12,10 @@ import argparse
 import json
 import time
 
-from metareason_ros.core import distributions
-from metareason_ros.core.datasets import (GenerateSpec, derive_seed, profile_run_config,
-                                          read_manifest, reference_run_config)
-from metareason_ros.core.planning import PlannerSpec, PlanningContext
+from metareason_ros.core.data import distributions
+from metareason_ros.core.data.datasets import (GenerateSpec, derive_seed, profile_run_config,
+                                               read_manifest, reference_run_config)
+from metareason_ros.core.planning.planner import PlannerSpec, PlanningContext
 
 
 def main() -> None:

@@ -11,13 +11,13 @@ os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
 
 @pytest.fixture(scope="session")
 def two_passage_problem():
-    from metareason_ros.core.distributions import two_passages
+    from metareason_ros.core.data.distributions import two_passages
 
     return two_passages(0)
 
 
 @pytest.fixture(scope="session")
 def two_passage_context(two_passage_problem):
-    from metareason_ros.core.planning import PlanningContext
+    from metareason_ros.core.planning.planner import PlanningContext
 
     return PlanningContext(two_passage_problem.workspace)

@@ -5,9 +5,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from metareason_ros.core.datasets import (DatasetError, GenerateSpec, ReferenceSpec, generate,
-                                          load_dataset)
-from metareason_ros.core.profile import profile_from_events
+from metareason_ros.core.data.datasets import (DatasetError, GenerateSpec, ReferenceSpec, generate,
+                                               load_dataset)
+from metareason_ros.core.planning.profile import profile_from_events
 
 pytestmark = pytest.mark.slow
 

@@ -6,11 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from metareason_ros.core.cnn_normaliser import (ROUTE_CAP, CNNConfig, CNNNormaliser,
-                                                NormaliserFileError, RouteFeatures, _net,
-                                                accuracy, encode, fit, problem_arrays)
-from metareason_ros.core.normalisers import Geodesic, StraightLine
-from metareason_ros.core.workspace import Workspace
+from metareason_ros.core.normalise.cnn import (ROUTE_CAP, CNNConfig, CNNNormaliser,
+                                               NormaliserFileError, RouteFeatures, _net,
+                                               accuracy, encode, fit, problem_arrays)
+from metareason_ros.core.normalise.normalisers import Geodesic, StraightLine
+from metareason_ros.core.world.workspace import Workspace
 
 
 def wall_with_gap(rng, n=96):
@@ -72,7 +72,7 @@ def test_file_round_trip_and_damaged_files(trained, tmp_path):
     for p in test[:5]:
         assert again.predict(*p) == pytest.approx(model.predict(*p), rel=1e-6)
     # the robot it learned for is in the manifest (files without one: the L shape)
-    from metareason_ros.core.robot import Robot, same_robot
+    from metareason_ros.core.world.robot import Robot, same_robot
 
     assert json.load(open(stem + ".json"))["footprint"] == Robot.l_shape().footprint.tolist()
     assert same_robot(again.robot, Robot.l_shape())
@@ -100,7 +100,7 @@ def test_route_features_see_a_gap_that_only_the_thin_disc_passes(tmp_path):
     """A 23 m gap in a wall, and a long way round: the inscribed disc (6 m) goes through it,
     1.5 x (9 m) still does, 2 x (12 m) must go round; with the way round closed too, 2 x has no
     route at all (flag 1.0, capped ratio)."""
-    from metareason_ros.core.robot import Robot
+    from metareason_ros.core.world.robot import Robot
 
     occ = np.zeros((200, 200), bool)
     occ[:160, 99:101] = True  # a wall from the bottom, open for y > 160 (40 m: the way round)
@@ -141,7 +141,7 @@ def test_a_pickled_cnn_file_with_a_matching_hash_is_refused_and_never_runs(tmp_p
     import torch
     from _payloads import cnn_files
 
-    from metareason_ros.core.normalisers import load_normaliser
+    from metareason_ros.core.normalise.loading import load_normaliser
     from metareason_ros.nodes.loading import ModelLoadError, load_normaliser as node_load
 
     marker = tmp_path / "ran"

@@ -6,11 +6,11 @@ import zlib
 import numpy as np
 import pytest
 
-from metareason_ros.core.collision import (BLOCKED, FREE, CSpaceMap, exact_collides,
-                                           squares_touch_polygon)
-from metareason_ros.core.distributions import two_passages
-from metareason_ros.core.robot import Robot
-from metareason_ros.core.workspace import Workspace
+from metareason_ros.core.world.collision import (BLOCKED, FREE, CSpaceMap, exact_collides,
+                                                 squares_touch_polygon)
+from metareason_ros.core.data.distributions import two_passages
+from metareason_ros.core.world.robot import Robot
+from metareason_ros.core.world.workspace import Workspace
 
 # CI runs 24,000 states over three maps; METAREASON_PROPERTY_STATES=120000 for the full test.
 N_STATES = int(os.environ.get("METAREASON_PROPERTY_STATES", "24000"))
@@ -85,7 +85,7 @@ def test_square_polygon_test_matches_sampling():
     poly = Robot.l_shape().transformed(0, 0, 0.7)
     cx, cy = rng.uniform(-40, 40, 3000), rng.uniform(-40, 40, 3000)
     hit = squares_touch_polygon(cx, cy, 0.5, poly)
-    from metareason_ros.core.robot import point_in_polygon
+    from metareason_ros.core.world.robot import point_in_polygon
 
     # A dense sample of each square: any sample inside the polygon implies a hit.
     g = np.linspace(-0.5, 0.5, 9)

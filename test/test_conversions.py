@@ -8,7 +8,7 @@ from geometry_msgs.msg import Pose, PoseStamped, PoseWithCovarianceStamped, Quat
 from nav_msgs.msg import OccupancyGrid
 from sensor_msgs.msg import Image
 
-from metareason_ros.core.workspace import Workspace
+from metareason_ros.core.world.workspace import Workspace
 from metareason_ros.data import SAMPLE_MAP
 from metareason_ros.nodes import conversions as conv
 from metareason_ros.nodes import protocol as proto

@@ -2,9 +2,9 @@
 import numpy as np
 import pytest
 
-from metareason_ros.core import distributions as D
-from metareason_ros.core.collision import exact_collides
-from metareason_ros.core.robot import Robot
+from metareason_ros.core.data import distributions as D
+from metareason_ros.core.world.collision import exact_collides
+from metareason_ros.core.world.robot import Robot
 
 ALL = sorted(D.DISTRIBUTIONS)
 

@@ -3,8 +3,8 @@ import math
 
 import numpy as np
 
-from metareason_ros.core.evaluation import (ci95, evaluate, gap_closed, gap_closed_ci,
-                                            summarise)
+from metareason_ros.core.evaluation.protocol import (ci95, evaluate, gap_closed, gap_closed_ci,
+                                                     summarise)
 from metareason_ros.core.policies.simple import FixedTimePolicy, RandomStopPolicy
 from metareason_ros.core.policies.synthetic import synthetic_profiles
 

@@ -8,12 +8,12 @@ import os
 import numpy as np
 import pytest
 
-from metareason_ros.core.datasets import (DatasetError, GenerateSpec, ReferenceSpec,
-                                          dataset_robot)
-from metareason_ros.core.normalisers import (Geodesic, NormaliserRobotError, StraightLine,
-                                             load_normaliser)
-from metareason_ros.core.robot import FootprintError, Robot, same_robot
-from metareason_ros.core.workspace import Workspace
+from metareason_ros.core.data.datasets import (DatasetError, GenerateSpec, ReferenceSpec,
+                                               dataset_robot)
+from metareason_ros.core.normalise.loading import NormaliserRobotError, load_normaliser
+from metareason_ros.core.normalise.normalisers import Geodesic, StraightLine
+from metareason_ros.core.world.robot import FootprintError, Robot, same_robot
+from metareason_ros.core.world.workspace import Workspace
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SMALL = [-0.25, -0.2, 0.25, -0.2, 0.25, 0.2, -0.25, 0.2]
@@ -107,7 +107,7 @@ def test_a_cnn_of_another_robot_is_refused_and_auto_falls_back(tmp_path):
 
 
 def test_datasets_of_two_robots_are_not_mixed(tmp_path):
-    from metareason_ros.core.datasets import common_robot
+    from metareason_ros.core.data.datasets import common_robot
 
     class Fake:
         def __init__(self, footprint):

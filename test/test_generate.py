@@ -10,8 +10,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from metareason_ros.core.datasets import (DatasetError, GenerateSpec, ReferenceSpec, generate,
-                                          load_dataset)
+from metareason_ros.core.data.datasets import (DatasetError, GenerateSpec, ReferenceSpec, generate,
+                                               load_dataset)
 
 pytestmark = pytest.mark.slow
 
@@ -268,7 +268,7 @@ def test_a_dataset_grows_but_never_shrinks(tmp_path, local_dataset):
 
 
 def test_scoring_optimum_is_leave_one_out():
-    from metareason_ros.core.datasets import scoring_optimum
+    from metareason_ros.core.data.datasets import scoring_optimum
 
     wid = np.array([0, 0, 0, 1, 1])
     final = np.array([10.0, 8.0, 9.0, 5.0, np.nan])

@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from metareason_ros.core.modelfiles import (MANIFEST_KEY, ModelFileError, load_model,
-                                           manifest_path, save_model)
+                                            manifest_path, save_model)
 from metareason_ros.core.policies import load_policy_for
 from metareason_ros.core.policies.registry import METHODS, load_policy
 from metareason_ros.core.policies.synthetic import synthetic_profiles
-from metareason_ros.core.training import train_and_save
+from metareason_ros.core.evaluation.training import train_and_save
 
 TINY = {"mlp": dict(epochs=1, hidden=(8, 8), rows_per_epoch=2000),
         "rnn": dict(epochs=1, hidden=8, batch=32),

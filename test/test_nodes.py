@@ -22,7 +22,7 @@ import numpy as np
 import pytest
 import yaml
 
-from metareason_ros.core.workspace import Workspace
+from metareason_ros.core.world.workspace import Workspace
 from metareason_ros.data import SAMPLE_MAP
 from metareason_ros.nodes import conversions as conv
 from metareason_ros.nodes import harness
@@ -111,11 +111,12 @@ class Stack:
     node's own default: e.g. model_dir None = the shipped models)."""
 
     def __init__(self, tmp, ws, *, planner=True, metareasoner=True, planner_params=None,
-                 mr_params=None):
+                 mr_params=None, message_format="auto"):
         os.makedirs(tmp, exist_ok=True)
         self.domain = new_domain()
         self.tmp, self.ws = tmp, ws
-        map_params = {"map_image.resolution": ws.resolution}  # images of this map
+        map_params = {"map_image.resolution": ws.resolution,  # images of this map
+                      "message_format": message_format}
         self.planner_params = {**PLANNER_PARAMS, **map_params, **(planner_params or {})}
         mr = {"policy": "auto", "w": W, **map_params, "model_dir": None, **(mr_params or {})}
         if "model_dir" not in (mr_params or {}):
@@ -124,7 +125,8 @@ class Stack:
         self.planner = self.start("planner_node", self.planner_params) if planner else None
         self.mr = self.start("metareasoner_node", self.mr_params) if metareasoner else None
         try:
-            self.mon = harness.Monitor(self.domain, "test_monitor")
+            self.mon = harness.Monitor(self.domain, "test_monitor",
+                                       message_format=message_format)
         finally:
             _restore_env()
 
@@ -390,6 +392,8 @@ def test_plan_profile_and_metareasoner_stop(stack, bundled):
 
 
 def test_rviz_goal_pose_plans_from_the_initial_pose_onto_plan(stack, bundled):
+    """metareason/goal_pose (RViz's "2D Goal Pose" remapped) plans from the last initialpose
+    and publishes the plan on metareason/plan; a goal before any start is refused, unpublished."""
     from geometry_msgs.msg import PoseWithCovarianceStamped
 
     ws, start, goal = bundled
@@ -406,13 +410,17 @@ def test_rviz_goal_pose_plans_from_the_initial_pose_onto_plan(stack, bundled):
     for _ in range(50):
         t_goal = time.monotonic()
         mon.goal_pub.publish(conv.pose_stamped(*goal, frame_id="map"))
-        got = mon.wait_for(lambda: [p for t, p in mon.plans if t >= t_goal], CALL_TIMEOUT)
-        assert got, [m.message for _, m in mon.statuses("goal_pose", t_goal)]
-        if got[-1].poses:
-            plan = got[-1]
+        def failed():
+            return [st for _, st in mon.statuses("planner_node: goal_pose", t_goal)
+                    if st.message.startswith("START_INVALID")]
+        got = mon.wait_for(lambda: [p for t, p in mon.plans if t >= t_goal] or failed(),
+                           CALL_TIMEOUT)
+        assert got, "neither a plan nor a failure for the goal"
+        plans = [p for t, p in mon.plans if t >= t_goal]
+        if plans:
+            plan = plans[-1]
             break
-        st = _failure(stack, t_goal, "START_INVALID", source="goal_pose")
-        assert "no start for goal_pose" in st.message  # the only way it may fail
+        assert "no start for goal_pose" in failed()[0].message  # the only way it may fail
         time.sleep(0.1)
     assert plan is not None, "the initial pose never reached the planner"
     poses = conv.path_from_msg(plan)
@@ -710,8 +718,9 @@ def test_shipped_params_file_reaches_a_namespaced_node(make_stack, tmp_path):
 
 
 def test_without_metareasoner_and_with_stale_decisions(make_stack, sample):
+    """Arrays format (the compatibility option), where a decision can also be malformed."""
     ws, start, goal = sample
-    stack = make_stack(metareasoner=False, planner_params=SHORT)
+    stack = make_stack(metareasoner=False, planner_params=SHORT, message_format="arrays")
     assert stack.mon.node.count_publishers(proto.TOPIC_STOP) == 0
     path, _, t0 = _plan(stack, start, goal)
     assert path.poses
@@ -831,9 +840,10 @@ def test_no_map_yet_is_no_map(make_stack, sample):
     assert path.poses
 
 
-def test_no_route_within_phase1_time_is_timeout(make_stack, sample):
-    """A map whose wall has no passage: no first solution within phase1_time (of work), so
-    TIMEOUT, an episode that ends without a start, and no profile."""
+def test_no_route_is_no_valid_path(make_stack, sample):
+    """A map whose wall has no passage: no first solution within phase1_time (of work), and the
+    goal is not connected to the start, so NO_VALID_PATH (not TIMEOUT), an episode that ends
+    without a start, and no profile."""
     ws, start, goal = sample
     stack = make_stack(metareasoner=False, publish_map=False,
                        planner_params={"phase1_time": 0.3})
@@ -842,10 +852,10 @@ def test_no_route_within_phase1_time_is_timeout(make_stack, sample):
     assert stack.mon.wait_status("planner_node: map", "ready", STARTUP, since=t0), stack.logs()
     path, _, t1 = _plan(stack, start, goal)
     assert not path.poses
-    st = _failure(stack, t1, "TIMEOUT")
-    assert "no path found within phase1_time = 0.3 s" in st.message and st.level == st.ERROR
+    st = _failure(stack, t1, "NO_VALID_PATH")
+    assert "no path exists" in st.message and st.level == st.ERROR
     end = _end(stack, t1)
-    assert end["status"] == "no_solution" and end["stop_reason"] == "phase1_timeout"
+    assert end["status"] == "no_solution" and end["stop_reason"] == "no_route"
     assert set(stack.mon.episode_events(end["episode_id"])) == {"request", "end"}
     assert not stack.mon.samples(end["episode_id"])
 
@@ -882,11 +892,12 @@ def test_sigterm_before_a_first_solution_is_canceled(make_stack, sample):
 
 
 def test_metareasoner_survives_malformed_messages_and_says_why(make_stack, sample):
+    """On the arrays (compatibility) format, where a message can be short or carry NaN ids."""
     from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
     from std_msgs.msg import Float64MultiArray
 
     ws, start, goal = sample
-    stack = make_stack()
+    stack = make_stack(message_format="arrays")
     mon = stack.mon
     prof_pub = mon.node.create_publisher(Float64MultiArray, proto.TOPIC_PROFILE,
                                          proto.PROFILE_QOS)
@@ -934,7 +945,7 @@ def test_shipped_models_plan_inside_the_nodes(make_stack, bundled):
     """The package's models/ (found by default): the DOS policy and the CNN normaliser run in
     the meta-reasoner process; its predicted optimum is the CNN's on this map, and its decisions
     are the DOS policy's on the profile the planner published."""
-    from metareason_ros.core.normalisers import load_normaliser
+    from metareason_ros.core.normalise.loading import load_normaliser
     from metareason_ros.core.policies import EpisodeContext, load_policy_for
 
     ws, start, goal = bundled  # the bundled sample map, as `metareason demo` publishes it

@@ -10,7 +10,8 @@ import pytest
 import yaml
 
 from metareason_ros.core.policies.base import EpisodeContext
-from metareason_ros.nodes import fallbacks, loading
+from metareason_ros.nodes import fallbacks
+from metareason_ros.nodes import loading
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

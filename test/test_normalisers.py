@@ -3,8 +3,8 @@ import math
 
 import numpy as np
 
-from metareason_ros.core.normalisers import Geodesic, StraightLine
-from metareason_ros.core.workspace import Workspace
+from metareason_ros.core.normalise.normalisers import Geodesic, StraightLine
+from metareason_ros.core.world.workspace import Workspace
 
 
 def test_geodesic_is_the_straight_line_on_an_empty_map():
@@ -40,7 +40,7 @@ def test_geodesic_falls_back_when_inflation_disconnects():
 
 
 def test_coarsened_march_agrees_with_the_full_grid_on_a_large_map():
-    from metareason_ros.core import distributions
+    from metareason_ros.core.data import distributions
 
     p = distributions.sample("two_passages", 7)  # 500 x 500: marched on 4 x 4 blocks
     coarse, full = Geodesic(), Geodesic(max_cells=10**7)
@@ -55,7 +55,7 @@ def test_coarsened_march_agrees_with_the_full_grid_on_a_large_map():
 def test_load_normaliser_names_and_errors(tmp_path):
     import pytest
 
-    from metareason_ros.core.normalisers import load_normaliser
+    from metareason_ros.core.normalise.loading import load_normaliser
 
     assert isinstance(load_normaliser("geodesic"), Geodesic)
     with pytest.raises(ValueError, match="unknown name 'nope'"):
@@ -68,7 +68,7 @@ def test_compiled_march_matches_scipy_edt_mask_and_is_exact_on_a_grid_line():
     """The compiled clearance mask equals the EDT threshold it replaces, on a random map."""
     from scipy import ndimage
 
-    from metareason_ros.core._fmm import clear_cells, march
+    from metareason_ros.core.normalise._fmm import clear_cells, march
 
     rng = np.random.default_rng(3)
     occ = rng.random((97, 131)) < 0.02

@@ -4,10 +4,11 @@ import math
 import numpy as np
 import pytest
 
-from metareason_ros.core.optimum import OptimumResult, combine, lattice_optimum
-from metareason_ros.core.planning import PlannerSpec, PlanningContext, PlanningError, RunConfig
-from metareason_ros.core.robot import Robot
-from metareason_ros.core.workspace import Workspace
+from metareason_ros.core.optimum.lattice import OptimumResult, combine, lattice_optimum
+from metareason_ros.core.planning.planner import (PlannerSpec, PlanningContext, PlanningError,
+                                                  RunConfig)
+from metareason_ros.core.world.robot import Robot
+from metareason_ros.core.world.workspace import Workspace
 
 SQUARE = Robot(np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]]))  # 2 m x 2 m
 

@@ -82,3 +82,53 @@ def test_cli_bad_input_is_a_clear_error(tmp_path):
     assert proc.returncode == 2 and "START_OUTSIDE_MAP" in proc.stderr and not proc.stdout
     proc = _metareason("plan", "--start", "a", "250", "0")
     assert proc.returncode == 2 and "--start: expected three finite numbers" in proc.stderr
+
+
+def _hiding(tmp_path, module):
+    """A PYTHONPATH entry that makes ``import module`` fail as if it were not installed."""
+    shim = tmp_path / "hide"
+    shim.mkdir(exist_ok=True)
+    (shim / f"{module}.py").write_text(
+        f"raise ModuleNotFoundError(\"No module named '{module}'\", name='{module}')\n")
+    env = dict(os.environ, PYTHONPATH=f"{shim}{os.pathsep}{os.environ.get('PYTHONPATH', '')}",
+               ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID="97")
+    return env
+
+
+def test_a_node_without_ompl_says_what_to_install_and_exits_2(tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "metareason_ros.nodes.planner_node"],
+                          capture_output=True, text=True, timeout=120, cwd=ROOT,
+                          env=_hiding(tmp_path, "ompl"))
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    lines = proc.stderr.strip().splitlines()
+    assert lines == ["planner_node: error: a required module is missing: the OMPL Python "
+                     "bindings: pip install ompl==1.7.0"], proc.stderr[-2000:]
+
+
+def test_a_metareasoner_without_torch_falls_back_to_the_geodesic_or_exits_2(tmp_path):
+    """normaliser auto: the geodesic, and the log says why; normaliser cnn: one line, exit 2."""
+    import signal
+    import time
+
+    env = _hiding(tmp_path, "torch")
+    cmd = [sys.executable, "-m", "metareason_ros.nodes.metareasoner_node", "--ros-args",
+           "-p", "policy:=fraction"]
+    proc = subprocess.run(cmd + ["-p", "normaliser:=cnn"], capture_output=True, text=True,
+                          timeout=120, cwd=ROOT, env=env)
+    assert proc.returncode == 2, proc.stderr[-2000:]
+    err = proc.stderr.strip().splitlines()
+    assert len(err) == 1 and "torch" in err[0] and err[0].startswith("metareasoner_node: error"), \
+        proc.stderr[-2000:]
+    log = tmp_path / "mr.log"
+    with open(log, "wb") as f:
+        p = subprocess.Popen(cmd, stdout=f, stderr=subprocess.STDOUT, cwd=ROOT, env=env)
+    try:
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and "ready:" not in log.read_text():
+            assert p.poll() is None, log.read_text()[-2000:]
+            time.sleep(0.2)
+        text = log.read_text()
+        assert "normaliser 'geodesic'" in text and "needs torch" in text, text[-2000:]
+    finally:
+        p.send_signal(signal.SIGINT)
+        assert p.wait(30) == 0

@@ -7,8 +7,8 @@ import threading
 import numpy as np
 import pytest
 
-from metareason_ros.core.collision import exact_collides, interpolate_se2
-from metareason_ros.core.planning import PlannerSpec, PlanningError, RunConfig, StopHandle
+from metareason_ros.core.world.collision import exact_collides, interpolate_se2
+from metareason_ros.core.planning.planner import PlannerSpec, PlanningError, RunConfig, StopHandle
 
 pytestmark = pytest.mark.slow
 
@@ -125,8 +125,8 @@ def test_occupied_goal_and_unknown_planner(two_passage_problem, two_passage_cont
 
 
 def test_process_that_imported_the_core_exits_cleanly():
-    code = ("from metareason_ros.core.distributions import two_passages\n"
-            "from metareason_ros.core.planning import PlanningContext, RunConfig, PlannerSpec\n"
+    code = ("from metareason_ros.core.data.distributions import two_passages\n"
+            "from metareason_ros.core.planning.planner import PlanningContext, RunConfig, PlannerSpec\n"
             "pr = two_passages(1); ctx = PlanningContext(pr.workspace)\n"
             "r = ctx.plan(pr.start, pr.goal, PlannerSpec('RRTstar'), RunConfig(0.2, steps=10))\n"
             "print(r.status)\n")

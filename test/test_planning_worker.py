@@ -6,8 +6,8 @@ import threading
 import numpy as np
 import pytest
 
-from metareason_ros.core.planning import PlannerSpec, PlanningError, RunConfig, StopHandle
-from metareason_ros.core.planning_worker import PlanningWorker, WorkerCrashed
+from metareason_ros.core.planning.planner import PlannerSpec, PlanningError, RunConfig, StopHandle
+from metareason_ros.core.planning.worker import PlanningWorker, WorkerCrashed
 
 
 @pytest.fixture(scope="module")

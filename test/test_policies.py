@@ -13,7 +13,7 @@ from metareason_ros.core.policies.simple import (BestFixedTimePolicy, CostConver
                                                  FixedQualityPolicy, FixedTimePolicy,
                                                  OraclePolicy)
 from metareason_ros.core.policies.synthetic import synthetic_profiles
-from metareason_ros.core.profile import features, quality
+from metareason_ros.core.planning.profile import features, quality
 
 
 def _set_from_levels(levels, Q=10):

@@ -1,7 +1,8 @@
 """Profile maths on hand-computed examples."""
 import numpy as np
 
-from metareason_ros.core.profile import features, normalised_time, oracle_stop, quality, utility
+from metareason_ros.core.planning.profile import (features, normalised_time, oracle_stop, quality,
+                                                  utility)
 
 
 def test_quality_normalises_clips_and_floors():

@@ -6,8 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from metareason_ros.core import distributions
-from metareason_ros.core.planning import PlannerSpec, PlanningContext, RunConfig
+from metareason_ros.core.data import distributions
+from metareason_ros.core.planning.planner import PlannerSpec, PlanningContext, RunConfig
 
 pytestmark = pytest.mark.slow
 

@@ -8,9 +8,9 @@ import os
 import numpy as np
 import pytest
 
-from metareason_ros.core.datasets import (GenerateSpec, ReferenceSpec, generate, load_dataset,
-                                          read_optima)
-from metareason_ros.core.relabel import relabel, rerun
+from metareason_ros.core.data.datasets import (GenerateSpec, ReferenceSpec, generate, load_dataset,
+                                               read_optima)
+from metareason_ros.core.data.relabel import relabel, rerun
 
 pytestmark = pytest.mark.slow
 
@@ -116,7 +116,7 @@ def test_reproduce_reuses_the_committed_datasets():
     from metareason_ros.cli.generate import spec_from_args
     from metareason_ros.cli.main import build_parser
     from metareason_ros.cli.reproduce import SIZES, generate_argv
-    from metareason_ros.core.datasets import read_manifest
+    from metareason_ros.core.data.datasets import read_manifest
 
     root = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data",
                         "published")

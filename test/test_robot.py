@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from metareason_ros.core.robot import FootprintError, Robot
+from metareason_ros.core.world.robot import FootprintError, Robot
 
 
 def test_l_shape_is_valid_and_sized_for_500m():

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from metareason_ros.core.modelfiles import read_manifest
-from metareason_ros.core.normalisers import load_normaliser
+from metareason_ros.core.normalise.loading import load_normaliser
 from metareason_ros.core.policies import EpisodeContext, load_policy_for
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -38,7 +38,7 @@ def _expected_stop(method, planner, w, man, arrays, costs, ctx):
     """The stop step recomputed another way than the node's per-step reset/decide calls: from
     the file's own arrays for the table rules, the batched computation for the learned ones."""
     from metareason_ros.core.policies.simple import CostConvergencePolicy
-    from metareason_ros.core.profile import normalised_time, quality
+    from metareason_ros.core.planning.profile import normalised_time, quality
 
     T = len(costs) - 1
     if method in ("model_based", "mlp", "rnn", "dos"):
@@ -99,8 +99,8 @@ def test_every_policy_loads_validates_and_decides(planner):
 
 
 def test_cnn_normaliser_loads_and_predicts_sensibly():
-    from metareason_ros.core import distributions
-    from metareason_ros.core.normalisers import StraightLine
+    from metareason_ros.core.data import distributions
+    from metareason_ros.core.normalise.normalisers import StraightLine
 
     cnn = load_normaliser("cnn", MODELS)
     man = cnn.manifest
@@ -118,8 +118,8 @@ def test_cnn_held_out_accuracy_is_what_its_manifest_says():
     the held-out problems of two predictor distributions the shipped CNN scores the manifest's
     per-distribution figure, and the overall figure is the problem-weighted mean of the
     per-distribution ones over n_held_out problems."""
-    from metareason_ros.core.cnn_normaliser import accuracy
-    from metareason_ros.core.datasets import is_held_out, load_dataset
+    from metareason_ros.core.normalise.cnn import accuracy
+    from metareason_ros.core.data.datasets import is_held_out, load_dataset
 
     with open(os.path.join(ROOT, "test", "data", "cnn_held_out_labels.json")) as f:
         frozen = json.load(f)["distributions"]

@@ -8,10 +8,10 @@ import sys
 import numpy as np
 import pytest
 
-from metareason_ros.core.evaluation import evaluate
+from metareason_ros.core.evaluation.protocol import evaluate
 from metareason_ros.core.policies.simple import RandomStopPolicy
 from metareason_ros.core.policies.synthetic import synthetic_profiles
-from metareason_ros.core.training import train_method
+from metareason_ros.core.evaluation.training import train_method
 
 WS = (0.8, 0.4)
 SMALL = {"mlp": dict(epochs=4, hidden=(32, 16), rows_per_epoch=20_000),

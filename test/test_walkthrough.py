@@ -50,7 +50,7 @@ def test_own_map_generate_train_evaluate_run(tmp_path):
           "--reference-planners", "RRTstar", "--reference-time", "0.6", "--seed", "4",
           "--footprint", *FOOTPRINT, "--no-progress", "--out", data], env)  # seed 4: 2 of the
     # 6 problems fall in the held-out 20% (the split is a hash of map, start and goal)
-    from metareason_ros.core.datasets import dataset_robot, load_dataset
+    from metareason_ros.core.data.datasets import dataset_robot, load_dataset
 
     ds = load_dataset(data)
     assert dataset_robot(ds).flat() == [float(v) for v in FOOTPRINT]
@@ -76,8 +76,8 @@ def test_own_map_generate_train_evaluate_run(tmp_path):
     # the meta-reasoner's normaliser predicted the small robot's optimum (with the L shape's
     # 6 m disc it would find no route through 1 m doors and fall back to the straight line)
     assert result["normaliser"] == "geodesic" and result["path_length_m"] > 0, result
-    from metareason_ros.core.normalisers import load_normaliser
-    from metareason_ros.core.robot import Robot
+    from metareason_ros.core.normalise.loading import load_normaliser
+    from metareason_ros.core.world.robot import Robot
 
     problem = (ds.workspace(2), tuple(w["start"]), tuple(w["goal"]))
     small = load_normaliser("geodesic", robot=Robot.from_flat(FOOTPRINT)).predict(*problem)

@@ -5,7 +5,7 @@ import pytest
 import yaml
 from PIL import Image
 
-from metareason_ros.core.workspace import Workspace, WorkspaceError
+from metareason_ros.core.world.workspace import Workspace, WorkspaceError
 
 
 def test_from_array_occupancy_values_and_unknown():

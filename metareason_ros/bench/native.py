@@ -28,7 +28,7 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 SOURCE = Path(__file__).with_name("native") / "ompl_bench.cpp"
-DEFAULT_PARAMS = {"RRTstar": {"range": 100.0}}  # as metareason_ros.core.planning
+DEFAULT_PARAMS = {"RRTstar": {"range": 100.0}}  # as metareason_ros.core.planning.planner
 GOAL_TOLERANCE = 1.0
 _INCLUDE_GLOBS = ("/usr/include/ompl-1.*", "/usr/local/include/ompl-1.*", "/usr/include/ompl")
 
@@ -125,7 +125,7 @@ def native_iterations_per_s(cspace, start, goal, planners=("RRTstar", "PRMstar",
                             seconds=1.5, seeds=(1, 2, 3), params=None, build_dir=None):
     """Iterations per second of plain C++ OMPL on the problem the Python planner solves.
 
-    ``cspace`` is a :class:`~metareason_ros.core.collision.CSpaceMap`; ``start``/``goal`` are
+    ``cspace`` is a :class:`~metareason_ros.core.world.collision.CSpaceMap`; ``start``/``goal`` are
     (x, y, yaw); goal tolerance 1.0. ``params`` maps a planner name to OMPL parameters (merged
     over the defaults, RRT* ``range`` 100 as on the Python side). Each planner runs ``seconds``
     per seed; iterations are the planner's ``"iterations INTEGER"`` progress property over the
@@ -184,7 +184,7 @@ def native_checker_mismatches(cspace, a, b, build_dir=None):
     from the Python kernels (state check of b[i], motion check a[i] -> b[i]); None when the
     native build is unavailable. A test aid for the reproduction; 0 is the expected answer.
     """
-    from metareason_ros.core.collision import kernels
+    from metareason_ros.core.world.collision import kernels
 
     a = np.asarray(a, dtype=float).reshape(-1, 3)
     b = np.asarray(b, dtype=float).reshape(-1, 3)

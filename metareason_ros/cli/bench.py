@@ -58,9 +58,9 @@ def percentile(values, q):
 
 
 def run_planner_bench(args) -> int:
-    from ..core._ompl import ob
-    from ..core.distributions import two_passages
-    from ..core.planning import PlannerSpec, PlanningContext, RunConfig, StopHandle
+    from ..core.planning._ompl import ob
+    from ..core.data.distributions import two_passages
+    from ..core.planning.planner import PlannerSpec, PlanningContext, RunConfig, StopHandle
 
     quick = args.quick
     t_start = time.monotonic()

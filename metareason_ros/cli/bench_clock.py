@@ -31,8 +31,8 @@ def add_parser(bsub) -> None:
 
 
 def run(args) -> int:
-    from ..core import distributions
-    from ..core.planning import PlannerSpec, PlanningContext, RunConfig
+    from ..core.data import distributions
+    from ..core.planning.planner import PlannerSpec, PlanningContext, RunConfig
     from .bench import machine_info
     from .common import emit_json
 

@@ -24,7 +24,7 @@ def add_parser(bsub) -> None:
 
 
 def run(args) -> int:
-    from ..core.datasets import GenerateSpec, ReferenceSpec, generate
+    from ..core.data.datasets import GenerateSpec, ReferenceSpec, generate
     from .bench import machine_info
 
     spec = GenerateSpec(**BENCH_SPEC, reference=ReferenceSpec(**BENCH_REFERENCE))

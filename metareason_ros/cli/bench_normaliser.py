@@ -30,10 +30,10 @@ def add_parser(bsub) -> None:
 def run(args) -> int:
     import torch
 
-    from ..core import distributions
-    from ..core.cnn_normaliser import DEFAULT_CLEARANCES, CNNConfig, CNNNormaliser, _net
-    from ..core.normalisers import CLASSICAL, CNN_FILE
-    from ..core.robot import Robot, same_robot
+    from ..core.data import distributions
+    from ..core.normalise.cnn import DEFAULT_CLEARANCES, CNNConfig, CNNNormaliser, _net
+    from ..core.normalise.loading import CLASSICAL, CNN_FILE
+    from ..core.world.robot import Robot, same_robot
     from ..nodes.loading import default_model_dir
     from .bench import machine_info
 

@@ -24,7 +24,7 @@ def add_parser(bsub) -> None:
 def _train_all(data, ws):
     """Every policy, trained small and fast: the latency of decide() does not depend on how
     well a network was trained, only on its size (kept at the defaults)."""
-    from ..core.training import train_method
+    from ..core.evaluation.training import train_method
 
     small = {"mlp": dict(epochs=1, rows_per_epoch=5000), "rnn": dict(epochs=1),
              "dos": dict(epochs=1, min_steps=2, eval_every=2)}

@@ -59,7 +59,7 @@ def _pct(values, q):
 def run(args) -> int:
     import yaml
 
-    from ..core.workspace import Workspace
+    from ..core.world.workspace import Workspace
     from ..data import SAMPLE_MAP
     from ..nodes import harness
     from .bench import machine_info
@@ -152,7 +152,7 @@ def run(args) -> int:
 
 def _core_baseline(ws, start, goal, args) -> list:
     """Lateness / period of each step for the core alone (this process, no ROS)."""
-    from ..core.planning import PlannerSpec, PlanningContext, RunConfig
+    from ..core.planning.planner import PlannerSpec, PlanningContext, RunConfig
 
     ctx = PlanningContext(ws)
     period = args.running_time / args.steps

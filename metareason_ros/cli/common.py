@@ -5,7 +5,7 @@ import argparse
 import json
 import math
 
-from ..core.planning import ANYTIME_PLANNERS, PlannerSpec, RunConfig
+from ..core.planning.planner import ANYTIME_PLANNERS, PlannerSpec, RunConfig
 
 
 def add_planner_args(p: argparse.ArgumentParser) -> None:
@@ -48,7 +48,7 @@ def add_footprint_arg(p: argparse.ArgumentParser, help_text: str = FOOTPRINT_HEL
 
 def robot_from_args(args):
     """The --footprint robot, or the L shape; a bad polygon raises FootprintError naming it."""
-    from ..core.robot import Robot
+    from ..core.world.robot import Robot
 
     if getattr(args, "footprint", None) is None:
         return Robot.l_shape()

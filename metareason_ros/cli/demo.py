@@ -79,7 +79,7 @@ def _fail(msg: str, procs=(), logs=True) -> int:
 
 
 def run(args) -> int:
-    from ..core.profile import Profile, quality, utility
+    from ..core.planning.profile import Profile, quality, utility
     from ..nodes import harness
     from .plan import load_map_and_poses
 

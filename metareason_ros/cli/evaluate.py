@@ -52,8 +52,8 @@ def _policy_dir(models):
 
 
 def run(args) -> int:
-    from ..core.evaluation import (evaluate, feature_set_table, markdown_table, markdown_table2,
-                                   plot_utilities, summarise)
+    from ..core.evaluation.protocol import (evaluate, feature_set_table, markdown_table, markdown_table2,
+                                            plot_utilities, summarise)
     from ..core.modelfiles import manifest_path
     from ..core.policies.data import load_many
     from ..core.policies.registry import METHODS, load_policy_for

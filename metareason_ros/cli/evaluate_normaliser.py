@@ -44,20 +44,21 @@ def add_parser(sub) -> None:
 
 
 def _normaliser(name: str, models: str, optima: dict, robot=None):
-    from ..core.normalisers import GroundTruth, load_normaliser
+    from ..core.normalise.normalisers import GroundTruth
+    from ..core.normalise.loading import load_normaliser
 
     if name == "ground_truth":
         return GroundTruth(optima)
     if name.startswith("cnn:"):
-        from ..core.cnn_normaliser import CNNNormaliser
-        from ..core.normalisers import check_robot
+        from ..core.normalise.cnn import CNNNormaliser
+        from ..core.normalise.loading import check_robot
 
         return check_robot(CNNNormaliser.load(name[4:]), robot, name[4:])
     return load_normaliser(name, models, robot=robot)
 
 
 def _problems(datasets, everything: bool):
-    from ..core.datasets import is_held_out
+    from ..core.data.datasets import is_held_out
 
     out = []  # (dataset index, workspace id, workspace, start, goal, optimum, distribution)
     for d, ds in enumerate(datasets):
@@ -73,7 +74,7 @@ def _problems(datasets, everything: bool):
 
 def table_one(problems, normalisers: dict, progress: bool = True) -> dict:
     """Per normaliser: predictions (per problem), accuracy per distribution, predict time."""
-    from ..core.cnn_normaliser import accuracy
+    from ..core.normalise.cnn import accuracy
 
     opt = np.array([p[5] for p in problems])
     dist = np.array([p[6] for p in problems])
@@ -95,7 +96,7 @@ def table_one(problems, normalisers: dict, progress: bool = True) -> dict:
 
 def table_two(datasets, problems, t1: dict, models: str, planner: str, method: str, ws) -> dict:
     """Utility (mean, CI) of ``method`` on held-out ``planner`` profiles per normaliser."""
-    from ..core.evaluation import ci95, utilities_of
+    from ..core.evaluation.protocol import ci95, utilities_of
     from ..core.policies import load_policy_for
     from ..core.policies.data import from_dataset
 
@@ -181,8 +182,8 @@ def plot(t1: dict, problems, path: str) -> None:
 
 def evaluate_normalisers(data_dirs, models: str, names, ws, planner="RRTstar",
                          method="model_based", everything=False, progress=True) -> dict:
-    from ..core.datasets import load_dataset
-    from ..core.normalisers import GroundTruth
+    from ..core.data.datasets import load_dataset
+    from ..core.normalise.normalisers import GroundTruth
 
     datasets = []
     for d in data_dirs:
@@ -195,7 +196,7 @@ def evaluate_normalisers(data_dirs, models: str, names, ws, planner="RRTstar",
         raise ValueError("--data: no held-out problem with a reference optimum in these "
                          "datasets (use --all for data no model was trained on)")
     optima = {GroundTruth.key(p[2], p[3], p[4]): p[5] for p in problems}
-    from ..core.datasets import common_robot
+    from ..core.data.datasets import common_robot
 
     robot = common_robot(datasets, data_dirs)  # the normalisers predict this robot's optima
     norms = {n: _normaliser(n, models, optima, robot) for n in names}

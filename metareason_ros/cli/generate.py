@@ -65,7 +65,7 @@ def add_parser(sub) -> None:
 
 
 def spec_from_args(args):
-    from ..core.datasets import GenerateSpec, ReferenceSpec
+    from ..core.data.datasets import GenerateSpec, ReferenceSpec
 
     params = {}
     for item in args.param:
@@ -89,7 +89,7 @@ def spec_from_args(args):
 
 
 def run(args) -> int:
-    from ..core.datasets import generate, read_manifest
+    from ..core.data.datasets import generate, read_manifest
 
     spec = spec_from_args(args)
     summary = generate(spec, args.out, workers=args.workers, ray=args.ray,

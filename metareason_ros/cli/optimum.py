@@ -1,5 +1,5 @@
 """`metareason optimum` and `metareason rerun`: relabel or re-run an existing dataset in place
-(resumable; see core/relabel.py)."""
+(resumable; see core/data/relabel.py)."""
 from __future__ import annotations
 
 import json
@@ -43,7 +43,7 @@ def _check(paths):
 
 
 def run_optimum(args) -> int:
-    from ..core.relabel import relabel
+    from ..core.data.relabel import relabel
 
     _check(args.data)
     for path in args.data:
@@ -53,7 +53,7 @@ def run_optimum(args) -> int:
 
 
 def run_rerun(args) -> int:
-    from ..core.relabel import rerun
+    from ..core.data.relabel import rerun
 
     _check(args.data)
     for path in args.data:

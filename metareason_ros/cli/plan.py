@@ -29,7 +29,7 @@ def add_parser(sub) -> None:
 
 
 def load_map_and_poses(path, start, goal):
-    from ..core.workspace import Workspace
+    from ..core.world.workspace import Workspace
     from ..data import SAMPLE_MAP
 
     path = path or SAMPLE_MAP
@@ -46,7 +46,7 @@ def load_map_and_poses(path, start, goal):
 
 
 def run(args) -> int:
-    from ..core.planning import PlanningContext
+    from ..core.planning.planner import PlanningContext
     from ..core.plotting import plan_figure
 
     ws, start, goal, path = load_map_and_poses(args.map, args.start, args.goal)

@@ -197,7 +197,7 @@ def checks(out: str) -> dict:
 
 def report(out: str, meta: dict) -> str:
     """REPORT.md: our tables beside the paper's."""
-    from ..core import paper
+    from ..core.evaluation import paper
 
     lines = [f"# Reproduction report ({meta['sizes']} sizes)", "",
              f"Date {meta['date']}, machine: {meta['machine']}, command: `{meta['command']}`, "

@@ -81,7 +81,7 @@ def run(args) -> int:
         return train_cnn_command(args)
     from ..core.policies.data import load_many, planners_in
     from ..core.policies.registry import METHODS
-    from ..core.training import train_and_save
+    from ..core.evaluation.training import train_and_save
 
     for w in args.w:
         if not 0.0 < w < 1.0:

@@ -9,7 +9,7 @@ import os
 import shlex
 import sys
 
-from ..core.cnn_normaliser import DEFAULT_GRID, train_from_datasets
+from ..core.normalise.cnn import DEFAULT_GRID, train_from_datasets
 from .common import dump_json
 
 

@@ -3,8 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .robot import Robot
-from .workspace import Workspace
+from .world.robot import Robot
+from .world.workspace import Workspace
 
 
 def _pyplot():
@@ -27,7 +27,7 @@ def draw_workspace(ax, ws: Workspace, robot: Robot | None = None, path=None, sta
     if path is not None and len(path) > 1:
         ax.plot(path[:, 0], path[:, 1], "-", color="tab:blue", lw=1.8, label="path")
         if robot is not None:
-            from .collision import interpolate_se2
+            from .world.collision import interpolate_se2
 
             dense = np.vstack([interpolate_se2(a, b, 2.0, 0.05) for a, b in
                                zip(path[:-1], path[1:])])

@@ -1,6 +1,6 @@
 """Start-up and clean shutdown shared by the two nodes: signals, executor, exit codes.
 
-SIGINT and SIGTERM both end the spin; the node's ``on_shutdown()`` stops a plan in progress, the
+SIGINT and SIGTERM both end the spin; the node's ``before_exit()`` stops a plan in progress, the
 executor and node are destroyed, ``rclpy.try_shutdown()`` runs and the process exits 0 without a
 traceback. Invalid parameters (or a model file that cannot be loaded) at start-up exit 2 with
 one line naming the problem.
@@ -13,6 +13,20 @@ import sys
 
 class StartupError(RuntimeError):
     """A configuration problem found while starting a node (shown as one line, exit 2)."""
+
+
+# What to install for a module a node cannot import (one line at start-up, exit 2).
+INSTALL_HINTS = {
+    "ompl": "the OMPL Python bindings: pip install ompl==1.7.0",
+    "torch": "torch: pip install torch==2.13.0 (the CPU build), or set normaliser to geodesic",
+    "numba": "numba: pip install numba==0.68.1",
+}
+
+
+def missing_dependency(exc: ImportError, prog: str) -> str:
+    name = (exc.name or "").split(".")[0]
+    hint = INSTALL_HINTS.get(name, f"{name or exc}: install it (see the README's install)")
+    return f"{prog}: error: a required module is missing: {hint}"
 
 
 def run(node_cls, args=None, *, num_threads: int = 1, prog: str = "") -> int:
@@ -41,6 +55,9 @@ def run(node_cls, args=None, *, num_threads: int = 1, prog: str = "") -> int:
                 ValueError) as exc:
             print(f"{prog}: error: {exc}", file=sys.stderr, flush=True)
             return 2
+        except ImportError as exc:
+            print(missing_dependency(exc, prog), file=sys.stderr, flush=True)
+            return 2
         executor = (MultiThreadedExecutor(num_threads=num_threads) if num_threads > 1
                     else SingleThreadedExecutor())
         executor.add_node(node)
@@ -52,7 +69,7 @@ def run(node_cls, args=None, *, num_threads: int = 1, prog: str = "") -> int:
         signal.signal(signal.SIGINT, _on_signal)  # a second signal must not interrupt cleanup
         if node is not None:
             try:
-                node.on_shutdown()
+                node.before_exit()
             except Exception as exc:  # noqa: BLE001 - shutting down regardless
                 print(f"{prog}: while stopping: {exc}", file=sys.stderr, flush=True)
         if executor is not None:

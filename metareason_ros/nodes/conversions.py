@@ -2,7 +2,7 @@
 
 Pure functions on message objects: no ROS context, no node, so they are unit-tested on real
 message instances (test/test_conversions.py). Poses are (x, y, yaw) tuples in the map frame,
-paths (N, 3) arrays, maps :class:`~metareason_ros.core.workspace.Workspace` objects.
+paths (N, 3) arrays, maps :class:`~metareason_ros.core.world.workspace.Workspace` objects.
 """
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from geometry_msgs.msg import Pose, PoseStamped, PoseWithCovarianceStamped, Quat
 from nav_msgs.msg import OccupancyGrid, Path
 from sensor_msgs.msg import Image
 
-from ..core.workspace import Workspace, WorkspaceError
+from ..core.world.workspace import Workspace, WorkspaceError
 
 IMAGE_ENCODINGS = ("mono8", "8UC1")
 

@@ -46,6 +46,8 @@ def _param_text(v) -> str:
     if isinstance(v, float):
         return repr(v)
     if isinstance(v, str):
+        if v[:1] in "[{":  # a string that YAML would read as a list (Nav2's footprint)
+            return '"' + v + '"'
         return v if v else "''"
     return str(v)
 
@@ -106,15 +108,13 @@ class Monitor:
     """
 
     def __init__(self, domain_id: int, name: str = "metareason_monitor", *,
-                 record_steps: bool = True):
+                 record_steps: bool = True, message_format: str = "auto"):
         import rclpy
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
         from nav_msgs.msg import OccupancyGrid
         from nav_msgs.srv import GetPlan
         from rclpy.executors import SingleThreadedExecutor
         from sensor_msgs.msg import Image
-        from std_msgs.msg import Float64MultiArray
-
         from . import protocol as proto
 
         self._rclpy = rclpy
@@ -134,11 +134,12 @@ class Monitor:
         self.initial_pose_pub = n.create_publisher(PoseWithCovarianceStamped,
                                                    proto.TOPIC_INITIAL_POSE, proto.GOAL_QOS)
         self._stop_pub = None
+        self.message_format = fmt = proto.resolve_format(message_format)  # as the nodes'
         if record_steps:  # off for benchmarks: every subscriber costs the planner a little
-            n.create_subscription(Float64MultiArray, proto.TOPIC_PROFILE,
+            n.create_subscription(proto.profile_type(fmt), proto.TOPIC_PROFILE,
                                   self._rec(self.profile, proto.parse_profile),
                                   proto.PROFILE_QOS)
-            n.create_subscription(Float64MultiArray, proto.TOPIC_STOP,
+            n.create_subscription(proto.decision_type(fmt), proto.TOPIC_STOP,
                                   self._rec(self.decisions, proto.parse_decision),
                                   proto.STOP_QOS)
         n.create_subscription(DiagnosticStatus, proto.TOPIC_EPISODE,
@@ -213,14 +214,97 @@ class Monitor:
         self.map_pub.publish(msg)
 
     def stop_publisher(self):
-        from std_msgs.msg import Float64MultiArray
-
+        """A publisher on metareason/stop in the nodes' message format (a stand-in
+        meta-reasoner)."""
         from . import protocol as proto
 
         if self._stop_pub is None:
-            self._stop_pub = self.node.create_publisher(Float64MultiArray, proto.TOPIC_STOP,
-                                                        proto.STOP_QOS)
+            self._stop_pub = self.node.create_publisher(
+                proto.decision_type(self.message_format), proto.TOPIC_STOP, proto.STOP_QOS)
         return self._stop_pub
+
+    # ------------------------------------------------------------------ the action
+    def action_client(self):
+        from rclpy.action import ActionClient
+
+        from . import interfaces
+        from . import protocol as proto
+
+        if getattr(self, "_action_client", None) is None:
+            action_type, _ = interfaces.compute_path_to_pose()
+            if action_type is None:
+                raise RuntimeError("no ComputePathToPose type: metareason_msgs is not built")
+            self._action_type = action_type
+            self._action_client = ActionClient(self.node, action_type,
+                                               proto.ACTION_COMPUTE_PATH)
+        return self._action_client
+
+    def send_goal(self, start, goal, *, use_start: bool = True, planner_id: str = "",
+                  frame_id: str = "map", feedback: list | None = None, timeout: float = 30.0):
+        """Send a ComputePathToPose goal; returns the goal handle (None if not accepted in
+        time or rejected). ``feedback`` collects the feedback messages."""
+        from . import conversions as conv
+
+        client = self.action_client()
+        if not client.wait_for_server(timeout_sec=timeout):
+            return None
+        g = self._action_type.Goal()
+        g.start = conv.pose_stamped(*start, frame_id=frame_id)
+        g.goal = conv.pose_stamped(*goal, frame_id=frame_id)
+        g.use_start, g.planner_id = use_start, planner_id
+        cb = None if feedback is None else (lambda m: feedback.append(m.feedback))
+        return self._wait(client.send_goal_async(g, feedback_callback=cb), timeout)
+
+    def goal_result(self, handle, timeout: float = 60.0):
+        """(result, status) of an accepted goal, or (None, None) on timeout."""
+        res = self._wait(handle.get_result_async(), timeout)
+        return (None, None) if res is None else (res.result, res.status)
+
+    def compute_path(self, start, goal, timeout: float = 60.0, **kwargs):
+        """One ComputePathToPose round trip: (result, status); (None, None) if not accepted."""
+        handle = self.send_goal(start, goal, timeout=timeout, **kwargs)
+        if handle is None or not handle.accepted:
+            return None, None
+        return self.goal_result(handle, timeout)
+
+    @staticmethod
+    def _wait(fut, timeout: float):
+        done = threading.Event()
+        fut.add_done_callback(lambda f: done.set())
+        if not done.wait(timeout):
+            return None
+        return fut.result()
+
+    # ------------------------------------------------------------------ lifecycle
+    def lifecycle(self, node_name: str, transition: str | None = None,
+                  timeout: float = 30.0) -> str | bool | None:
+        """With ``transition`` (configure, activate, deactivate, cleanup, shutdown): request it
+        through /<node>/change_state and return whether it succeeded; without: the node's state
+        label from /<node>/get_state. None if the service did not answer in time."""
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState, GetState
+
+        key = (node_name, transition is None)
+        clients = self._param_clients
+        if key not in clients:
+            clients[key] = (self.node.create_client(GetState, f"/{node_name}/get_state")
+                            if transition is None else
+                            self.node.create_client(ChangeState, f"/{node_name}/change_state"))
+        client = clients[key]
+        if not client.wait_for_service(timeout_sec=timeout):
+            return None
+        if transition is None:
+            res = self._wait(client.call_async(GetState.Request()), timeout)
+            return None if res is None else res.current_state.label
+        ids = {"configure": Transition.TRANSITION_CONFIGURE,
+               "activate": Transition.TRANSITION_ACTIVATE,
+               "deactivate": Transition.TRANSITION_DEACTIVATE,
+               "cleanup": Transition.TRANSITION_CLEANUP,
+               "shutdown": Transition.TRANSITION_ACTIVE_SHUTDOWN}
+        req = ChangeState.Request()
+        req.transition.id = ids[transition]
+        res = self._wait(client.call_async(req), timeout)
+        return None if res is None else bool(res.success)
 
     def wait_service(self, timeout: float) -> bool:
         deadline = time.monotonic() + timeout

@@ -2,7 +2,7 @@
 
 Policies come from ``models/policies/<planner>/<method>.npz`` through the core's
 ``load_policy_for(model_dir, method, planner, w)``; normalisers through
-``core.normalisers.load_normaliser(name, model_dir)`` (``cnn``: ``models/normaliser/cnn.pt``).
+``core.normalise.loading.load_normaliser(name, model_dir)`` (``cnn``: ``models/normaliser/cnn.pt``).
 A model asked for by name that is missing, corrupt or of another format version raises
 :class:`ModelLoadError` naming the file and the problem (the node exits 2 at start-up), and so
 does a broken file under ``auto``. Only a missing file under ``auto`` falls back, and says so:
@@ -124,27 +124,35 @@ def load_policy(method: str, *, planner: str, w: float, model_dir: str, model_fi
 def load_normaliser(name: str, *, model_dir: str, robot=None) -> Loaded:
     """The named normaliser for ``robot`` (default the L shape). ``auto`` passes over a CNN that
     is missing or that learned another robot's optima, and says so in the note."""
-    from ..core import normalisers
+    from ..core.normalise import loading as registry
 
-    if name != "auto" and name not in normalisers.names():
+    if name != "auto" and name not in registry.names():
         raise ModelLoadError(f"normaliser: {name!r} is not one of auto, "
-                             f"{', '.join(normalisers.names())}")
+                             f"{', '.join(registry.names())}")
     skipped = ""
     for n in AUTO_NORMALISERS if name == "auto" else (name,):
         try:
-            obj = normalisers.load_normaliser(n, model_dir, robot=robot)
+            obj = registry.load_normaliser(n, model_dir, robot=robot)
         except Exception as exc:  # noqa: BLE001
             if name == "auto" and _is_missing(exc):
                 continue
-            if name == "auto" and isinstance(exc, normalisers.NormaliserRobotError):
+            if name == "auto" and isinstance(exc, registry.NormaliserRobotError):
                 skipped = str(exc)
                 continue
+            if name == "auto" and isinstance(exc, ImportError) and exc.name == "torch":
+                skipped = ("the CNN needs torch, which is not installed (pip install "
+                           "torch==2.13.0)")
+                continue
+            if isinstance(exc, ImportError) and exc.name == "torch":
+                raise ModelLoadError(f"normaliser {n!r} needs torch, which is not installed: "
+                                     "pip install torch==2.13.0 (the CPU build), or use the "
+                                     "geodesic normaliser") from exc
             raise ModelLoadError(f"normaliser {n!r} from {model_dir}: {exc}") from exc
         return Loaded(obj, n, f"auto: chose {n!r}" if name == "auto" else "")
-    cnn = os.path.join(model_dir, normalisers.CNN_FILE)
+    cnn = os.path.join(model_dir, registry.CNN_FILE)
     why = (f"auto: {skipped}" if skipped else
            f"auto: no trained normaliser ({cnn}.pt / .json missing)")
-    return Loaded(normalisers.load_normaliser(FALLBACK_NORMALISER, model_dir, robot=robot),
+    return Loaded(registry.load_normaliser(FALLBACK_NORMALISER, model_dir, robot=robot),
                   FALLBACK_NORMALISER,
                   f"{why}; using the built-in '{FALLBACK_NORMALISER}' normaliser (fast marching "
                   "for a disc of the robot's inscribed radius)", fallback=True)

@@ -1,4 +1,4 @@
-"""The map both nodes read: ``map`` (nav_msgs/OccupancyGrid) or ``map_image`` (sensor_msgs/Image
+"""The map and robot both nodes read: ``map`` (nav_msgs/OccupancyGrid) or ``map_image`` (sensor_msgs/Image
 with map_server's thresholds as parameters).
 
 One set of parameters and one conversion for the planner and the meta-reasoner, so the
@@ -12,6 +12,7 @@ import math
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange
 
+from ..core.world.robot import L_SHAPE, FootprintError, Robot
 from . import conversions as conv
 from . import protocol as proto
 
@@ -27,7 +28,33 @@ def int_range(lo, hi):
 
 
 # name -> (default, description, extra descriptor fields), as the nodes' PARAMETERS.
+ROBOT_PARAMETERS = {
+    # dynamic typing: a flat double array, or Nav2's string "[[x, y], ...]"
+    "footprint": ([float(v) for xy in L_SHAPE for v in xy],
+                  "robot footprint polygon in the robot frame (metres): a flat [x0, y0, x1, y1, "
+                  "...] or Nav2's string \"[[x0, y0], [x1, y1], ...]\"; default the paper's L "
+                  "shape; \"[]\" or an empty list with robot_radius for a round robot",
+                  {"read_only": True, "dynamic_typing": True,
+                   "additional_constraints": ">= 3 vertices, simple, (0, 0) inside"}),
+    "robot_radius": (0.0, "a round robot of this radius (m) instead of the footprint (as Nav2's "
+                     "robot_radius; 0: use the footprint)",
+                     {"read_only": True, "floating_point_range": float_range(0.0, 1e6)}),
+    "footprint_padding": (0.0, "metres added around the footprint on every side (as Nav2's "
+                          "footprint_padding)",
+                          {"read_only": True, "floating_point_range": float_range(0.0, 1e6)}),
+}
 MAP_PARAMETERS = {
+    **ROBOT_PARAMETERS,
+    "occupied_threshold": (65, "OccupancyGrid cells with a value >= this (0..100) are obstacles "
+                           "(map_server publishes 100 for occupied; a costmap's lethal is 100, "
+                           "inscribed 99)", {"integer_range": int_range(1, 100)}),
+    "map_subscribe_transient_local": (True, "subscribe to the map transient-local, as "
+                                      "map_server publishes it; false for a volatile publisher "
+                                      "(a costmap)", {"read_only": True}),
+    "message_format": ("auto", "metareason/profile and metareason/stop as typed messages "
+                       "(metareason_msgs/Profile, Decision) or Float64MultiArray arrays "
+                       "(compatibility); auto: typed where built. Both nodes must agree",
+                       {"read_only": True, "additional_constraints": "auto, typed or arrays"}),
     "frame_id": ("map", "frame of maps, requests and paths (a map in another frame is "
                  "rejected)", {"read_only": True}),
     "unknown_is_occupied": (True, "treat unknown map cells (-1) as obstacles", {}),
@@ -45,8 +72,45 @@ MAP_PARAMETERS = {
 }
 
 
+def robot_from_values(values: dict) -> Robot:
+    """The robot the parameters describe (footprint, or robot_radius, then footprint_padding);
+    FootprintError names the parameter."""
+    fp, radius = values["footprint"], values["robot_radius"] or 0.0
+    if isinstance(fp, str):
+        empty = fp.strip() in ("", "[]")
+        custom = not empty
+    else:
+        fp = list(fp or [])
+        empty = not fp
+        custom = not empty and fp != [float(v) for xy in L_SHAPE for v in xy]
+    if radius > 0:
+        if custom:
+            raise FootprintError("robot_radius: give a footprint or a robot_radius, not both "
+                                 "(set footprint to \"[]\" for a round robot)")
+        robot = Robot.circle(radius)
+    elif empty:
+        raise FootprintError("footprint: empty; give a polygon, or robot_radius > 0")
+    elif isinstance(fp, str):
+        robot = Robot.from_nav2(fp)
+    else:
+        robot = Robot.from_flat(fp)
+    return robot.padded(values["footprint_padding"] or 0.0)
+
+
+def map_qos(values: dict):
+    return proto.MAP_QOS if values["map_subscribe_transient_local"] else proto.MAP_QOS_VOLATILE
+
+
 def validate_map_values(values: dict) -> str | None:
-    """The reason the map parameters among ``values`` are invalid, or None."""
+    """The reason the shared parameters among ``values`` are invalid, or None."""
+    try:
+        robot_from_values(values)
+    except FootprintError as exc:
+        return str(exc)
+    try:
+        proto.resolve_format(values["message_format"])
+    except ValueError as exc:
+        return str(exc)
     if not values["frame_id"]:
         return "frame_id: must not be empty"
     if values["map_image.mode"] not in MAP_MODES:
@@ -71,7 +135,8 @@ def grid_workspace(msg, values: dict):
     _check_frame(msg, values, "map")
     try:
         return conv.occupancy_grid_to_workspace(
-            msg, unknown_is_occupied=values["unknown_is_occupied"])
+            msg, unknown_is_occupied=values["unknown_is_occupied"],
+            occupied_threshold=values["occupied_threshold"])
     except conv.ConversionError as exc:
         raise conv.ConversionError(f"{proto.TOPIC_MAP}: {exc}") from exc
 

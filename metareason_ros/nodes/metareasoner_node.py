@@ -27,20 +27,19 @@ from nav_msgs.msg import OccupancyGrid
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.logging import LoggingSeverity
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from sensor_msgs.msg import Image
-from std_msgs.msg import Float64MultiArray
 
-from ..core.normalisers import StraightLine
+from ..core.normalise.normalisers import StraightLine
 from ..core.policies.base import EpisodeContext
-from ..core.profile import quality, utility
-from ..core.robot import L_SHAPE, Robot
+from ..core.planning.profile import quality, utility
 from . import conversions as conv
 from . import protocol as proto
 from ._runner import StartupError, run
 from .fallbacks import FractionPolicy
-from ..core.normalisers import names as normaliser_names
-from .map_input import MAP_PARAMETERS, grid_workspace, image_workspace, validate_map_values
+from ..core.normalise.loading import names as normaliser_names
+from .map_input import (MAP_PARAMETERS, grid_workspace, image_workspace, map_qos,
+                        robot_from_values, validate_map_values)
 from .loading import (AUTO_POLICIES, ModelLoadError, default_model_dir, load_normaliser,
                       load_policy, prepare_normaliser)
 
@@ -72,11 +71,8 @@ PARAMETERS = {
     "stop_fraction": (0.3, "the built-in 'fraction' policy stops at this share of the running "
                       "time", {"floating_point_range": [FloatingPointRange(from_value=0.0,
                                                                            to_value=1.0)]}),
-    "footprint": ([float(v) for xy in L_SHAPE for v in xy],
-                  "robot footprint polygon, flat [x0, y0, x1, y1, ...] (metres; default the "
-                  "paper's L shape): whose optimal path the normaliser predicts; give the planner "
-                  "node's value", {"read_only": True,
-                                   "additional_constraints": ">= 3 vertices, simple"}),
+    "autostart": (True, "configure (load the models) and activate (answer profiles) at "
+                  "start-up; false: wait for a lifecycle manager", {"read_only": True}),
     **MAP_PARAMETERS,  # the planner's map input: the normaliser reads the same map
 }
 
@@ -101,7 +97,7 @@ class _Ep:
     levels: int = 30
 
 
-class MetareasonerNode(Node):
+class MetareasonerNode(LifecycleNode):
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
         for name, (default, description, extra) in PARAMETERS.items():
@@ -111,18 +107,11 @@ class MetareasonerNode(Node):
         reason = validate_map_values(v)
         if reason:
             raise StartupError(f"invalid parameter: {reason}")
-        try:
-            self._robot = Robot.from_flat(v["footprint"] or [])
-            self._policy = self._make_policy(v)
-            self._normaliser = self._make_normaliser(v)
-        except (ModelLoadError, ValueError) as exc:
-            raise StartupError(str(exc)) from exc
-        if "torch" in sys.modules:
-            # One small inference per episode or step: a second intra-op thread only contends
-            # with the planner for the cores (measured: CNN 55-77 ms per episode with torch's
-            # default threads beside a planner, against ~9 ms with one).
-            sys.modules["torch"].set_num_threads(1)
-        self._policy_cache = {self._policy_key(v): self._policy}
+        self._robot = robot_from_values(v)
+        self._fmt = proto.resolve_format(v["message_format"])
+        self._active = False
+        self._configured = False
+        self._entities = []
         self._config = v
         self._pending_config = None
         self._workspace = None
@@ -131,27 +120,101 @@ class MetareasonerNode(Node):
         self._finished = collections.OrderedDict()  # episode ids that ended (bounded)
         self._orphans = collections.OrderedDict()  # samples of episodes not announced yet
         self._decisions = 0
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        self._pub_stop = self.create_publisher(Float64MultiArray, proto.TOPIC_STOP,
-                                               proto.STOP_QOS)
         self._pub_diag = self.create_publisher(DiagnosticArray, proto.TOPIC_DIAGNOSTICS,
                                                proto.DIAGNOSTICS_QOS)
-        self.create_subscription(OccupancyGrid, proto.TOPIC_MAP, self._on_map, proto.MAP_QOS)
-        self.create_subscription(Image, proto.TOPIC_MAP_IMAGE, self._on_map_image,
-                                 proto.MAP_QOS)
-        self.create_subscription(DiagnosticStatus, proto.TOPIC_EPISODE, self._on_episode,
-                                 proto.EPISODE_QOS)
-        self.create_subscription(Float64MultiArray, proto.TOPIC_PROFILE, self._on_profile,
-                                 proto.PROFILE_QOS)
+        self.create_timer(1.0, self._diag_state)
+        if v["autostart"]:
+            if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+                raise StartupError(self._configure_error)
+            self.trigger_activate()
+        else:
+            self.get_logger().info("unconfigured: waiting for lifecycle transitions "
+                                   "(autostart is false)")
+
+    # ------------------------------------------------------------------ lifecycle
+    _configure_error = ""
+
+    def on_configure(self, state) -> TransitionCallbackReturn:
+        """Load the policy and the normaliser (a broken model file fails the transition) and
+        subscribe to the map and the episodes; decisions wait for activate."""
+        v = self._values()
+        try:
+            self._policy = self._make_policy(v)
+            self._normaliser = self._make_normaliser(v)
+        except (ModelLoadError, ValueError) as exc:
+            self._configure_error = str(exc)
+            if not self.get_parameter("autostart").value:  # else the exit line says it
+                self.get_logger().error(f"configure failed: {exc}")
+            return TransitionCallbackReturn.FAILURE
+        if "torch" in sys.modules:
+            # One small inference per episode or step: a second intra-op thread only contends
+            # with the planner for the cores (measured: CNN 55-77 ms per episode with torch's
+            # default threads beside a planner, against ~9 ms with one).
+            sys.modules["torch"].set_num_threads(1)
+        self._policy_cache = {self._policy_key(v): self._policy}
+        self._config = v
+        if not self._configured:
+            self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._configured = True
+        qos = map_qos(v)
+        self._pub_stop = self.create_publisher(proto.decision_type(self._fmt), proto.TOPIC_STOP,
+                                               proto.STOP_QOS)
+        self._entities = [
+            (self.destroy_publisher, self._pub_stop),
+            (self.destroy_subscription, self.create_subscription(
+                OccupancyGrid, proto.TOPIC_MAP, self._on_map, qos)),
+            (self.destroy_subscription, self.create_subscription(
+                Image, proto.TOPIC_MAP_IMAGE, self._on_map_image, qos)),
+            (self.destroy_subscription, self.create_subscription(
+                DiagnosticStatus, proto.TOPIC_EPISODE, self._on_episode, proto.EPISODE_QOS)),
+            (self.destroy_subscription, self.create_subscription(
+                proto.profile_type(self._fmt), proto.TOPIC_PROFILE, self._on_profile,
+                proto.PROFILE_QOS)),
+        ]
         for loaded in (self._policy, self._normaliser):
             if loaded.fallback:
                 self.get_logger().warning(loaded.note)
             elif loaded.note:
                 self.get_logger().info(loaded.note)
+        self._diag_config()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state) -> TransitionCallbackReturn:
+        self._active = True
+        v = self._config
         self.get_logger().info(
             f"ready: policy {self._policy.name!r}, normaliser {self._normaliser.name!r}, "
             f"w {v['w']:g}, Q {v['levels']}")
-        self._diag_config()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state) -> TransitionCallbackReturn:
+        self._active = False  # the planner then runs its episodes to the full time
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state) -> TransitionCallbackReturn:
+        self._active = False
+        for destroy, entity in self._entities:
+            try:
+                destroy(entity)
+            except Exception:  # noqa: BLE001 - already gone
+                pass
+        self._entities = []
+        self._current = None
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state) -> TransitionCallbackReturn:
+        self.before_exit()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _diag_state(self) -> None:
+        """Every second: the lifecycle state and what it runs, under the node's name."""
+        state = "active" if self._active else ("inactive" if self._entities else
+                                               "unconfigured")
+        values = {"state": state, "decisions": self._decisions}
+        if self._entities:
+            values.update(policy=self._policy.name, normaliser=self._normaliser.name)
+        self._diag("state", DiagnosticStatus.OK if self._active else DiagnosticStatus.WARN,
+                   state, values)
 
     # ------------------------------------------------------------------ configuration
     def _values(self, overrides=None) -> dict:
@@ -245,7 +308,7 @@ class MetareasonerNode(Node):
     def _diag(self, task: str, level, message: str, values: dict) -> None:
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
-        st = DiagnosticStatus(level=level, name=f"{NODE_NAME}: {task}", message=message,
+        st = DiagnosticStatus(level=level, name=f"{self.get_name()}: {task}", message=message,
                               hardware_id="metareason_ros")
         st.values = [KeyValue(key=str(k), value=str(val)) for k, val in values.items()]
         arr.status = [st]
@@ -380,7 +443,9 @@ class MetareasonerNode(Node):
             self._decide(ep, s)
 
     # ------------------------------------------------------------------ decisions
-    def _on_profile(self, msg: Float64MultiArray) -> None:
+    def _on_profile(self, msg) -> None:
+        if not self._active:
+            return
         try:
             s = proto.parse_profile(msg)
         except ValueError as exc:
@@ -415,7 +480,10 @@ class MetareasonerNode(Node):
                 stop = False
         q = float(quality(np.array([s.cost]), ep.first_cost, ep.predicted, ep.levels)[0])
         u = float(utility(q, s.step / ep.steps, ep.w))
-        self._pub_stop.publish(proto.decision_msg(ep.id, s.step, stop, q, u, ep.predicted))
+        self._pub_stop.publish(proto.decision_msg(
+            ep.id, s.step, stop, q, u, ep.predicted, self._fmt,
+            self.get_clock().now().to_msg() if self._fmt == "typed" else None,
+            self._config["frame_id"]))
         self._decisions += 1
         if self.get_logger().is_enabled_for(LoggingSeverity.DEBUG):
             self.get_logger().debug(f"episode {ep.id} step {s.step}/{ep.steps}: cost "
@@ -426,8 +494,9 @@ class MetareasonerNode(Node):
             self.get_logger().info(f"episode {ep.id}: stop at step {s.step}/{ep.steps} "
                                    f"(q {q:.3f}, U {u:.3f}, policy {ep.policy_name})")
 
-    def on_shutdown(self) -> None:
-        pass
+    def before_exit(self) -> None:
+        """SIGINT/SIGTERM: nothing to stop (decisions are answered as profiles arrive)."""
+        self._active = False
 
 
 def main(args=None) -> int:

@@ -2,7 +2,7 @@
 
 Translation only: messages and parameters become calls of ``core.planning`` (the same
 ``PlanningContext.plan`` that the CLI and dataset generation use), run in a planning worker
-process (``core.planning_worker``): OMPL's ``solve()`` holds the GIL of the process it runs in,
+process (``core.planning.worker``): OMPL's ``solve()`` holds the GIL of the process it runs in,
 and this node's process must stay free to answer DDS traffic on time. A worker that crashes
 fails its request with PLANNER_CRASHED; the next request starts a fresh one.
 
@@ -11,18 +11,30 @@ fails its request with PLANNER_CRASHED; the next request starts a fresh one.
   PlanningContext for that map, built in the map callback, before any request needs it (a map
   that arrives during a plan is built when that plan has returned). A request arriving while the
   map is built waits for it (``map_wait_time``).
-- ``make_plan`` (nav_msgs/srv/GetPlan) and ``goal_pose`` (start = last ``initialpose`` or the
-  ``start`` parameter; result on ``plan``) run one episode each, one at a time: a request while
-  another runs is answered at once with an empty path and code BUSY.
+- ``metareason/compute_path_to_pose`` (shaped like nav2_msgs/action/ComputePathToPose: nav2_msgs
+  where it is installed, else metareason_msgs): the result carries the path, the planning time
+  and Nav2's error code; feedback every decision step; cancel stops the plan; a new goal
+  preempts the running plan (whatever asked for it), as Nav2's planner server does.
+  ``make_plan`` (nav_msgs/srv/GetPlan, for move_base-style clients) and
+  ``metareason/goal_pose`` (start = last ``initialpose`` or the ``start`` parameter) run one
+  episode each; a request while another plan runs is answered at once with an empty path and
+  code BUSY. Every computed plan is published on ``metareason/plan``.
+- Paths: the planner's waypoints made dense (``path_resolution``, default the map's) with the
+  planned yaw along them, the last pose exactly the goal pose, all re-checked with the exact
+  footprint.
+- Managed (lifecycle) node: configure starts the planning worker and the map input (maps are
+  built while inactive), activate serves requests, deactivate stops a running plan, cleanup
+  releases everything. ``autostart`` (default true) configures and activates at start-up.
 - During phase 2 every decision step is published on ``metareason/profile`` as soon as the
   worker's sample arrives (the worker samples inside OMPL's termination condition, so on time;
   this process is idle meanwhile, so it forwards at once); ``metareason/episode`` carries the
   episode's context at request, start (first solution) and end. A stop on ``metareason/stop``
   counts only for the current episode and a step already published.
-- Failures: an empty path, a warning in the log and a ``diagnostics`` status with the code
-  (NO_MAP, INVALID_MAP, WRONG_FRAME, START_INVALID / GOAL_INVALID (NaN), START_OUTSIDE_MAP,
-  GOAL_OUTSIDE_MAP, START_OCCUPIED, GOAL_OCCUPIED, TIMEOUT (no path in phase1_time),
-  NO_VALID_PATH, BUSY, INVALID_PLANNER, PLANNER_CRASHED, CANCELED).
+- Failures: Nav2's code in the action result; for make_plan an empty path; always a warning in
+  the log and a ``diagnostics`` status with the code (NO_MAP, INVALID_MAP, WRONG_FRAME,
+  START_INVALID / GOAL_INVALID (NaN), START_OUTSIDE_MAP, GOAL_OUTSIDE_MAP, START_OCCUPIED,
+  GOAL_OCCUPIED, TIMEOUT (no path in phase1_time), NO_VALID_PATH, BUSY, INVALID_PLANNER,
+  PLANNER_CRASHED, CANCELED, INACTIVE).
 """
 from __future__ import annotations
 
@@ -34,26 +46,29 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+from builtin_interfaces.msg import Duration
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
 from nav_msgs.msg import OccupancyGrid, Path
 from nav_msgs.srv import GetPlan
 from rcl_interfaces.msg import ParameterDescriptor, SetParametersResult
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.node import Node
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image
-from std_msgs.msg import Float64MultiArray
 
-from ..core.planning import ANYTIME_PLANNERS, PlannerSpec, PlanningError, RunConfig, StopHandle
-from ..core.planning_worker import PlanningWorker, WorkerCrashed
-from ..core.robot import L_SHAPE, FootprintError, Robot
+from ..core.planning.planner import (ANYTIME_PLANNERS, DEFAULT_PARAMS, PlannerSpec,
+                                     PlanningError, RunConfig, StopHandle)
+from ..core.planning.worker import PlanningWorker, WorkerCrashed
+from ..core.world.robot import FootprintError
 from . import conversions as conv
+from . import interfaces
 from . import protocol as proto
 from ._listener import make_listener
 from ._runner import StartupError, run
 from .map_input import (MAP_PARAMETERS, float_range, grid_workspace, image_workspace, int_range,
-                        validate_map_values)
+                        map_qos, robot_from_values, validate_map_values)
 
 NODE_NAME = "planner_node"
 CLOCKS = ("wall", "work")
@@ -66,23 +81,24 @@ PARAMETERS = {
         "additional_constraints": "one of " + ", ".join(ANYTIME_PLANNERS)}),
     "planner_params": ("", "the planner's OMPL parameters as 'key=value' pairs separated by "
                        "spaces or commas, e.g. 'range=100 goal_bias=0.05' (RRT* family "
-                       "default range=100)", {}),
+                       "default: range = 0.2 x the map's larger side)", {}),
     "running_time": (1.0, "seconds of phase 2 (improvement after the first solution)",
                      {"floating_point_range": float_range(0.01, 3600.0)}),
     "steps": (200, "decision steps T; the profile has T + 1 samples",
               {"integer_range": int_range(1, 100000)}),
     "phase1_time": (5.0, "seconds allowed to find a first solution (then TIMEOUT)",
                     {"floating_point_range": float_range(0.01, 3600.0)}),
-    "goal_tolerance": (1.0, "goal tolerance in OMPL's SE(2) distance (m + 0.5 x rad)",
-                       {"floating_point_range": float_range(1e-6, 1e6)}),
+    "goal_tolerance": (0.0, "goal tolerance in OMPL's SE(2) distance (m + 0.5 x rad) where a "
+                       "path may end before its last stretch to the exact goal pose; 0: "
+                       "min(1, 2 map cells)", {"floating_point_range": float_range(0.0, 1e6)}),
+    "path_resolution": (0.0, "metres between consecutive poses of a returned path; 0: the "
+                        "map's resolution", {"floating_point_range": float_range(0.0, 1e6)}),
+    "autostart": (True, "configure and activate at start-up; false: wait for a lifecycle "
+                  "manager (nav2_lifecycle_manager, bond off)", {"read_only": True}),
     "clock": ("wall", "wall: steady clock; work: planner work (repeatable with a seed)",
               {"additional_constraints": "wall or work"}),
     "seed": (-1, "OMPL random seed; -1: not seeded",
              {"integer_range": int_range(-1, 2**31 - 1)}),
-    "footprint": ([float(v) for xy in L_SHAPE for v in xy],
-                  "robot footprint polygon in the robot frame, flat [x0, y0, x1, y1, ...] "
-                  "(metres; default the paper's L shape)",
-                  {"read_only": True, "additional_constraints": ">= 3 vertices, simple"}),
     "start": (Parameter.Type.DOUBLE_ARRAY, "[x, y, yaw] start for goal_pose requests when no "
               "initialpose has been received (unset by default)", {}),
     "map_wait_time": (30.0, "seconds a request waits for a map that is being built",
@@ -111,7 +127,7 @@ _DUMMY_SI = None
 def check_planner(name: str, params: dict) -> None:
     """Raise ValueError if OMPL's planner ``name`` does not take these parameters."""
     global _DUMMY_SI
-    from ..core._ompl import ob, og
+    from ..core.planning._ompl import ob, og
 
     spec = PlannerSpec(name, params)  # raises PlanningError (a ValueError) for a bad name
     if _DUMMY_SI is None:
@@ -145,14 +161,22 @@ def validate(values: dict) -> str | None:
         return str(exc)
     if values["clock"] not in CLOCKS:
         return f"clock: must be wall or work, got {values['clock']!r}"
-    try:
-        Robot.from_flat(values["footprint"] or [])
-    except FootprintError as exc:
-        return str(exc)
     start = values.get("start")
     if start is not None and (len(start) != 3 or not all(math.isfinite(v) for v in start)):
         return f"start: expected three finite numbers [x, y, yaw], got {list(start)}"
     return validate_map_values(values)
+
+
+PREEMPT_WAIT_S = 10.0  # a preempted plan answers within ms; this bounds a hung worker
+
+
+@dataclass
+class _Outcome:
+    """What a request produced: the path (empty on failure) and the code (NONE or a failure)."""
+
+    path: Path
+    code: str
+    reason: str
 
 
 class PlanFailure(Exception):
@@ -193,7 +217,7 @@ class _MapState:
     generation: int = 0
 
 
-class PlannerNode(Node):
+class PlannerNode(LifecycleNode):
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, **kwargs)
         for name, (default, description, extra) in PARAMETERS.items():
@@ -204,13 +228,15 @@ class PlannerNode(Node):
             raise StartupError(f"invalid parameter: {reason}")
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.frame_id = self.get_parameter("frame_id").value
-        self.robot = Robot.from_flat(self.get_parameter("footprint").value)
-
+        self.robot = robot_from_values(self._values())
+        self._fmt = proto.resolve_format(self.get_parameter("message_format").value)
+        self._active = False
+        self._worker = None
         self._worker_lock = threading.Lock()
-        self._worker = PlanningWorker(self.robot)  # starts now: its imports overlap ours
         self._map_cond = threading.Condition()
         self._map = _MapState()
         self._busy_lock = threading.Lock()
+        self._busy_cond = threading.Condition(self._busy_lock)
         self._busy = False
         self._episode: _Episode | None = None
         self._episode_base = random.SystemRandom().getrandbits(31) << 20
@@ -221,45 +247,145 @@ class PlannerNode(Node):
         self._stale_decisions = 0
         self._future_decisions = 0
         self._shutting_down = False
+        self._entities = []  # (destroy function, entity) made at configure
+        self._listener = self._listener_node = None
+        self._action = None
+        self._goal = None  # the action goal being executed
+        self._preempted = set()  # goal ids stopped by a newer goal
+        self._action_type, self._action_source = interfaces.compute_path_to_pose()
+        self._build_lock = threading.Lock()
+        self.create_timer(1.0, self._diag_state)  # the node's state for aggregators
+        if self.get_parameter("autostart").value:
+            if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+                raise StartupError(f"configure failed: {self._configure_error}")
+            self.trigger_activate()
+        else:
+            self.get_logger().info("unconfigured: waiting for lifecycle transitions "
+                                   "(autostart is false)")
 
-        plan_group = ReentrantCallbackGroup()  # make_plan + goal_pose: a second one gets BUSY
+    # ------------------------------------------------------------------ lifecycle
+    _configure_error = ""
+
+    def on_configure(self, state) -> TransitionCallbackReturn:
+        """Start the planning worker and the map input: maps are built while inactive."""
+        try:
+            self._worker = PlanningWorker(self.robot)  # starts now: its imports overlap ours
+        except Exception as exc:  # noqa: BLE001 - reported as a failed transition
+            self._configure_error = f"the planning worker did not start: {exc}"
+            if not self.get_parameter("autostart").value:  # else the exit line says it
+                self.get_logger().error(self._configure_error)
+            return TransitionCallbackReturn.FAILURE
+        values = self._values()
+        plan_group = ReentrantCallbackGroup()  # requests: a second one gets BUSY or preempts
         stop_group = MutuallyExclusiveCallbackGroup()  # decisions, while solve() runs
         # Map builds run one at a time, in arrival order, under _build_lock rather than in one
         # mutually exclusive callback group: a multi-threaded executor can leave a message of a
         # busy group untaken until some later wake-up (rclcpp#832, #2012 describe the same
         # mechanism); seen here as a map_image delivered 66 s late right after a map callback.
-        self._build_lock = threading.Lock()
         map_group = MutuallyExclusiveCallbackGroup()  # each topic in order, its own group
         image_group = MutuallyExclusiveCallbackGroup()
-        self._pub_profile = self.create_publisher(Float64MultiArray, proto.TOPIC_PROFILE,
-                                                  proto.PROFILE_QOS)
-        self._pub_episode = self.create_publisher(DiagnosticStatus, proto.TOPIC_EPISODE,
-                                                  proto.EPISODE_QOS)
-        self._pub_plan = self.create_publisher(Path, proto.TOPIC_PLAN, proto.PLAN_QOS)
-        self._pub_diag = self.create_publisher(DiagnosticArray, proto.TOPIC_DIAGNOSTICS,
-                                               proto.DIAGNOSTICS_QOS)
-        self.create_subscription(OccupancyGrid, proto.TOPIC_MAP, self._on_map, proto.MAP_QOS,
-                                 callback_group=map_group)
-        self.create_subscription(Image, proto.TOPIC_MAP_IMAGE, self._on_map_image,
-                                 proto.MAP_QOS, callback_group=image_group)
+        pub, sub = self.create_publisher, self.create_subscription
+        self._pub_profile = pub(proto.profile_type(self._fmt), proto.TOPIC_PROFILE,
+                                proto.PROFILE_QOS)
+        self._pub_episode = pub(DiagnosticStatus, proto.TOPIC_EPISODE, proto.EPISODE_QOS)
+        self._pub_plan = pub(Path, proto.TOPIC_PLAN, proto.PLAN_QOS)
+        self._pub_diag = pub(DiagnosticArray, proto.TOPIC_DIAGNOSTICS, proto.DIAGNOSTICS_QOS)
+        made = [(self.destroy_publisher, p) for p in (self._pub_profile, self._pub_episode,
+                                                      self._pub_plan)]
+        qos = map_qos(values)
+        made.append((self.destroy_subscription, sub(OccupancyGrid, proto.TOPIC_MAP,
+                                                    self._on_map, qos,
+                                                    callback_group=map_group)))
+        made.append((self.destroy_subscription, sub(Image, proto.TOPIC_MAP_IMAGE,
+                                                    self._on_map_image, qos,
+                                                    callback_group=image_group)))
         # Decisions: a thread of their own that runs while solve() holds the GIL (_listener.py);
         # an executor subscription in its own callback group where that is not possible.
+        dtype = proto.decision_type(self._fmt)
         self._listener, self._listener_node = make_listener(
-            self, Float64MultiArray, proto.TOPIC_STOP, proto.STOP_QOS, self._on_decision)
+            self, dtype, proto.TOPIC_STOP, proto.STOP_QOS, self._on_decision)
         if self._listener is None:
-            self.create_subscription(Float64MultiArray, proto.TOPIC_STOP, self._on_decision,
-                                     proto.STOP_QOS, callback_group=stop_group)
-        self.create_subscription(PoseStamped, proto.TOPIC_GOAL, self._on_goal, proto.GOAL_QOS,
-                                 callback_group=plan_group)
-        self.create_subscription(PoseWithCovarianceStamped, proto.TOPIC_INITIAL_POSE,
-                                 self._on_initial_pose, proto.GOAL_QOS)
-        self.create_service(GetPlan, proto.SERVICE_MAKE_PLAN, self._on_make_plan,
-                            callback_group=plan_group)
+            made.append((self.destroy_subscription, sub(dtype, proto.TOPIC_STOP,
+                                                        self._on_decision, proto.STOP_QOS,
+                                                        callback_group=stop_group)))
+        made.append((self.destroy_subscription, sub(PoseStamped, proto.TOPIC_GOAL,
+                                                    self._on_goal, proto.GOAL_QOS,
+                                                    callback_group=plan_group)))
+        made.append((self.destroy_subscription, sub(PoseWithCovarianceStamped,
+                                                    proto.TOPIC_INITIAL_POSE,
+                                                    self._on_initial_pose, proto.GOAL_QOS)))
+        made.append((self.destroy_service, self.create_service(
+            GetPlan, proto.SERVICE_MAKE_PLAN, self._on_make_plan, callback_group=plan_group)))
+        if self._action_type is not None:
+            self._action = ActionServer(
+                self, self._action_type, proto.ACTION_COMPUTE_PATH, self._execute_goal,
+                goal_callback=self._on_goal_request, cancel_callback=self._on_cancel,
+                handle_accepted_callback=self._on_goal_accepted, callback_group=plan_group)
+        else:
+            self.get_logger().warning(
+                f"no action '{proto.ACTION_COMPUTE_PATH}': neither nav2_msgs nor metareason_msgs "
+                "is built here (bash scripts/dev.sh builds metareason_msgs); make_plan serves")
+        self._entities = made
         self.get_logger().info(
-            f"ready: waiting for a map on '{proto.TOPIC_MAP}' or '{proto.TOPIC_MAP_IMAGE}'; "
+            f"configured: waiting for a map on '{proto.TOPIC_MAP}' or '{proto.TOPIC_MAP_IMAGE}'; "
             f"planner {self.get_parameter('planner').value}, running time "
             f"{self.get_parameter('running_time').value:g} s, T = "
             f"{self.get_parameter('steps').value}")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state) -> TransitionCallbackReturn:
+        self._active = True
+        self.get_logger().info(
+            "ready: serving " + ", ".join(
+                x for x in (self._action and f"'{proto.ACTION_COMPUTE_PATH}'",
+                            f"'{proto.SERVICE_MAKE_PLAN}'", f"'{proto.TOPIC_GOAL}'") if x))
+        self._diag_state()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state) -> TransitionCallbackReturn:
+        self._active = False
+        self._stop_running("deactivated")
+        self._diag_state()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state) -> TransitionCallbackReturn:
+        self._release()
+        with self._map_cond:
+            self._map = _MapState(generation=self._map.generation + 1)
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state) -> TransitionCallbackReturn:
+        self.before_exit()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _stop_running(self, reason: str, wait: float = 5.0) -> None:
+        """Stop the plan in progress (if any) and wait until it has answered."""
+        ep = self._episode
+        if ep is not None:
+            ep.stop.stop(reason)
+        with self._busy_cond:
+            self._busy_cond.wait_for(lambda: not self._busy, wait)
+
+    def _release(self) -> None:
+        self._active = False
+        self._stop_running("shutdown")
+        if self._action is not None:
+            self._action.destroy()
+            self._action = None
+        for destroy, entity in self._entities:
+            try:
+                destroy(entity)
+            except Exception:  # noqa: BLE001 - already gone
+                pass
+        self._entities = []
+        if self._listener is not None:
+            self._listener.close()
+            self._listener_node.destroy_node()
+            self._listener = self._listener_node = None
+        with self._worker_lock:
+            if self._worker is not None:
+                self._worker.close()
+                self._worker = None
 
     # ------------------------------------------------------------------ parameters
     def _values(self, overrides=None) -> dict:
@@ -278,23 +404,57 @@ class PlannerNode(Node):
             return SetParametersResult(successful=False, reason=reason)
         return SetParametersResult(successful=True)
 
-    def _run_config(self) -> tuple[PlannerSpec, RunConfig]:
+    def _run_config(self, state: "_MapState", planner_id: str = "") -> tuple[PlannerSpec,
+                                                                               RunConfig]:
+        """The planner and run for a request on ``state``'s map; defaults that depend on the
+        map (range, goal tolerance, path resolution) are scaled to it."""
         v = self._values()
         seed = v["seed"] if v["seed"] >= 0 else None
-        return (PlannerSpec(v["planner"], parse_planner_params(v["planner_params"])),
+        name = planner_id or v["planner"]
+        if name not in ANYTIME_PLANNERS:
+            raise PlanningError("INVALID_PLANNER", f"planner_id: {name!r} is not one of "
+                                f"{', '.join(ANYTIME_PLANNERS)} (or empty for the planner "
+                                "parameter's)")
+        params = parse_planner_params(v["planner_params"]) if name == v["planner"] else {}
+        ws = state.workspace
+        if "range" in DEFAULT_PARAMS.get(name, {}) and "range" not in params:
+            params["range"] = 0.2 * max(ws.width, ws.height) * ws.resolution
+        tolerance = v["goal_tolerance"] or min(1.0, 2.0 * ws.resolution)
+        return (PlannerSpec(name, params),
                 RunConfig(running_time=v["running_time"], steps=v["steps"],
-                          phase1_time=v["phase1_time"], goal_tolerance=v["goal_tolerance"],
-                          seed=seed, clock=v["clock"]))
+                          phase1_time=v["phase1_time"], goal_tolerance=tolerance,
+                          seed=seed, clock=v["clock"],
+                          path_resolution=v["path_resolution"] or ws.resolution,
+                          exact_goal=True))
 
     # ------------------------------------------------------------------ diagnostics
     def _diag(self, task: str, level, message: str, values: dict) -> None:
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
-        st = DiagnosticStatus(level=level, name=f"{NODE_NAME}: {task}", message=message,
+        st = DiagnosticStatus(level=level, name=f"{self.get_name()}: {task}", message=message,
                               hardware_id="metareason_ros")
         st.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
         arr.status = [st]
         self._pub_diag.publish(arr)
+
+    def _diag_state(self) -> None:
+        """Every second: the lifecycle state, the map and the planner, under the node's name."""
+        if not hasattr(self, "_pub_diag") or self._shutting_down:
+            return
+        state = "active" if self._active else ("inactive" if self._entities else
+                                               "unconfigured")
+        m = self._map
+        level = DiagnosticStatus.OK if state == "active" and m.status == "ready" else \
+            DiagnosticStatus.WARN
+        try:
+            self._diag("state", level, f"{state}, map {m.status}",
+                       {"state": state, "map": m.status, "map_size": m.size,
+                        "busy": self._busy, "episodes": self._episode_count,
+                        "planner": self.get_parameter("planner").value,
+                        "action": proto.ACTION_COMPUTE_PATH if self._action else "",
+                        "action_type": self._action_source or ""})
+        except Exception:  # noqa: BLE001 - publisher destroyed at cleanup
+            pass
 
     # ------------------------------------------------------------------ maps
     def _set_map_invalid(self, reason: str, stamp: float) -> None:
@@ -356,6 +516,8 @@ class PlannerNode(Node):
     def _live_worker(self) -> PlanningWorker:
         """The planning worker, started afresh if the last one died."""
         with self._worker_lock:
+            if self._worker is None:
+                raise WorkerCrashed("the node is not configured")
             if not self._worker.alive:
                 self.get_logger().error(f"planning worker (pid {self._worker.pid}) is gone; "
                                         "starting a new one")
@@ -366,7 +528,7 @@ class PlannerNode(Node):
     def _ready_worker(self, state: _MapState) -> PlanningWorker:
         """A worker that holds ``state``'s map (rebuilt there if the worker was restarted)."""
         worker = self._worker
-        if worker.alive:
+        if worker is not None and worker.alive:
             return worker
         worker = self._live_worker()
         t0 = time.monotonic()
@@ -391,7 +553,7 @@ class PlannerNode(Node):
 
     # ------------------------------------------------------------------ requests
     def _on_make_plan(self, request, response):
-        response.plan = self._handle(request.start, request.goal, "make_plan")
+        response.plan = self._handle(request.start, request.goal, "make_plan").path
         return response
 
     def _on_initial_pose(self, msg: PoseWithCovarianceStamped) -> None:
@@ -400,20 +562,25 @@ class PlannerNode(Node):
         ps.pose = msg.pose.pose
         self._initial_pose = ps
 
-    def _on_goal(self, msg: PoseStamped) -> None:
+    def _robot_pose(self) -> PoseStamped | None:
+        """Where the robot is, for requests without a start: the last initialpose, else the
+        ``start`` parameter (this node reads no TF)."""
         start = self._initial_pose
         if start is None:
             p = self.get_parameter_or("start", None)
             if p is not None and p.type_ != Parameter.Type.NOT_SET:
                 x, y, yaw = p.value
                 start = conv.pose_stamped(x, y, yaw, self.frame_id)
+        return start
+
+    def _on_goal(self, msg: PoseStamped) -> None:
+        start = self._robot_pose()
         if start is None:
-            path = self._fail("START_INVALID", "no start for goal_pose: publish initialpose "
-                              "(RViz '2D Pose Estimate') or set the start parameter",
-                              "goal_pose", self._next_request())
-        else:
-            path = self._handle(start, msg, "goal_pose")
-        self._pub_plan.publish(path)
+            self._fail("START_INVALID", "no start for goal_pose: publish initialpose "
+                       "(RViz '2D Pose Estimate') or set the start parameter", "goal_pose",
+                       self._next_request())
+            return
+        self._handle(start, msg, "goal_pose")
 
     def _next_request(self) -> int:
         self._request_count += 1
@@ -426,17 +593,25 @@ class PlannerNode(Node):
         return p
 
     def _fail(self, code: str, reason: str, source: str, request_id: int,
-              episode_id: int | None = None) -> Path:
+              episode_id: int | None = None) -> "_Outcome":
         self.get_logger().warning(f"{source} request {request_id} failed: {code}: {reason}")
         values = {"code": code, "reason": reason, "request_id": request_id, "source": source}
         if episode_id is not None:
             values["episode_id"] = episode_id
         level = DiagnosticStatus.WARN if code == "BUSY" else DiagnosticStatus.ERROR
         self._diag(source, level, f"{code}: {reason}", values)
-        return self._empty_path()
+        return _Outcome(self._empty_path(), code, reason)
 
-    def _handle(self, start_msg: PoseStamped, goal_msg: PoseStamped, source: str) -> Path:
+    def _handle(self, start_msg: PoseStamped, goal_msg: PoseStamped, source: str, *,
+                planner_id: str = "", preempt: bool = False, feedback=None) -> "_Outcome":
+        """One request, start to answer: checks, the episode, and the plan published.
+
+        ``preempt``: stop a plan in progress and run this one after it (an action goal);
+        otherwise a request while another runs is answered BUSY."""
         rid = self._next_request()
+        if not self._active:
+            return self._fail("INACTIVE", "the node is not active (lifecycle state: activate "
+                              "it, or start it with autostart true)", source, rid)
         try:
             poses = []
             for which, ps in (("start", start_msg), ("goal", goal_msg)):
@@ -452,7 +627,13 @@ class PlannerNode(Node):
                 poses.append(pose)
         except PlanFailure as exc:
             return self._fail(exc.code, exc.reason, source, rid)
-        with self._busy_lock:
+        with self._busy_cond:
+            if preempt and self._busy and not self._shutting_down:
+                ep = self._episode
+                if ep is not None:
+                    ep.stop.stop("preempted")
+                self._busy_cond.wait_for(lambda: not self._busy or self._shutting_down,
+                                         PREEMPT_WAIT_S)
             shutting_down = self._shutting_down
             busy = self._busy
             if not (busy or shutting_down):
@@ -471,15 +652,92 @@ class PlannerNode(Node):
             except PlanningError as exc:
                 raise PlanFailure(exc.code, exc.message) from None
             try:
-                spec, cfg = self._run_config()
+                spec, cfg = self._run_config(state, planner_id)
             except (PlanningError, ValueError) as exc:
                 raise PlanFailure("INVALID_PLANNER", str(exc)) from None
-            return self._episode_run(worker, state, poses[0], poses[1], spec, cfg, source, rid)
+            path = self._episode_run(worker, state, poses[0], poses[1], spec, cfg, source, rid,
+                                     feedback)
+            self._pub_plan.publish(path)
+            return _Outcome(path, "NONE", "")
         except PlanFailure as exc:
             return self._fail(exc.code, exc.reason, source, rid)
         finally:
-            with self._busy_lock:
+            with self._busy_cond:
                 self._busy = False
+                self._busy_cond.notify_all()
+
+    # ------------------------------------------------------------------ the action
+    def _on_goal_request(self, goal_request) -> GoalResponse:
+        if not self._active or self._shutting_down:
+            self.get_logger().warning(f"{proto.ACTION_COMPUTE_PATH}: goal rejected, the node "
+                                      "is not active")
+            return GoalResponse.REJECT
+        return GoalResponse.ACCEPT
+
+    def _on_goal_accepted(self, goal_handle) -> None:
+        """A new goal preempts the one being executed (Nav2's planner server does the same)."""
+        old = self._goal
+        if old is not None and old.is_active:
+            self._preempted.add(bytes(old.goal_id.uuid))
+            ep = self._episode
+            if ep is not None:
+                ep.stop.stop("preempted")
+        goal_handle.execute()
+
+    def _on_cancel(self, goal_handle) -> CancelResponse:
+        if self._goal is goal_handle:
+            ep = self._episode
+            if ep is not None:
+                ep.stop.stop("canceled")
+        return CancelResponse.ACCEPT
+
+    def _execute_goal(self, goal_handle):
+        t0 = time.monotonic()
+        self._goal = goal_handle
+        req = goal_handle.request
+        result = self._action_type.Result()
+        fb_type = self._action_type.Feedback
+        has_feedback = hasattr(fb_type(), "best_cost")
+
+        def feedback(step, steps, cost):
+            if has_feedback:
+                fb = fb_type()
+                fb.step, fb.steps, fb.best_cost = int(step), int(steps), float(cost)
+                fb.elapsed_s = time.monotonic() - t0
+                goal_handle.publish_feedback(fb)
+
+        try:
+            start = req.start if req.use_start else self._robot_pose()
+            if start is None:
+                rid = self._next_request()
+                out = self._fail("TF_ERROR", "use_start is false and the robot's pose is not "
+                                 "known: publish initialpose or set the start parameter "
+                                 "(this node reads no TF)", proto.ACTION_COMPUTE_PATH, rid)
+            else:
+                out = self._handle(start, req.goal, proto.ACTION_COMPUTE_PATH,
+                                   planner_id=req.planner_id, preempt=True,
+                                   feedback=feedback if has_feedback else None)
+        finally:
+            if self._goal is goal_handle:
+                self._goal = None
+        result.path = out.path
+        seconds = time.monotonic() - t0
+        result.planning_time = Duration(sec=int(seconds), nanosec=int((seconds % 1) * 1e9))
+        result.error_code = interfaces.nav2_error_code(out.code)
+        result.error_msg = "" if out.code == "NONE" else f"{out.code}: {out.reason}"
+        gid = bytes(goal_handle.goal_id.uuid)
+        if gid in self._preempted:
+            self._preempted.discard(gid)
+            if out.code == "NONE":
+                result.error_msg = "preempted by a newer goal: the path so far"
+            goal_handle.abort()
+        elif goal_handle.is_cancel_requested:
+            goal_handle.canceled()
+        elif out.code == "NONE":
+            goal_handle.succeed()
+        else:
+            goal_handle.abort()
+        return result
 
     # ------------------------------------------------------------------ one episode
     def _metareasoner_present(self) -> bool:
@@ -495,7 +753,8 @@ class PlannerNode(Node):
         return present
 
     def _episode_run(self, worker: PlanningWorker, state: _MapState, start, goal,
-                     spec: PlannerSpec, cfg: RunConfig, source: str, rid: int) -> Path:
+                     spec: PlannerSpec, cfg: RunConfig, source: str, rid: int,
+                     feedback=None) -> Path:
         self._episode_count += 1
         ep = _Episode(self._episode_base + self._episode_count, cfg.steps, cfg.running_time,
                       time.monotonic())
@@ -517,11 +776,16 @@ class PlannerNode(Node):
             info.update(first_cost=float(cost), first_solution_s=ep.t_first - ep.t_request)
             self._pub_episode.publish(proto.episode_msg("start", info))
 
+        fmt, frame, clock = self._fmt, self.frame_id, self.get_clock()
+
         def on_sample(step, t, cost):
             ep.last_step = step
             ep.pub_times[step] = time.monotonic()
             pub_profile(profile_msg(ep.id, step, ep.steps, t, cost, first["cost"],
-                                    ep.running_time))
+                                    ep.running_time, fmt,
+                                    clock.now().to_msg() if fmt == "typed" else None, frame))
+            if feedback is not None:
+                feedback(step, ep.steps, cost)
             return False
 
         self.get_logger().info(
@@ -576,8 +840,16 @@ class PlannerNode(Node):
             if reason in ("phase1_timeout",):
                 raise PlanFailure("TIMEOUT", f"no path found within phase1_time = "
                                   f"{cfg.phase1_time:g} s")
-            if reason in ("stopped_in_phase1", "shutdown"):
-                raise PlanFailure("CANCELED", "planning was stopped before a first solution")
+            if reason == "no_route":
+                raise PlanFailure("NO_VALID_PATH", "no path exists: the goal is not connected "
+                                  "to the start through space the robot fits in")
+            if reason == "goal_unreachable":
+                raise PlanFailure("NO_VALID_PATH", "the path reaches the goal region but the "
+                                  "last stretch to the exact goal pose collides")
+            if reason in ("stopped_in_phase1", "shutdown", "canceled", "preempted",
+                          "deactivated"):
+                raise PlanFailure("CANCELED", f"planning was stopped before a first solution "
+                                  f"({reason})")
             raise PlanFailure("NO_VALID_PATH", f"no verified path ({reason})")
         msg = (f"episode {ep.id}: {res.status}, stop {reason} at step "
                f"{info.get('stop_step')}/{cfg.steps}, cost {info.get('first_cost', math.nan):.2f}"
@@ -644,24 +916,15 @@ class PlannerNode(Node):
             ep.stop.stop("metareasoner")
 
     # ------------------------------------------------------------------ shutdown
-    def on_shutdown(self) -> None:
-        with self._busy_lock:
+    def before_exit(self) -> None:
+        """SIGINT/SIGTERM or the shutdown transition: stop a plan in progress (it answers with
+        what it has), then release the worker and every entity."""
+        with self._busy_cond:
+            if self._shutting_down:
+                return
             self._shutting_down = True
-        ep = self._episode
-        if ep is not None:
-            ep.stop.stop("shutdown")
-        deadline = time.monotonic() + 5.0
-        while time.monotonic() < deadline:  # let the stopped plan return and answer
-            with self._busy_lock:
-                if not self._busy:
-                    break
-            time.sleep(0.01)
-        if self._listener is not None:
-            self._listener.close()
-            self._listener_node.destroy_node()
-            self._listener = None
-        with self._worker_lock:
-            self._worker.close()
+            self._busy_cond.notify_all()  # a request waiting to preempt gives up
+        self._release()  # stops the plan in progress and waits for its answer
         self.get_logger().info("shutting down")
 
 

@@ -31,11 +31,12 @@ TOPIC_MAP_IMAGE = "map_image"
 TOPIC_PROFILE = "metareason/profile"
 TOPIC_STOP = "metareason/stop"
 TOPIC_EPISODE = "metareason/episode"
-TOPIC_PLAN = "plan"
-TOPIC_GOAL = "goal_pose"
+TOPIC_PLAN = "metareason/plan"  # not Nav2's "plan": both may run in one namespace
+TOPIC_GOAL = "metareason/goal_pose"  # not RViz's "goal_pose" (remap it for standalone use)
 TOPIC_INITIAL_POSE = "initialpose"
 TOPIC_DIAGNOSTICS = "/diagnostics"  # absolute, as diagnostic_updater: aggregators read it
 SERVICE_MAKE_PLAN = "make_plan"
+ACTION_COMPUTE_PATH = "metareason/compute_path_to_pose"  # not Nav2's compute_path_to_pose
 
 PROFILE_FIELDS = ("episode_id", "step", "steps", "time_s", "cost", "first_cost",
                   "running_time_s")
@@ -59,6 +60,7 @@ def _qos(depth: int, transient_local: bool) -> QoSProfile:
 
 
 MAP_QOS = _qos(1, True)  # map_server's latched map
+MAP_QOS_VOLATILE = _qos(1, False)  # a costmap publisher (map_subscribe_transient_local false)
 PLAN_QOS = _qos(1, True)  # the last plan, for RViz joining late
 EPISODE_QOS = _qos(10, True)  # a meta-reasoner started mid-episode still learns the episode
 DIAGNOSTICS_QOS = _qos(20, True)  # compatible with volatile subscribers (aggregators, echo)
@@ -105,13 +107,81 @@ class Decision:
     predicted_optimum: float = math.nan
 
 
+# --------------------------------------------------------------------------- typed messages
+MESSAGE_FORMATS = ("auto", "typed", "arrays")
+
+
+def typed_messages():
+    """The (Profile, Decision) message classes of metareason_msgs, or None where the interface
+    package was not built (no C compiler at set-up): the arrays are used then."""
+    try:
+        from metareason_msgs.msg import Decision as DecisionMsg
+        from metareason_msgs.msg import Profile as ProfileMsg
+    except ImportError:
+        return None
+    return ProfileMsg, DecisionMsg
+
+
+def resolve_format(fmt: str) -> str:
+    """``typed`` or ``arrays`` for the ``message_format`` parameter; ValueError naming it when
+    typed messages are asked for and not built."""
+    if fmt not in MESSAGE_FORMATS:
+        raise ValueError(f"message_format: must be one of {', '.join(MESSAGE_FORMATS)}, got "
+                         f"{fmt!r}")
+    if fmt == "arrays":
+        return fmt
+    if typed_messages() is None:
+        if fmt == "typed":
+            raise ValueError("message_format: typed needs the metareason_msgs interfaces, "
+                             "which are not built here (bash scripts/dev.sh builds them; it "
+                             "needs a C++ compiler: apt install g++), or use arrays")
+        return "arrays"
+    return "typed"
+
+
+def profile_type(fmt: str):
+    return typed_messages()[0] if fmt == "typed" else Float64MultiArray
+
+
+def decision_type(fmt: str):
+    return typed_messages()[1] if fmt == "typed" else Float64MultiArray
+
+
+def episode_uuid(episode_id: int) -> bytes:
+    """A UUID for an episode id, the same in every process (uuid5 of the id)."""
+    import uuid
+
+    return uuid.uuid5(uuid.NAMESPACE_OID, f"metareason_ros.episode.{int(episode_id)}").bytes
+
+
+def _typed(cls, stamp, frame_id: str, episode_id: int, **fields):
+    msg = cls()
+    if stamp is not None:
+        msg.header.stamp = stamp
+    msg.header.frame_id = frame_id
+    msg.episode_uuid.uuid = list(episode_uuid(episode_id))
+    msg.episode_id = int(episode_id)
+    for k, v in fields.items():
+        setattr(msg, k, v)
+    return msg
+
+
 def profile_msg(episode_id: int, step: int, steps: int, time_s: float, cost: float,
-                first_cost: float, running_time_s: float) -> Float64MultiArray:
+                first_cost: float, running_time_s: float, fmt: str = "arrays", stamp=None,
+                frame_id: str = "map"):
+    if fmt == "typed":
+        return _typed(typed_messages()[0], stamp, frame_id, episode_id, step=int(step),
+                      steps=int(steps), time_s=float(time_s), cost=float(cost),
+                      first_cost=float(first_cost), running_time_s=float(running_time_s))
     return _array(PROFILE_FIELDS, (episode_id, step, steps, time_s, cost, first_cost,
                                    running_time_s))
 
 
-def parse_profile(msg: Float64MultiArray) -> ProfileSample:
+def parse_profile(msg) -> ProfileSample:
+    if not isinstance(msg, Float64MultiArray):
+        return ProfileSample(int(msg.episode_id), int(msg.step), int(msg.steps),
+                             float(msg.time_s), float(msg.cost), float(msg.first_cost),
+                             float(msg.running_time_s))
     d = _unpack(msg, PROFILE_FIELDS, "profile sample")
     if not all(math.isfinite(v) for v in d[:3]):
         raise ValueError("profile sample: episode_id, step and steps must be finite")
@@ -119,13 +189,20 @@ def parse_profile(msg: Float64MultiArray) -> ProfileSample:
 
 
 def decision_msg(episode_id: int, step: int, stop: bool, q: float = math.nan,
-                 utility: float = math.nan,
-                 predicted_optimum: float = math.nan) -> Float64MultiArray:
+                 utility: float = math.nan, predicted_optimum: float = math.nan,
+                 fmt: str = "arrays", stamp=None, frame_id: str = "map"):
+    if fmt == "typed":
+        return _typed(typed_messages()[1], stamp, frame_id, episode_id, step=int(step),
+                      stop=bool(stop), q=float(q), utility=float(utility),
+                      predicted_optimum=float(predicted_optimum))
     return _array(DECISION_FIELDS, (episode_id, step, 1.0 if stop else 0.0, q, utility,
                                     predicted_optimum))
 
 
-def parse_decision(msg: Float64MultiArray) -> Decision:
+def parse_decision(msg) -> Decision:
+    if not isinstance(msg, Float64MultiArray):
+        return Decision(int(msg.episode_id), int(msg.step), bool(msg.stop), float(msg.q),
+                        float(msg.utility), float(msg.predicted_optimum))
     d = _unpack(msg, DECISION_FIELDS, "decision")
     if not all(math.isfinite(v) for v in d[:3]):
         raise ValueError("decision: episode_id, step and stop must be finite")

@@ -37,7 +37,7 @@ class EpisodeContext:
 
 
 def quality_level(cost: float, worst: float, optimal: float, levels: int) -> int:
-    """Q * q for one sample, exactly as :func:`metareason_ros.core.profile.quality` floors it.
+    """Q * q for one sample, exactly as :func:`metareason_ros.core.planning.profile.quality` floors it.
 
     The scalar twin of the vectorised function, for the per-step path (a numpy call per step
     costs more than the whole decision); ``test_policies`` checks that the two agree.
@@ -66,7 +66,7 @@ class HistoryTracker:
     After ``update(step, cost)``: ``level`` = Q q_i, ``prev_level`` = Q q_{i-1} (q_{-1} := q_0),
     ``flatness`` = previous consecutive steps with the same quality, ``jump`` = level - prev_level
     (so slope = jump / Q * T), ``improvements`` = steps whose quality rose, ``t`` = i / T, ``q``.
-    Matches :func:`metareason_ros.core.profile.features` (tested).
+    Matches :func:`metareason_ros.core.planning.profile.features` (tested).
     """
 
     __slots__ = ("worst", "optimal", "levels", "steps", "level", "prev_level", "flatness",
@@ -149,7 +149,7 @@ class Policy(abc.ABC):
 
 def levels_of(costs, contexts) -> np.ndarray:
     """Q q for many profiles as the policies see them (predicted optimum of each context)."""
-    from ..profile import quality
+    from ..planning.profile import quality
 
     costs = np.asarray(costs, dtype=float)
     worst = np.array([c.first_cost for c in contexts], dtype=float)

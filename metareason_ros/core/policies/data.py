@@ -5,7 +5,7 @@ optimum (``optimum``: what every utility is scored with) and the optimum the pol
 (``predicted``: the normaliser's prediction; ground truth only in the normaliser study). Only
 complete profiles are kept (a failed run has no profile to stop on).
 
-``from_dataset`` adapts the project's :class:`~metareason_ros.core.datasets.ProfileDataset`;
+``from_dataset`` adapts the project's :class:`~metareason_ros.core.data.datasets.ProfileDataset`;
 ``load_profiles(dir)`` is the one line that reads a dataset directory (it falls back to the
 ``.npz`` layout of the throw-away datasets made before ``datasets.py`` existed).
 """
@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..modelfiles import manifest_path
-from ..profile import normalised_time, oracle_stop, quality, utility
+from ..planning.profile import normalised_time, oracle_stop, quality, utility
 from .base import EpisodeContext
 
 
@@ -195,7 +195,7 @@ def load_dataset_any(path):
     npz = sorted(glob.glob(os.path.join(path, "*.npz"))) if os.path.isdir(path) else (
         [path] if str(path).endswith(".npz") else [])
     try:
-        from ..datasets import load_dataset
+        from ..data.datasets import load_dataset
     except ImportError:
         load_dataset = None
     if load_dataset is not None and os.path.isdir(path):
@@ -220,8 +220,8 @@ def predicted_optima(ds, normaliser: str, model_dir: str | None = None):
     workspace; None for ``ground_truth`` (the reference optimum itself)."""
     if normaliser in (None, "", "ground_truth"):
         return None
-    from ..datasets import dataset_robot
-    from ..normalisers import load_normaliser
+    from ..data.datasets import dataset_robot
+    from ..normalise.loading import load_normaliser
 
     norm = load_normaliser(normaliser, model_dir, robot=dataset_robot(ds))  # this data's robot
     per_ws = {}
@@ -234,7 +234,7 @@ def held_out_rows(ds) -> np.ndarray:
     """Per-run flag: the run's workspace is in the project-wide held-out set
     (``datasets.is_held_out``: a hash of map, start and goal, so the normaliser, the policies
     and every evaluation agree, whatever the order of the datasets)."""
-    from ..datasets import is_held_out
+    from ..data.datasets import is_held_out
 
     flag = {wid: bool(is_held_out(ds.workspace(wid), w["start"], w["goal"]))
             for wid, w in ds.workspaces.items()}
@@ -245,7 +245,7 @@ def load_many(paths, planner: str | None = None, normaliser: str = "ground_truth
               model_dir: str | None = None, levels: int = 30) -> ProfileSet:
     """Several dataset directories as one ProfileSet of one planner, with the held-out flag;
     workspace ids are made unique across the datasets."""
-    from ..datasets import ProfileDataset, load_dataset
+    from ..data.datasets import ProfileDataset, load_dataset
 
     parts = []
     for p in paths:
@@ -272,7 +272,7 @@ def load_many(paths, planner: str | None = None, normaliser: str = "ground_truth
 
 def planners_in(paths) -> list:
     """The planners whose runs the dataset directories hold."""
-    from ..datasets import load_dataset
+    from ..data.datasets import load_dataset
 
     names = set()
     for p in paths:

@@ -31,8 +31,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..profile import features as profile_features
-from ..profile import normalised_time
+from ..planning.profile import features as profile_features
+from ..planning.profile import normalised_time
 from .base import EpisodeContext, HistoryTracker, Policy
 
 FEATURES = ("t", "q", "q_prev", "slope", "flatness")

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..profile import normalised_time
+from ..planning.profile import normalised_time
 from .base import EpisodeContext, Policy, quality_level
 from .simple import fit_grid, nearest
 

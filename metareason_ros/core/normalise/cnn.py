@@ -26,10 +26,10 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from .datasets import is_held_out
-from .modelfiles import manifest_path
+from ..data.datasets import is_held_out
+from ..modelfiles import manifest_path
 from .normalisers import Geodesic, Normaliser, StraightLine
-from .workspace import Workspace
+from ..world.workspace import Workspace
 
 FORMAT_VERSION = 1
 INPUT = 64
@@ -148,7 +148,7 @@ class RouteFeatures:
     ``ROUTE_CAP``) and 1.0 where that disc has no route at all."""
 
     def __init__(self, config: "CNNConfig", robot=None):
-        from .robot import Robot
+        from ..world.robot import Robot
 
         robot = robot or Robot.l_shape()
         self.hybrid = config.mode == "hybrid"
@@ -183,7 +183,7 @@ class CNNNormaliser(Normaliser):
     """A trained CNN normaliser (see the module docstring)."""
 
     def __init__(self, net, config: CNNConfig, manifest: dict | None = None, robot=None):
-        from .robot import robot_of
+        from ..world.robot import robot_of
 
         self.net = net.eval()
         self.config = config
@@ -302,7 +302,7 @@ class CNNNormaliser(Normaliser):
             net.load_state_dict(state)
         except Exception as exc:  # noqa: BLE001 - torch raises many kinds
             raise NormaliserFileError(f"{wpath}: cannot load the weights ({exc})") from exc
-        from .robot import robot_of
+        from ..world.robot import robot_of
 
         try:
             robot = robot_of(manifest.get("footprint"))
@@ -502,7 +502,7 @@ def train_from_datasets(data_dirs, out_stem: str, mode: str = "hybrid", seed: in
     """
     from dataclasses import replace
 
-    from .datasets import common_robot, load_dataset
+    from ..data.datasets import common_robot, load_dataset
 
     datasets = [load_dataset(d) for d in data_dirs]
     robot = common_robot(datasets, data_dirs)

@@ -21,8 +21,8 @@ import math
 
 import numpy as np
 
-from .policies.data import ProfileSet
-from .policies.simple import BestFixedTimePolicy, OraclePolicy
+from ..policies.data import ProfileSet
+from ..policies.simple import BestFixedTimePolicy, OraclePolicy
 
 
 def stops_of(policy, data: ProfileSet, w: float) -> np.ndarray:
@@ -263,7 +263,7 @@ def feature_set_table(train: ProfileSet, test: ProfileSet, alphas=None, val_frac
     feature combinations seen and the estimation time on the training set."""
     import time
 
-    from .policies.model_based import FEATURE_SETS, TransitionModel
+    from ..policies.model_based import FEATURE_SETS, TransitionModel
 
     alphas = alphas or (1.0, 0.3, 0.1, 0.03, 0.01, 0.003, 0.001)
     fit, val = train.split_by_workspace(val_fraction, seed) if len(

@@ -23,15 +23,15 @@ import time
 
 import numpy as np
 
-from .evaluation import mean_utilities, policy_utility
-from .policies.data import ProfileSet
-from .policies.model_based import (ModelBasedPolicy, TransitionModel, feature_name,
-                                   parse_features, replay_stop_table)
-from .policies.neural import (DOSPolicy, MLP_FEATURES, MLPPolicy, RNNPolicy, dos_inputs,
-                              mlp_inputs)
-from .policies.projection import ProjectionPolicy
-from .policies.simple import (BestFixedTimePolicy, CostConvergencePolicy, FixedQualityPolicy,
-                              FixedTimePolicy)
+from .protocol import mean_utilities, policy_utility
+from ..policies.data import ProfileSet
+from ..policies.model_based import (ModelBasedPolicy, TransitionModel, feature_name,
+                                    parse_features, replay_stop_table)
+from ..policies.neural import (DOSPolicy, MLP_FEATURES, MLPPolicy, RNNPolicy, dos_inputs,
+                               mlp_inputs)
+from ..policies.projection import ProjectionPolicy
+from ..policies.simple import (BestFixedTimePolicy, CostConvergencePolicy, FixedQualityPolicy,
+                               FixedTimePolicy)
 
 DEFAULT_WS = (0.8, 0.6, 0.4, 0.2)
 ALPHAS = (1.0, 0.3, 0.1, 0.03, 0.01, 0.003, 0.001)
@@ -109,12 +109,12 @@ def train_method(method: str, data: ProfileSet, ws=DEFAULT_WS, seed: int = 0,
 
 def train_and_save(method: str, data: ProfileSet, out: str, ws=DEFAULT_WS, seed: int = 0,
                    val_fraction: float = 0.2, progress: bool = False, **opts):
-    from .policies.registry import save_policy
+    from ..policies.registry import save_policy
 
     command = opts.pop("command", None)
     policy, info = train_method(method, data, ws, seed, val_fraction, progress, **opts)
     try:
-        from .datasets import HELD_OUT_FRACTION
+        from ..data.datasets import HELD_OUT_FRACTION
     except ImportError:
         HELD_OUT_FRACTION = None
     manifest = {"method": method, "features": info.get("features", []), "w": list(ws),

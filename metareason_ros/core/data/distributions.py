@@ -38,8 +38,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .robot import Robot, point_in_polygon, same_robot
-from .workspace import Workspace
+from ..world.robot import Robot, point_in_polygon, same_robot
+from ..world.workspace import Workspace
 
 SIZE = 500  # cells (and metres at 1 m resolution)
 
@@ -79,7 +79,7 @@ class Reachability:
                  factor: int | None = None):
         import scipy.ndimage as ndi
 
-        from .collision import FREE, CSpaceMap
+        from ..world.collision import FREE, CSpaceMap
 
         robot = robot or Robot.l_shape()
         h, w = ws.occupied.shape
@@ -115,7 +115,7 @@ class Reachability:
     def exact_free(self, pose, margin: float = 0.25) -> bool:
         """The compiled exact check on the full-resolution map (footprint grown by ``margin``
         cells, the planner's margin): a safety net under the FREE-voxel guarantee."""
-        from .collision import kernels
+        from ..world.collision import kernels
 
         ws = self._fine
         return bool(kernels()["exact_free"](np.ascontiguousarray(ws.occupied, dtype=np.uint8),

@@ -1,6 +1,6 @@
 """The reference optimum of a planning problem: a deterministic search, not a best-known cost.
 
-A* over the planner's own C-space cube (states: yaw bin x cell; see ``_lattice``) with an
+A* over the planner's own C-space cube (states: yaw bin x cell; see ``_search``) with an
 admissible heuristic (octile distance on the cells some yaw can occupy), every state and move
 checked by the planner's compiled checker, then shortened (a greedy string pull, then seeded
 random shortcuts between points anywhere along the path), cut where it enters the goal region,
@@ -18,8 +18,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from . import _lattice
-from .planning import PlanningContext
+from . import _search
+from ..planning.planner import PlanningContext
 
 METHOD = "lattice-astar-v1"  # recorded in manifests; change it when the search changes
 SHORTCUT_ROUNDS = 8
@@ -62,7 +62,7 @@ def lattice_optimum(ctx: PlanningContext, start, goal, tolerance: float = 1.0, *
     cs = ctx.cspace
     inv = 1.0 / cs.resolution
     passable = (cs.cube.min(axis=0) < 2).astype(np.uint8)
-    h2d = _lattice.relaxed_distance(passable, cs.resolution, float(goal[0]), float(goal[1]),
+    h2d = _search.relaxed_distance(passable, cs.resolution, float(goal[0]), float(goal[1]),
                                     float(tolerance), cs.origin_x, cs.origin_y)
     args = (cs.cube, cs.occupied, cs.footprint, cs.origin_x, cs.origin_y, inv, cs.margin,
             cs.radius, cs.motion_step)
@@ -71,21 +71,21 @@ def lattice_optimum(ctx: PlanningContext, start, goal, tolerance: float = 1.0, *
     syaw, gyaw = _wrap(syaw), _wrap(gyaw)
     relaxed = float(h2d[int((sy - cs.origin_y) * inv) * cs.cube.shape[2]
                         + int((sx - cs.origin_x) * inv)])
-    raw, states, expansions = _lattice.lattice_search(*args, h2d, sx, sy, syaw, gx, gy, gyaw,
+    raw, states, expansions = _search.lattice_search(*args, h2d, sx, sy, syaw, gx, gy, gyaw,
                                                       float(tolerance), float(weight),
                                                       int(max_expansions))
     if not math.isfinite(raw):
         return OptimumResult(math.nan, "none", math.inf, math.inf, math.inf, int(expansions),
                              time.monotonic() - t0, relaxed=relaxed)
     poses = np.vstack([[sx, sy, syaw], _state_poses(cs, states)])
-    poses = _lattice.string_pull(*args, _turning_points(poses))
+    poses = _search.string_pull(*args, _turning_points(poses))
     poses = _simplify(ctx, poses, seed)
     poses = _enter_goal_region(poses, (gx, gy, gyaw), float(tolerance))
     if not cs.path_free(poses):
         # Never report a path the exact check rejects; the sampling runs decide instead.
         return OptimumResult(math.nan, "none", math.inf, float(raw), math.inf,
                              int(expansions), time.monotonic() - t0, relaxed=relaxed)
-    cost = float(_lattice.se2_length(poses))
+    cost = float(_search.se2_length(poses))
     return OptimumResult(cost, "lattice", cost, float(raw), math.inf, int(expansions),
                          time.monotonic() - t0, relaxed=relaxed, path=poses)
 
@@ -130,10 +130,10 @@ def _simplify(ctx: PlanningContext, poses: np.ndarray, seed: int) -> np.ndarray:
     cs = ctx.cspace
     args = (cs.cube, cs.occupied, cs.footprint, cs.origin_x, cs.origin_y, 1.0 / cs.resolution,
             cs.margin, cs.radius, cs.motion_step)
-    best = _lattice.se2_length(poses)
+    best = _search.se2_length(poses)
     for r in range(SHORTCUT_ROUNDS):
-        poses = _lattice.shortcut(*args, poses, SHORTCUT_TRIES, int(seed) * 1009 + r)
-        new = _lattice.se2_length(poses)
+        poses = _search.shortcut(*args, poses, SHORTCUT_TRIES, int(seed) * 1009 + r)
+        new = _search.se2_length(poses)
         if new > best - 1e-3:
             break
         best = new
@@ -145,7 +145,7 @@ def _enter_goal_region(poses: np.ndarray, goal, tol: float) -> np.ndarray:
     lattice path ends at a cell centre somewhere inside it."""
     def dist(p):
         return math.hypot(p[0] - goal[0], p[1] - goal[1]) + \
-            _lattice.YAW_WEIGHT * abs(_wrap(p[2] - goal[2]))
+            _search.YAW_WEIGHT * abs(_wrap(p[2] - goal[2]))
 
     def at(a, b, f):
         d = _wrap(b[2] - a[2])

@@ -1,4 +1,4 @@
-"""Compiled (numba) search kernels of the reference optimum (see optimum.py).
+"""Compiled (numba) search kernels of the reference optimum (see lattice.py).
 
 The lattice is the C-space cube itself: a state is (yaw bin, row, col) at the centre of its cell
 and of its yaw bin; moves are the 8 translations within a bin (cost: metres) and a rotation by
@@ -12,7 +12,7 @@ import math
 import numba
 import numpy as np
 
-from ._kernels import exact_free, motion_free, wrap_delta
+from ..world._kernels import exact_free, motion_free, wrap_delta
 
 jit = numba.njit(cache=True, nogil=True)
 INF = math.inf

@@ -39,8 +39,9 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import distributions
-from .planning import ANYTIME_PLANNERS, PlannerSpec, PlanningContext, PlanningError, RunConfig
-from .robot import FootprintError, Robot, robot_of, same_robot
+from ..planning.planner import (ANYTIME_PLANNERS, PlannerSpec, PlanningContext, PlanningError,
+                                RunConfig)
+from ..world.robot import FootprintError, Robot, robot_of, same_robot
 
 FORMAT_VERSION = 1
 TASKS_PER_WORKER = 25  # workspaces a pool worker process plans before it is replaced
@@ -257,7 +258,7 @@ def run_unit(spec_dict: dict, index: int) -> dict:
     optimum = finite[0] if finite else math.nan
     converged = len(finite) >= 2 and (finite[1] - finite[0]) <= spec.reference.tolerance * finite[0]
     if spec.reference.lattice:
-        from .optimum import lattice_optimum
+        from ..optimum.lattice import lattice_optimum
 
         lat = lattice_optimum(ctx, problem.start, problem.goal, RunConfig().goal_tolerance,
                               seed=index + 1)
@@ -444,7 +445,7 @@ def read_manifest(path: str) -> dict:
 
 def write_manifest(out: str, spec: GenerateSpec, status: str, counts: dict | None = None,
                    extra: dict | None = None) -> None:
-    from .. import __version__
+    from ... import __version__
 
     versions = {"metareason_ros": __version__, "python": platform.python_version(),
                 "numpy": np.__version__}
@@ -688,7 +689,7 @@ class ProfileDataset:
         """The same runs as profiles of a shorter budget ``running_time`` with ``steps`` decision
         steps (default: this dataset's T), derived from the improvement events
         (profile.profile_from_events): equal to runs made with that budget."""
-        from .profile import profile_from_events
+        from ..planning.profile import profile_from_events
 
         steps = int(steps or self.steps)
         if not (0 < running_time <= self.running_time + 1e-12) or steps < 1:
@@ -737,7 +738,7 @@ class ProfileDataset:
 
     def workspace(self, workspace_id: int):
         """The Workspace of a row's workspace id (decoded from storage)."""
-        from .workspace import Workspace
+        from ..world.workspace import Workspace
 
         w = self.workspaces[int(workspace_id)]
         return Workspace(w["occupied"], w["resolution"], w["origin_x"], w["origin_y"])

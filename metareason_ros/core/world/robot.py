@@ -63,6 +63,53 @@ class Robot:
                                  "robot frame about a point inside the base")
         return robot
 
+    @classmethod
+    def from_nav2(cls, text: str, field: str = "footprint") -> "Robot":
+        """A robot from Nav2's footprint string ``"[[x0, y0], [x1, y1], ...]"`` (metres, robot
+        frame), as nav2_costmap_2d reads its ``footprint`` parameter."""
+        import json
+
+        try:
+            pts = json.loads(text)
+            flat = [float(v) for xy in pts for v in _pair(xy)]
+        except (TypeError, ValueError) as exc:
+            raise FootprintError(f"{field}: expected Nav2's form \"[[x0, y0], [x1, y1], ...]\" "
+                                 f"(at least 3 points, metres), got {text!r}") from exc
+        return cls.from_flat(flat, field)
+
+    @classmethod
+    def circle(cls, radius: float, field: str = "robot_radius", sides: int = 16) -> "Robot":
+        """A round robot of ``radius`` metres as the regular polygon that circumscribes the disc
+        (so a check of the polygon never passes where the disc would collide)."""
+        r = float(radius)
+        if not (math.isfinite(r) and r > 0):
+            raise FootprintError(f"{field}: must be a finite number > 0 (m), got {radius!r}")
+        a = np.arange(sides) * 2 * math.pi / sides
+        R = r / math.cos(math.pi / sides)
+        return cls(np.column_stack((R * np.cos(a), R * np.sin(a))))
+
+    def padded(self, padding: float, field: str = "footprint_padding") -> "Robot":
+        """The footprint grown by ``padding`` metres (each edge moved outwards, mitred corners),
+        as Nav2's footprint_padding; 0 returns the robot itself."""
+        d = float(padding)
+        if not (math.isfinite(d) and d >= 0):
+            raise FootprintError(f"{field}: must be a finite number >= 0 (m), got {padding!r}")
+        if d == 0:
+            return self
+        p = self.footprint  # counter-clockwise: the outward normal of edge (a, b) is (dy, -dx)
+        e = np.roll(p, -1, axis=0) - p
+        n = np.column_stack((e[:, 1], -e[:, 0])) / np.hypot(e[:, 0], e[:, 1])[:, None]
+        n_prev = np.roll(n, 1, axis=0)  # the edge ending at each vertex
+        bis = n + n_prev
+        cos_half = np.sum(bis * n, axis=1) / np.maximum(np.hypot(bis[:, 0], bis[:, 1]), 1e-12)
+        offset = bis / np.maximum(np.hypot(bis[:, 0], bis[:, 1]), 1e-12)[:, None] * \
+            (d / np.maximum(cos_half, 1e-6))[:, None]
+        try:
+            return Robot(p + offset)
+        except FootprintError as exc:
+            raise FootprintError(f"{field}: {d:g} m folds the footprint over itself; give a "
+                                 "smaller padding") from exc
+
     def flat(self) -> list:
         """The footprint as [x0, y0, x1, y1, ...] (counter-clockwise)."""
         return [float(v) for v in self.footprint.ravel()]
@@ -88,6 +135,12 @@ class Robot:
         c, s = math.cos(yaw), math.sin(yaw)
         fp = self.footprint
         return np.column_stack((x + c * fp[:, 0] - s * fp[:, 1], y + s * fp[:, 0] + c * fp[:, 1]))
+
+
+def _pair(xy):
+    if len(xy) != 2:
+        raise ValueError(f"a point has {len(xy)} coordinates")
+    return xy
 
 
 def robot_of(footprint) -> Robot:

@@ -41,7 +41,7 @@ def _workspace_rows(path: str) -> dict:
 
 
 def _decode(row: dict):
-    from .workspace import Workspace
+    from ..world.workspace import Workspace
 
     n = row["width"] * row["height"]
     bits = np.frombuffer(zlib.decompress(row["occupancy"]), dtype=np.uint8)
@@ -68,8 +68,8 @@ def _done(d: str, column: str = "workspace_id") -> set:
 # ----------------------------------------------------------------------------- units
 def optimum_unit(footprint, row: dict) -> dict:
     """The lattice optimum of one stored workspace (runs in a worker process)."""
-    from .optimum import lattice_optimum
-    from .planning import PlanningContext, RunConfig
+    from ..optimum.lattice import lattice_optimum
+    from ..planning.planner import PlanningContext, RunConfig
 
     t_cpu = time.process_time()
     ctx = PlanningContext(_decode(row), D.spec_robot(footprint))
@@ -83,7 +83,7 @@ def optimum_unit(footprint, row: dict) -> dict:
 def rerun_unit(spec_dict: dict, planner: str, row: dict) -> dict:
     """The planner's runs on one stored workspace, same seeds as the original runs."""
     from .distributions import Problem
-    from .planning import PlanningContext
+    from ..planning.planner import PlanningContext
 
     t_cpu = time.process_time()
     spec = D.GenerateSpec.from_dict(spec_dict)
@@ -121,7 +121,7 @@ def relabel(path: str, workers: int | None = None, progress: bool = True,
                    progress, f"optima {os.path.basename(path.rstrip('/'))}",
                    cpu=lambda u: json.loads(u["lattice"])["cpu_s"])
     optima = read_optima(path)
-    from .optimum import METHOD
+    from ..optimum.lattice import METHOD
 
     entry = dict(manifest.get("optimum", {}))
     history = _history(entry, stats)
@@ -139,7 +139,7 @@ def rerun(path: str, planner: str, workers: int | None = None, progress: bool = 
     recorder and the given work clock (default: the current one); returns counts."""
     import pyarrow as pa
 
-    from .planning import WORK_MODEL
+    from ..planning.planner import WORK_MODEL
 
     manifest = D.read_manifest(path)
     spec = D.GenerateSpec.from_dict(manifest["spec"])

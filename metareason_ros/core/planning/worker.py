@@ -35,10 +35,10 @@ from multiprocessing.connection import Connection
 
 import numpy as np
 
-from .planning import PlannerSpec, PlanningError, PlanResult, RunConfig, StopHandle
+from .planner import PlannerSpec, PlanningError, PlanResult, RunConfig, StopHandle
 from .profile import Profile
-from .robot import Robot
-from .workspace import Workspace
+from ..world.robot import Robot
+from ..world.workspace import Workspace
 
 _SAMPLE = struct.Struct("<qqdd")  # token, step, time_s, cost
 _FIRST = struct.Struct("<qd")  # token, cost
@@ -138,7 +138,7 @@ def _worker_main(conn, shared_stop, footprint, n_yaw, margin) -> None:
     # group, and the parent must still be able to stop the run and collect its answer.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    from .planning import PlanningContext
+    from .planner import PlanningContext
 
     robot = Robot(np.asarray(footprint, dtype=float))
     ctx = None
@@ -232,7 +232,7 @@ class PlanningWorker:
                            "margin": margin})
         try:
             self._proc = subprocess.Popen(
-                [sys.executable, "-c", "from metareason_ros.core.planning_worker import "
+                [sys.executable, "-c", "from metareason_ros.core.planning.worker import "
                  "_entry; _entry()", str(child.fileno()), str(stop_fd), opts],
                 pass_fds=(child.fileno(), stop_fd), stdin=subprocess.DEVNULL)
         finally:

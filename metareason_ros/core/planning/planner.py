@@ -27,10 +27,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .collision import CSpaceMap, kernels
+from ..world.collision import CSpaceMap, kernels
 from .profile import Profile
-from .robot import Robot
-from .workspace import Workspace
+from ..world.robot import Robot
+from ..world.workspace import Workspace
 
 ANYTIME_PLANNERS = ("RRTstar", "InformedRRTstar", "SORRTstar", "PRMstar", "LazyPRMstar",
                     "BITstar", "ABITstar", "AITstar", "EITstar")
@@ -140,6 +140,10 @@ class RunConfig:
     # Also keep every improvement (PlanResult.events): the profile of any shorter budget and
     # any T is then derived from this one run (profile.profile_from_events).
     record_events: bool = False
+    # A path for a controller (paths.py): poses at most this many metres apart (0: OMPL's
+    # waypoints), and with exact_goal the goal pose itself as the last one, both re-verified.
+    path_resolution: float = 0.0
+    exact_goal: bool = False
 
     def __post_init__(self):
         for name in ("running_time", "phase1_time", "goal_tolerance", "work_rate"):
@@ -158,6 +162,9 @@ class RunConfig:
         if self.clock not in ("wall", "work"):
             raise PlanningError("INVALID_CONFIG", f"clock must be 'wall' or 'work', got "
                                 f"{self.clock!r}")
+        if not (math.isfinite(self.path_resolution) and self.path_resolution >= 0):
+            raise PlanningError("INVALID_CONFIG", f"path_resolution must be a finite number "
+                                f">= 0, got {self.path_resolution!r}")
 
 
 @dataclass
@@ -167,7 +174,9 @@ class PlanResult:
     status: str  # "solved" | "no_solution"
     # "running_time" | "phase1_timeout" | "stopped_in_phase1" | the StopHandle's reason: "stopped",
     # "policy" (an in-process policy), "metareasoner", "shutdown" (the node), "first" (bench);
-    # "verification_failed" when the returned path fails the independent collision check
+    # "verification_failed" when the returned path fails the independent collision check;
+    # "no_route" (phase 1 ended and no path can exist), "goal_unreachable" (exact_goal: the
+    # last stretch to the goal pose collides)
     stop_reason: str
     path: np.ndarray
     cost: float  # OMPL's SE(2) path length: metres + 0.5 x radians turned (the profile's unit)
@@ -355,6 +364,7 @@ class PlanningContext:
         self.work = 0
         run = _Run(self, pl, pdef, planner.name, config, stop or StopHandle(), on_sample,
                    on_first_solution, math.hypot(goal[0] - start[0], goal[1] - start[1]))
+        run.goal = tuple(float(v) for v in goal)
         # solve() holds the GIL; a short switch interval lets other threads (a stop request,
         # a ROS executor) in between the termination condition's calls within ~1 ms.
         old_interval = sys.getswitchinterval()
@@ -363,7 +373,25 @@ class PlanningContext:
             run.execute()
         finally:
             sys.setswitchinterval(old_interval)
-        return run.result(time.monotonic() - t_request)
+        res = run.result(time.monotonic() - t_request)
+        if res.stop_reason == "phase1_timeout" and \
+                not self.reachable(start, goal, config.goal_tolerance):
+            res.stop_reason = "no_route"
+        return res
+
+    def reachable(self, start, goal, tolerance: float) -> bool:
+        """False only when no path can exist: the goal region is not connected to the start
+        through cells that the robot fits at some yaw (a relaxation of the C-space, so True
+        does not promise a path). Tells "no path" (NO_VALID_PATH) from "none found in time"."""
+        from ..optimum._search import relaxed_distance
+
+        cs = self.cspace
+        passable = (cs.cube.min(axis=0) < 2).astype(np.uint8)
+        h2d = relaxed_distance(passable, cs.resolution, float(goal[0]), float(goal[1]),
+                               float(tolerance), cs.origin_x, cs.origin_y)
+        inv = 1.0 / cs.resolution
+        col, row = int((start[0] - cs.origin_x) * inv), int((start[1] - cs.origin_y) * inv)
+        return bool(np.isfinite(h2d[row * cs.cube.shape[2] + col]))
 
     def _state(self, pose):
         from ._ompl import ob
@@ -650,8 +678,26 @@ class _Run:
         if not verified:
             return PlanResult("no_solution", "verification_failed", empty, math.inf, profile,
                               self.ctx.work, False, seconds, **extra)
+        if self.cfg.exact_goal or self.cfg.path_resolution > 0:
+            path = self._controller_path(path)
+            if path is None:
+                return PlanResult("no_solution", "goal_unreachable", empty, math.inf, profile,
+                                  self.ctx.work, False, seconds, **extra)
         return PlanResult("solved", self.stop_reason, path, cost, profile, self.ctx.work,
                           True, seconds, **extra)
+
+    def _controller_path(self, path):
+        """The verified path made dense and ending exactly at the goal (RunConfig), checked
+        again with the exact footprint; None when the last stretch to the goal collides."""
+        from .paths import densify, with_goal
+
+        if self.cfg.exact_goal:
+            path = with_goal(path, self.goal)
+            if not self.ctx.cspace.path_free(path[-2:]):
+                return None
+        if self.cfg.path_resolution > 0:
+            path = densify(path, self.cfg.path_resolution)
+        return path
 
     def _path(self):
         """The best solution as (N, 3) poses and its cost (OMPL's SE(2) length)."""

@@ -1,0 +1,2 @@
+"""Stage 5, normalisers: straight line, geodesic (fast marching), the CNN.
+"""

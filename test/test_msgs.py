@@ -1,0 +1,229 @@
+"""metareason_msgs (built into the venv by scripts/build_msgs.py, called from scripts/dev.sh):
+the interfaces import, match protocol.py's layouts and Nav2's ComputePathToPose, and work over
+DDS between two processes (Profile pub/sub, an ActionServer/ActionClient round trip).
+
+Skipped only where the set-up could not build the package because no compiler (or no Python
+headers) exists; with a toolchain present, a missing or stale build fails."""
+import importlib.util
+import json
+import os
+import subprocess
+import sys
+import uuid
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+_spec = importlib.util.spec_from_file_location(
+    "build_msgs", os.path.join(ROOT, "scripts", "build_msgs.py"))
+build_msgs = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(build_msgs)
+
+DOMAIN_ID = "87"  # this file's own; the names below are unique per run on top of that
+HOW_TO_BUILD = ("rebuild it with `bash scripts/dev.sh` "
+                "(or `.venv/bin/python scripts/build_msgs.py`)")
+
+
+@pytest.fixture(scope="module")
+def msgs():
+    reason = build_msgs.toolchain_missing()
+    if reason:
+        pytest.skip(f"metareason_msgs was not built: {reason}")
+    try:
+        from metareason_msgs.action import ComputePathToPose
+        from metareason_msgs.msg import Decision, Profile
+    except ImportError as exc:
+        pytest.fail(f"metareason_msgs does not import ({exc}); {HOW_TO_BUILD}; build log: "
+                    "build/metareason_msgs.log")
+    return ComputePathToPose, Profile, Decision
+
+
+def test_build_is_current(msgs):
+    stamp = os.path.join(sys.prefix, build_msgs.STAMP_NAME)
+    have = open(stamp).read().strip() if os.path.isfile(stamp) else None
+    assert have == build_msgs.source_hash(), (
+        "the installed metareason_msgs is older than metareason_msgs/ or the requirements; "
+        + HOW_TO_BUILD)
+
+
+def _fields(cls):
+    return list(cls.get_fields_and_field_types().items())
+
+
+def test_message_layouts(msgs):
+    from metareason_ros.nodes import protocol
+
+    ComputePathToPose, Profile, Decision = msgs
+    head = [("header", "std_msgs/Header"), ("episode_uuid", "unique_identifier_msgs/UUID")]
+    prof = _fields(Profile)
+    assert prof[:2] == head
+    assert [name for name, _ in prof[2:]] == list(protocol.PROFILE_FIELDS)
+    dec = _fields(Decision)
+    assert dec[:2] == head
+    assert [name for name, _ in dec[2:]] == list(protocol.DECISION_FIELDS)
+    assert dict(dec)["stop"] == "boolean"
+    assert dict(prof)["episode_id"] == dict(dec)["episode_id"] == "uint64"  # ids use 51 bits
+    # nav2_msgs/action/ComputePathToPose (Jazzy): fields, types and error codes
+    assert _fields(ComputePathToPose.Goal) == [
+        ("goal", "geometry_msgs/PoseStamped"), ("start", "geometry_msgs/PoseStamped"),
+        ("planner_id", "string"), ("use_start", "boolean")]
+    assert _fields(ComputePathToPose.Result) == [
+        ("path", "nav_msgs/Path"), ("planning_time", "builtin_interfaces/Duration"),
+        ("error_code", "uint16"), ("error_msg", "string")]
+    assert _fields(ComputePathToPose.Feedback) == [
+        ("step", "uint32"), ("steps", "uint32"), ("best_cost", "double"),
+        ("elapsed_s", "double")]
+    R = ComputePathToPose.Result
+    assert (R.NONE, R.UNKNOWN, R.INVALID_PLANNER, R.TF_ERROR, R.START_OUTSIDE_MAP,
+            R.GOAL_OUTSIDE_MAP, R.START_OCCUPIED, R.GOAL_OCCUPIED, R.TIMEOUT,
+            R.NO_VALID_PATH) == (0, *range(200, 209))
+
+
+SERVER = r'''
+import sys, time
+import rclpy
+from rclpy.action import ActionServer
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from geometry_msgs.msg import PoseStamped
+from metareason_msgs.action import ComputePathToPose
+from metareason_msgs.msg import Profile
+
+action_name, topic = sys.argv[1], sys.argv[2]
+QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
+rclpy.init()
+node = rclpy.create_node("msgs_test_server")
+pub = node.create_publisher(Profile, topic, QOS)
+done = []
+
+def execute(handle):
+    goal = handle.request
+    result = ComputePathToPose.Result()
+    if goal.planner_id != "rrtstar":
+        result.error_code = ComputePathToPose.Result.INVALID_PLANNER
+        result.error_msg = f"no planner {goal.planner_id!r}"
+        handle.abort()
+        done.append(1)
+        return result
+    steps = 3
+    for step in range(1, steps + 1):
+        cost = 10.0 - step
+        handle.publish_feedback(ComputePathToPose.Feedback(
+            step=step, steps=steps, best_cost=cost, elapsed_s=0.01 * step))
+        msg = Profile(episode_id=7, step=step, steps=steps, time_s=0.01 * step, cost=cost,
+                      first_cost=9.0, running_time_s=0.5)
+        msg.header.stamp = node.get_clock().now().to_msg()
+        msg.header.frame_id = "map"
+        msg.episode_uuid.uuid = list(range(16))
+        pub.publish(msg)
+        time.sleep(0.05)
+    start = goal.start if goal.use_start else PoseStamped()
+    result.path.header.frame_id = goal.goal.header.frame_id
+    result.path.poses = [start, goal.goal]
+    result.planning_time.nanosec = 150_000_000
+    result.error_code = ComputePathToPose.Result.NONE
+    handle.succeed()
+    done.append(1)
+    return result
+
+server = ActionServer(node, ComputePathToPose, action_name, execute)
+executor = MultiThreadedExecutor()
+executor.add_node(node)
+deadline = time.monotonic() + 60
+while len(done) < 2 and time.monotonic() < deadline:
+    executor.spin_once(timeout_sec=0.1)
+t_end = time.monotonic() + 1.0  # let the last result reach the client
+while time.monotonic() < t_end:
+    executor.spin_once(timeout_sec=0.1)
+print("server done", len(done), flush=True)
+'''
+
+CLIENT = r'''
+import json, sys, time
+import rclpy
+from rclpy.action import ActionClient
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from metareason_msgs.action import ComputePathToPose
+from metareason_msgs.msg import Profile
+
+action_name, topic = sys.argv[1], sys.argv[2]
+QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
+rclpy.init()
+node = rclpy.create_node("msgs_test_client")
+profiles, feedback = [], []
+node.create_subscription(Profile, topic, profiles.append, QOS)
+client = ActionClient(node, ComputePathToPose, action_name)
+out = {"server_found": client.wait_for_server(timeout_sec=30.0)}
+
+def wait(future, timeout=20.0):
+    deadline = time.monotonic() + timeout
+    while not future.done() and time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.1)
+    return future.result() if future.done() else None
+
+def send(goal):
+    handle = wait(client.send_goal_async(goal, feedback_callback=lambda m: feedback.append(
+        m.feedback)))
+    if handle is None or not handle.accepted:
+        return {"accepted": False}
+    res = wait(handle.get_result_async())
+    r = res.result
+    return {"accepted": True, "status": res.status, "error_code": r.error_code,
+            "error_msg": r.error_msg, "frame_id": r.path.header.frame_id,
+            "poses": [[p.pose.position.x, p.pose.position.y] for p in r.path.poses],
+            "planning_time_ns": r.planning_time.nanosec}
+
+if out["server_found"]:
+    goal = ComputePathToPose.Goal(planner_id="rrtstar", use_start=True)
+    goal.goal.header.frame_id = "map"
+    goal.goal.pose.position.x, goal.goal.pose.position.y = 4.0, 2.0
+    goal.start.pose.position.x, goal.start.pose.position.y = 1.0, 1.0
+    out["ok"] = send(goal)
+    out["bad"] = send(ComputePathToPose.Goal(planner_id="nope"))
+    deadline = time.monotonic() + 10
+    while len(profiles) < 3 and time.monotonic() < deadline:
+        rclpy.spin_once(node, timeout_sec=0.1)
+out["feedback"] = [[f.step, f.steps, f.best_cost] for f in feedback]
+out["profiles"] = [[p.episode_id, p.step, p.steps, p.cost, p.header.frame_id,
+                    [int(b) for b in p.episode_uuid.uuid]] for p in profiles]
+print("RESULT " + json.dumps(out), flush=True)
+'''
+
+
+@pytest.mark.slow
+def test_action_round_trip_and_pubsub_between_processes(msgs, tmp_path):
+    from action_msgs.msg import GoalStatus
+
+    ComputePathToPose = msgs[0]
+    tag = uuid.uuid4().hex[:8]  # unique names: concurrent test runs on this machine never mix
+    names = [f"msgs_test_{tag}/compute_path_to_pose", f"msgs_test_{tag}/profile"]
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=DOMAIN_ID)
+    (tmp_path / "server.py").write_text(SERVER)
+    (tmp_path / "client.py").write_text(CLIENT)
+    server = subprocess.Popen([sys.executable, str(tmp_path / "server.py"), *names], env=env,
+                              stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        client = subprocess.run([sys.executable, str(tmp_path / "client.py"), *names], env=env,
+                                capture_output=True, text=True, timeout=120)
+        server_out, _ = server.communicate(timeout=70)
+    finally:
+        if server.poll() is None:
+            server.kill()
+            server.communicate()
+    lines = [ln for ln in client.stdout.splitlines() if ln.startswith("RESULT ")]
+    assert client.returncode == 0 and lines, client.stdout[-2000:] + client.stderr[-2000:]
+    out = json.loads(lines[-1][len("RESULT "):])
+    assert out["server_found"], "the action server (other process) was not discovered"
+    ok, bad = out["ok"], out["bad"]
+    assert ok["accepted"] and ok["status"] == GoalStatus.STATUS_SUCCEEDED, ok
+    assert ok["error_code"] == ComputePathToPose.Result.NONE
+    assert ok["frame_id"] == "map" and ok["poses"] == [[1.0, 1.0], [4.0, 2.0]]
+    assert ok["planning_time_ns"] == 150_000_000
+    assert bad["accepted"] and bad["status"] == GoalStatus.STATUS_ABORTED, bad
+    assert bad["error_code"] == ComputePathToPose.Result.INVALID_PLANNER
+    assert bad["error_msg"] == "no planner 'nope'"
+    assert out["feedback"] == [[1, 3, 9.0], [2, 3, 8.0], [3, 3, 7.0]]
+    assert out["profiles"] == [[7, s, 3, 10.0 - s, "map", list(range(16))] for s in (1, 2, 3)]
+    assert server.returncode == 0 and "server done 2" in server_out, server_out[-2000:]
