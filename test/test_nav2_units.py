@@ -81,3 +81,4 @@ def test_error_codes_are_nav2s():
     assert nav2_error_code("INVALID_PLANNER_PARAM") == 201
     for ours in ("NO_MAP", "BUSY", "PLANNER_CRASHED", "INACTIVE", "CANCELED"):
         assert nav2_error_code(ours) == 200
+

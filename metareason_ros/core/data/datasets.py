@@ -582,11 +582,9 @@ def _record_call(out, spec, record, stats, wall_s, workers, ray, interrupted=Fal
 
 
 def _progress(total, enabled, desc):
-    if not enabled:
-        return None
-    from tqdm import tqdm
+    from ..progress import progress
 
-    return tqdm(total=total, desc=desc, unit="ws", dynamic_ncols=True)
+    return progress(total, desc, "ws", enabled)
 
 
 def _run_pool(spec, todo, workers, accept) -> None:

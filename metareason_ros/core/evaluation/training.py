@@ -39,12 +39,10 @@ DEFAULT_FEATURES = {"model_based": "t,q,q_prev", "mlp": ",".join(MLP_FEATURES), 
                     "dos": "q,t,jump,flatness,improvements,gain,w,U"}
 
 
-def _progress(iterable=None, total=None, desc="", enabled=True):
-    if not enabled:
-        return iterable if iterable is not None else range(total)
-    from tqdm import tqdm
+def _progress(iterable=None, total=None, desc="", enabled=True, unit="epoch"):
+    from ..progress import progress
 
-    return tqdm(iterable, total=total, desc=desc, leave=False, dynamic_ncols=True)
+    return progress(total, desc, unit, enabled, leave=False)
 
 
 _FITTED_ON_ALL = ("fitted on all training profiles, the validation ones included: the "
@@ -401,7 +399,7 @@ def train_dos(fit: ProfileSet, val: ProfileSet, ws, seed=0, hidden=(64, 64), epo
     per_epoch = max(1, math.ceil(len(X) / batch))
     total = max(epochs * per_epoch, min_steps)
     every = max(1, eval_every)
-    bar = _progress(total=total, desc="dos", enabled=progress)
+    bar = _progress(total=total, desc="dos", enabled=progress, unit="step")
     step = 0
     while step < total and bad < patience:
         perm = torch.randperm(len(X), generator=g)

@@ -345,13 +345,13 @@ def fit(imgs, scal, base, optimum, config: CNNConfig, val_fraction: float = 0.2,
     opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], lr=config.lr,
                            weight_decay=1e-5)
     best, best_state, bad = math.inf, None, 0
-    epochs = range(config.epochs)
-    if progress:
-        from tqdm import tqdm
+    from ..progress import progress as make_progress
 
-        epochs = tqdm(epochs, desc=f"cnn ({config.mode})", unit="epoch")
+    bar = make_progress(config.epochs, f"cnn ({config.mode})", "epoch", progress)
     t0 = time.monotonic()
-    for _ in epochs:
+    for _ in range(config.epochs):
+        if bar is not None:
+            bar.update(1)
         net.train()
         perm = tr[rng.permutation(len(tr))]
         for b in range(0, len(perm), config.batch):
@@ -370,6 +370,9 @@ def fit(imgs, scal, base, optimum, config: CNNConfig, val_fraction: float = 0.2,
             bad += 1
             if bad >= config.patience:
                 break
+    if bar is not None:
+        bar.set_postfix(val_mse=f"{best:.4g}")
+        bar.close()
     if best_state is None:
         raise ValueError(f"cnn ({config.mode}): the validation loss was never finite (lr "
                          f"{config.lr}); check the labels (optimum > 0) or lower the learning rate")
