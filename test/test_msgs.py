@@ -79,13 +79,10 @@ def test_message_layouts(msgs):
             R.NO_VALID_PATH) == (0, *range(200, 209))
 
 
-SERVER = r'''
-import sys, time
+PREAMBLE = r'''
+import json, sys, time
 import rclpy
-from rclpy.action import ActionServer
-from rclpy.executors import MultiThreadedExecutor
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from geometry_msgs.msg import PoseStamped
 from metareason_msgs.action import ComputePathToPose
 from metareason_msgs.msg import Profile
 
@@ -93,6 +90,12 @@ action_name, topic = sys.argv[1], sys.argv[2]
 QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
                  durability=DurabilityPolicy.TRANSIENT_LOCAL)
 rclpy.init()
+'''
+
+SERVER = PREAMBLE + r'''
+from rclpy.action import ActionServer
+from rclpy.executors import MultiThreadedExecutor
+from geometry_msgs.msg import PoseStamped
 node = rclpy.create_node("msgs_test_server")
 pub = node.create_publisher(Profile, topic, QOS)
 done = []
@@ -139,18 +142,8 @@ while time.monotonic() < t_end:
 print("server done", len(done), flush=True)
 '''
 
-CLIENT = r'''
-import json, sys, time
-import rclpy
+CLIENT = PREAMBLE + r'''
 from rclpy.action import ActionClient
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from metareason_msgs.action import ComputePathToPose
-from metareason_msgs.msg import Profile
-
-action_name, topic = sys.argv[1], sys.argv[2]
-QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
-                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
-rclpy.init()
 node = rclpy.create_node("msgs_test_client")
 profiles, feedback = [], []
 node.create_subscription(Profile, topic, profiles.append, QOS)

@@ -18,6 +18,7 @@ SUBCOMMANDS = {
     "train": "train",
     "evaluate": "evaluate",
     "evaluate-normaliser": "evaluate_normaliser",
+    "budget-study": "budget_study",
     "reproduce": "reproduce",
     "bench": "bench",
 }

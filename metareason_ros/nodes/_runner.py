@@ -23,6 +23,30 @@ INSTALL_HINTS = {
 }
 
 
+def start_lifecycle(node, autostart: bool) -> None:
+    """``autostart``: configure and activate now, as nav2_lifecycle_manager would (a failed
+    configure is a StartupError: one line, exit 2); else wait in unconfigured for a manager."""
+    from rclpy.lifecycle import TransitionCallbackReturn
+
+    if not autostart:
+        node.get_logger().info("unconfigured: waiting for lifecycle transitions (autostart "
+                               "is false)")
+        return
+    if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+        raise StartupError(f"configure failed: {node.configure_error}")
+    node.trigger_activate()
+
+
+def destroy_all(entities) -> list:
+    """Destroy what configure made, as (destroy function, entity) pairs; returns []."""
+    for destroy, entity in entities:
+        try:
+            destroy(entity)
+        except Exception:  # noqa: BLE001 - already gone
+            pass
+    return []
+
+
 def missing_dependency(exc: ImportError, prog: str) -> str:
     name = (exc.name or "").split(".")[0]
     hint = INSTALL_HINTS.get(name, f"{name or exc}: install it (see the README's install)")

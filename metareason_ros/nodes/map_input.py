@@ -1,10 +1,10 @@
-"""The map and robot both nodes read: ``map`` (nav_msgs/OccupancyGrid) or ``map_image`` (sensor_msgs/Image
-with map_server's thresholds as parameters).
+"""The map and robot both nodes read: ``map`` (nav_msgs/OccupancyGrid) or ``map_image``
+(sensor_msgs/Image with map_server's thresholds as parameters), and the footprint.
 
 One set of parameters and one conversion for the planner and the meta-reasoner, so the
-normaliser predicts the optimum on the same workspace the planner plans on, whichever topic
-brought it (before, the meta-reasoner read only ``map`` and fell back to the straight line for
-a robot that sent images). The shipped params file gives these in its shared ``/**`` section.
+normaliser predicts the optimum on the same workspace, for the same robot, that the planner
+plans on, whichever topic brought the map. The shipped params file gives these in its shared
+``/**`` section.
 """
 from __future__ import annotations
 

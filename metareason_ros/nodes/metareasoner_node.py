@@ -35,7 +35,7 @@ from ..core.policies.base import EpisodeContext
 from ..core.planning.profile import quality, utility
 from . import conversions as conv
 from . import protocol as proto
-from ._runner import StartupError, run
+from ._runner import StartupError, destroy_all, run, start_lifecycle
 from .fallbacks import FractionPolicy
 from ..core.normalise.loading import names as normaliser_names
 from .map_input import (MAP_PARAMETERS, grid_workspace, image_workspace, map_qos,
@@ -123,16 +123,10 @@ class MetareasonerNode(LifecycleNode):
         self._pub_diag = self.create_publisher(DiagnosticArray, proto.TOPIC_DIAGNOSTICS,
                                                proto.DIAGNOSTICS_QOS)
         self.create_timer(1.0, self._diag_state)
-        if v["autostart"]:
-            if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-                raise StartupError(self._configure_error)
-            self.trigger_activate()
-        else:
-            self.get_logger().info("unconfigured: waiting for lifecycle transitions "
-                                   "(autostart is false)")
+        start_lifecycle(self, self.get_parameter("autostart").value)
 
     # ------------------------------------------------------------------ lifecycle
-    _configure_error = ""
+    configure_error = ""
 
     def on_configure(self, state) -> TransitionCallbackReturn:
         """Load the policy and the normaliser (a broken model file fails the transition) and
@@ -142,7 +136,7 @@ class MetareasonerNode(LifecycleNode):
             self._policy = self._make_policy(v)
             self._normaliser = self._make_normaliser(v)
         except (ModelLoadError, ValueError) as exc:
-            self._configure_error = str(exc)
+            self.configure_error = str(exc)
             if not self.get_parameter("autostart").value:  # else the exit line says it
                 self.get_logger().error(f"configure failed: {exc}")
             return TransitionCallbackReturn.FAILURE
@@ -193,12 +187,7 @@ class MetareasonerNode(LifecycleNode):
 
     def on_cleanup(self, state) -> TransitionCallbackReturn:
         self._active = False
-        for destroy, entity in self._entities:
-            try:
-                destroy(entity)
-            except Exception:  # noqa: BLE001 - already gone
-                pass
-        self._entities = []
+        self._entities = destroy_all(self._entities)
         self._current = None
         return TransitionCallbackReturn.SUCCESS
 

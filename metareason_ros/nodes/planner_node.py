@@ -66,7 +66,7 @@ from . import conversions as conv
 from . import interfaces
 from . import protocol as proto
 from ._listener import make_listener
-from ._runner import StartupError, run
+from ._runner import StartupError, destroy_all, run, start_lifecycle
 from .map_input import (MAP_PARAMETERS, float_range, grid_workspace, image_workspace, int_range,
                         map_qos, robot_from_values, validate_map_values)
 
@@ -255,25 +255,19 @@ class PlannerNode(LifecycleNode):
         self._action_type, self._action_source = interfaces.compute_path_to_pose()
         self._build_lock = threading.Lock()
         self.create_timer(1.0, self._diag_state)  # the node's state for aggregators
-        if self.get_parameter("autostart").value:
-            if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-                raise StartupError(f"configure failed: {self._configure_error}")
-            self.trigger_activate()
-        else:
-            self.get_logger().info("unconfigured: waiting for lifecycle transitions "
-                                   "(autostart is false)")
+        start_lifecycle(self, self.get_parameter("autostart").value)
 
     # ------------------------------------------------------------------ lifecycle
-    _configure_error = ""
+    configure_error = ""
 
     def on_configure(self, state) -> TransitionCallbackReturn:
         """Start the planning worker and the map input: maps are built while inactive."""
         try:
             self._worker = PlanningWorker(self.robot)  # starts now: its imports overlap ours
         except Exception as exc:  # noqa: BLE001 - reported as a failed transition
-            self._configure_error = f"the planning worker did not start: {exc}"
+            self.configure_error = f"the planning worker did not start: {exc}"
             if not self.get_parameter("autostart").value:  # else the exit line says it
-                self.get_logger().error(self._configure_error)
+                self.get_logger().error(self.configure_error)
             return TransitionCallbackReturn.FAILURE
         values = self._values()
         plan_group = ReentrantCallbackGroup()  # requests: a second one gets BUSY or preempts
@@ -372,12 +366,7 @@ class PlannerNode(LifecycleNode):
         if self._action is not None:
             self._action.destroy()
             self._action = None
-        for destroy, entity in self._entities:
-            try:
-                destroy(entity)
-            except Exception:  # noqa: BLE001 - already gone
-                pass
-        self._entities = []
+        self._entities = destroy_all(self._entities)
         if self._listener is not None:
             self._listener.close()
             self._listener_node.destroy_node()

@@ -1,0 +1,87 @@
+"""`metareason budget-study`: the stopping policies at several running-time budgets."""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+DESCRIPTION = """\
+Does a learned stop gain more, and save more real planning time, at longer budgets?
+
+From datasets recorded with improvement events (the default of `metareason generate`), each
+--budgets value b (at most the recorded running time) gives the profiles of the same runs with
+budget b and the dataset's T (ProfileDataset.at_budget). Per budget and planner, every method is
+trained on the non-held-out workspaces exactly as `metareason train` does and scored on the
+held-out ones exactly as `metareason evaluate` does (same split, scoring optimum and normaliser),
+with the oracle, random stopping and the full-budget baseline (stop at T).
+
+Reported per budget: mean G vs fixed time and vs best fixed time over the (planner, w) cells,
+the cells below fixed time beyond the noise, and the share of the budget each method leaves
+unused. t = step / T is normalised by the budget, so one w prices a second less at a longer
+budget.
+"""
+
+
+def add_parser(sub) -> None:
+    from ..core.policies.registry import METHODS
+
+    p = sub.add_parser("budget-study", help="stopping policies at several running-time budgets",
+                       description=DESCRIPTION,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--data", nargs="+", required=True, metavar="DIR",
+                   help="dataset directories recorded with improvement events")
+    p.add_argument("--budgets", nargs="+", type=float, default=[1.0, 2.0, 5.0], metavar="S",
+                   help="running-time budgets in seconds, each at most the recorded one "
+                        "(default: %(default)s)")
+    p.add_argument("--w", nargs="+", type=float, default=[0.8, 0.6, 0.4, 0.2],
+                   help="trade-offs (default: %(default)s)")
+    p.add_argument("--planner", nargs="+", default=None, help="only these planners")
+    p.add_argument("--normaliser", default="ground_truth",
+                   choices=("ground_truth", "geodesic", "straight_line", "cnn"),
+                   help="what the policies' q is computed with (default: %(default)s)")
+    p.add_argument("--normaliser-models", default=None,
+                   help="model directory holding normaliser/cnn.pt (for --normaliser cnn)")
+    p.add_argument("--methods", nargs="+", default=None, choices=sorted(METHODS),
+                   metavar="METHOD", help="only these methods, plus fixed_time and best_fixed_time "
+                                          "(the baselines of G) (default: all: "
+                                          + ", ".join(METHODS) + ")")
+    p.add_argument("--seed", type=int, default=0, help="training seed (default: 0)")
+    p.add_argument("--json", required=True, metavar="OUT.json", help="write all numbers here")
+    p.add_argument("--plot", default=None, metavar="OUT.png",
+                   help="mean G and planning time used against the budget")
+    p.add_argument("--out", default=None, metavar="REPORT.md", help="write the report here")
+    p.add_argument("--no-progress", action="store_true", help="no progress lines or bar")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..core.evaluation.budget import budget_study, markdown, plot
+    from .common import dump_json, finite
+
+    for d in args.data:
+        if not os.path.isdir(d):
+            raise ValueError(f"--data: {d} is not a directory")
+    for opt, path in (("--json", args.json), ("--plot", args.plot), ("--out", args.out)):
+        parent = os.path.dirname(os.path.abspath(path)) if path else None
+        if parent and not os.path.isdir(parent):
+            raise ValueError(f"{opt}: the folder of {path} does not exist")
+    study = budget_study(args.data, budgets=args.budgets, ws=args.w, planners=args.planner,
+                         normaliser=args.normaliser, seed=args.seed, methods=args.methods,
+                         progress=not args.no_progress,
+                         normaliser_models=args.normaliser_models,
+                         argv=list(sys.argv))
+    study = json.loads(dump_json(finite(study)))
+    with open(args.json, "w", encoding="utf-8") as f:
+        f.write(json.dumps(study, indent=1) + "\n")
+    report = markdown(study)
+    if args.out:
+        with open(args.out, "w", encoding="utf-8") as f:
+            f.write(report + "\n")
+    if args.plot:
+        plot(study, args.plot)
+    print(report)
+    return 0
+
+
+__all__ = ["add_parser", "run"]

@@ -1,0 +1,370 @@
+"""Budget study: does a learned stop gain more (and save more planning time) at longer budgets?
+
+One dataset recorded with improvement events at budget R gives the profiles of every shorter
+budget b <= R (``ProfileDataset.at_budget(b, T)``: the same runs, the same T, equal to runs made
+with budget b). For each budget, the study builds the training and the held-out test sets exactly
+as ``metareason train`` / ``metareason evaluate`` do (``policies.data``: the same rows, the
+project-wide held-out split ``datasets.is_held_out``, the same scoring optimum, the same
+normaliser), trains every method on the training split (``training.train_method``, in memory)
+and scores it on the test split with the paper's protocol (``protocol.evaluate`` and
+``protocol.summarise``).
+
+Note: t = step / T is normalised by the budget, so a given w prices a second of planning
+(1 - w) / b: the same w is a cheaper time at a longer budget. The scoring optimum is the
+dataset's (references and the other runs' final costs at the recorded budget), so q at a
+shorter budget is measured against the same optimum.
+"""
+from __future__ import annotations
+
+import math
+import os
+import platform
+import sys
+import time
+from datetime import datetime, timezone
+
+import numpy as np
+
+from .protocol import evaluate, summarise
+from .training import train_method
+
+DEFAULT_BUDGETS = (1.0, 2.0, 5.0)
+DEFAULT_WS = (0.8, 0.6, 0.4, 0.2)
+FULL_BUDGET = "full_budget"  # the baseline that plans to the end of the budget (stop at T)
+
+
+def budget_key(b: float) -> str:
+    return f"{float(b):g}"
+
+
+def _load(dataset_dirs) -> list:
+    from ..data.datasets import load_dataset
+
+    parts = []
+    for p in dataset_dirs:
+        try:
+            parts.append(load_dataset(p))
+        except Exception as exc:  # the message load_many gives
+            raise ValueError(f"--data: {p}: {exc}") from exc
+    return parts
+
+
+def check_budgets(parts, dataset_dirs, budgets) -> None:
+    """Every budget positive and within every dataset's recorded running time, named errors."""
+    from ..data.datasets import DatasetError
+
+    if not budgets:
+        raise DatasetError("--budgets: give at least one budget")
+    for b in budgets:
+        if not (isinstance(b, (int, float)) and math.isfinite(b) and b > 0):
+            raise DatasetError(f"--budgets: {b!r} is not a positive number of seconds")
+        for p, ds in zip(dataset_dirs, parts):
+            if b > ds.running_time + 1e-12:
+                raise DatasetError(
+                    f"--budgets: {b:g} s is above the recorded running time {ds.running_time:g} "
+                    f"s of {p} (only shorter budgets can be derived from its events)")
+
+
+def _derive(parts, dataset_dirs, budget: float):
+    """The concatenated dataset at ``budget`` (each part at its own T)."""
+    from ..data.datasets import DatasetError, ProfileDataset
+
+    out = []
+    for p, ds in zip(dataset_dirs, parts):
+        try:
+            out.append(ds.at_budget(budget, ds.steps))
+        except DatasetError as exc:
+            raise DatasetError(f"--data: {p}: {exc}") from exc
+    return ProfileDataset.concat(out)
+
+
+def profiles_at(ds, planner, pred, levels: int = 30):
+    """The ProfileSet ``policies.data.load_many`` builds, from an already derived (and
+    concatenated) dataset ``ds`` and the normaliser's per-run prediction ``pred`` (None: ground
+    truth). The same steps as load_many: from_dataset, then the held-out flag on its rows."""
+    from ..policies.data import from_dataset, held_out_rows
+
+    out = from_dataset(ds, predicted=pred, planner=planner, levels=levels)
+    costs = np.asarray(ds.costs, dtype=float)
+    ok = np.asarray(ds.ok, bool) & np.all(np.isfinite(costs), axis=1) & np.isfinite(ds.optimum)
+    if pred is not None:
+        ok &= np.isfinite(pred)
+    if planner is not None:
+        ok &= np.asarray(ds.planner).astype(str) == planner
+    out.held_out = held_out_rows(ds)[ok]
+    return out
+
+
+class _Progress:
+    """One line per finished stage on stderr when it is not a terminal, a tqdm bar on a
+    terminal, nothing when disabled."""
+
+    def __init__(self, total: int, enabled: bool):
+        self.enabled = bool(enabled)
+        self.tty = self.enabled and hasattr(sys.stderr, "isatty") and sys.stderr.isatty()
+        self.bar = None
+        self.done = 0
+        self.total = total
+        if self.tty:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, desc="budget study", dynamic_ncols=True)
+
+    def stage(self, text: str) -> None:
+        self.done += 1
+        if self.bar is not None:
+            self.bar.set_postfix_str(text, refresh=False)
+            self.bar.update(1)
+        elif self.enabled:
+            print(f"budget-study [{self.done}/{self.total}] {text}", file=sys.stderr, flush=True)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _cell(rows: dict, test, steps: int, budget: float) -> dict:
+    methods = {}
+    for name, r in rows.items():
+        frac = r["mean_stop_step"] / steps
+        methods[name] = {
+            "U": r["mean"], "ci": r["ci"], "n": r["n"],
+            "G": r["G_fixed_time"], "G_ci": r.get("G_fixed_time_ci95"),
+            "G_best_fixed_time": r["G_best_fixed_time"],
+            "diff_fixed_time": r.get("diff_fixed_time"),
+            "diff_fixed_time_ci": r.get("diff_fixed_time_ci"),
+            "mean_stop_step": r["mean_stop_step"],
+            "mean_planning_time_s": frac * budget,
+            "time_saved_fraction": 1.0 - frac,
+        }
+    o = rows["oracle"]
+    return {"methods": methods,
+            "oracle_gap": {"gain_fixed_time": o.get("gain_fixed_time"),
+                           "ci": o.get("gain_fixed_time_ci")},
+            "mean_q_end": float(test.q_true[:, -1].mean()),
+            "test_profiles": len(test),
+            "test_workspaces": int(len(np.unique(test.workspace_id)))}
+
+
+def budget_study(dataset_dirs, budgets=DEFAULT_BUDGETS, ws=DEFAULT_WS, planners=None,
+                 normaliser: str = "ground_truth", seed: int = 0, methods=None,
+                 progress: bool = True, normaliser_models: str | None = None,
+                 val_fraction: float = 0.2, argv=None, method_opts: dict | None = None) -> dict:
+    """Train and evaluate every method at every budget (see the module docstring); a JSON-ready
+    dict (NaN may remain: pass it through ``cli.common.finite`` before writing)."""
+    from ..policies.data import planners_in, predicted_optima
+    from ..policies.registry import METHODS
+    from ..policies.simple import FixedTimePolicy, RandomStopPolicy
+    from ..data.datasets import ProfileDataset
+    from ..modelfiles import manifest_path
+
+    t_start = time.monotonic()
+    dataset_dirs = [os.fspath(d) for d in dataset_dirs]
+    budgets = [float(b) for b in budgets]
+    ws = [float(w) for w in ws]
+    for w in ws:
+        if not 0.0 < w < 1.0:
+            raise ValueError(f"--w: each trade-off must lie strictly between 0 and 1, got {w:g}")
+    methods = list(methods or METHODS)
+    bad = [m for m in methods if m not in METHODS]
+    if bad:
+        raise ValueError(f"--methods: unknown {bad}")
+    # G is measured against these two: always train them (cheap)
+    methods = [m for m in ("fixed_time", "best_fixed_time") if m not in methods] + methods
+    parts = _load(dataset_dirs)
+    check_budgets(parts, dataset_dirs, budgets)
+    planners = list(planners or planners_in(dataset_dirs))
+    full = ProfileDataset.concat(parts)
+    # the normaliser's prediction depends on the workspace only: once, at the recorded budget
+    # (the derived datasets keep the rows, the ids and the workspaces)
+    pred = predicted_optima(full, normaliser, normaliser_models)
+    spec = {"data": [manifest_path(p) for p in dataset_dirs],  # as load_many records it
+            "fingerprints": [d.spec.get("fingerprint") for d in parts],
+            "normaliser": normaliser or "ground_truth"}
+    derived = {budget_key(b): _derive(parts, dataset_dirs, b) for b in budgets}  # errors first
+
+    bar = _Progress(len(budgets) * len(planners), progress)
+    out_budgets, mean_G, mean_Gb, below, below_cells, saved, used_s, splits, train_seconds = \
+        {}, {}, {}, {}, {}, {}, {}, {}, {}
+    mean_Gc = {}
+    try:
+        for b in budgets:
+            key = budget_key(b)
+            ds = derived[key]
+            results, cells = {}, {}
+            for planner in planners:
+                t0 = time.monotonic()
+                data = profiles_at(ds, planner, pred)
+                data.spec = {**spec, "budget": b}
+                train = data.subset(~data.held_out)
+                test = data.subset(data.held_out)
+                if len(train) == 0:
+                    raise ValueError(f"--data: no complete {planner} runs outside the held-out "
+                                     "workspaces")
+                if len(test) == 0:
+                    print(f"budget-study: {planner}: no held-out profiles in the data; skipped",
+                          file=sys.stderr)
+                    bar.stage(f"budget {key} s, {planner}: skipped")
+                    continue
+                splits[planner] = {"training_profiles": len(train),
+                                   "training_workspaces": int(len(np.unique(train.workspace_id))),
+                                   "test_profiles": len(test),
+                                   "test_workspaces": int(len(np.unique(test.workspace_id)))}
+                pols, train_s = {}, {}
+                for m in methods:
+                    pol, info = train_method(m, train, ws, seed=seed, val_fraction=val_fraction,
+                                             progress=bar.tty,
+                                             **dict((method_opts or {}).get(m, {})))
+                    pols[m] = pol
+                    train_s[m] = info["seconds"]
+                # the full-budget baseline (stop at T, every w) and random stopping, as evaluate
+                pols[FULL_BUDGET] = FixedTimePolicy([0.5], [train.steps], train.steps)
+                pols["random"] = RandomStopPolicy(0)
+                res = evaluate(pols, test, ws)
+                results[planner] = res
+                cells[planner] = {w: _cell(rows, test, test.steps, b) for w, rows in res.items()}
+                train_seconds.setdefault(key, {})[planner] = train_s
+                bar.stage(f"budget {key} s, {planner}: {len(pols)} methods, {len(train)} train / "
+                          f"{len(test)} test profiles, {time.monotonic() - t0:.1f} s")
+            if not results:
+                raise ValueError("nothing to evaluate: no held-out profiles for any planner")
+            out_budgets[key] = cells
+            names = list(next(iter(next(iter(results.values())).values())))
+            summ = {m: summarise(results, m) for m in names}
+            mean_G[key] = {m: s["mean_G_fixed_time"] for m, s in summ.items()}
+            mean_Gb[key] = {m: s["mean_G_best_fixed_time"] for m, s in summ.items()}
+            mean_Gc[key] = {m: {"mean_G": s["mean_G_fixed_time_clear_cells"],
+                                "cells": s["clear_cells"]} for m, s in summ.items()}
+            below[key] = {m: len(s["cells_below_fixed_time"]) for m, s in summ.items()}
+            below_cells[key] = {m: s["cells_below_fixed_time"] for m, s in summ.items()}
+            per = {m: [c["methods"][m] for pc in cells.values() for c in pc.values()
+                       if m in c["methods"]] for m in names}
+            saved[key] = {m: float(np.mean([r["time_saved_fraction"] for r in v]))
+                          for m, v in per.items()}
+            used_s[key] = {m: float(np.mean([r["mean_planning_time_s"] for r in v]))
+                           for m, v in per.items()}
+    finally:
+        bar.close()
+
+    meta_data = []
+    for p, ds in zip(dataset_dirs, parts):
+        pl = np.asarray(ds.planner).astype(str)
+        meta_data.append({
+            "dir": p, "fingerprint": (ds.spec or {}).get("fingerprint"),
+            "workspaces": len(ds.workspaces), "running_time": ds.running_time,
+            "steps": ds.steps,
+            "runs_per_planner": {n: int((pl == n).sum()) for n in sorted(set(pl.tolist()))},
+            "complete_runs_per_planner": {n: int(((pl == n) & ds.ok).sum())
+                                          for n in sorted(set(pl.tolist()))}})
+    return {
+        "budgets": out_budgets, "mean_G": mean_G, "mean_G_best_fixed_time": mean_Gb,
+        "mean_G_clear_cells": mean_Gc,
+        "below_fixed_time": below, "below_fixed_time_cells": below_cells,
+        "time_saved": saved, "mean_planning_time_s": used_s,
+        "meta": {"datasets": meta_data, "budgets": [budget_key(b) for b in budgets],
+                 "ws": [str(w) for w in ws], "planners": planners, "methods": methods,
+                 "normaliser": normaliser or "ground_truth", "seed": seed,
+                 "val_fraction": val_fraction, "splits": splits,
+                 "train_seconds": train_seconds,
+                 "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+                 "machine": {"machine": platform.machine(), "cpus": os.cpu_count()},
+                 "argv": list(argv) if argv is not None else None,
+                 "wall_s": round(time.monotonic() - t_start, 2)}}
+
+
+# ----------------------------------------------------------------------------- reports
+def _order(names) -> list:
+    first = ["oracle", "dos", "model_based", "mlp", "rnn", "fixed_time", "best_fixed_time"]
+    last = [FULL_BUDGET, "random"]
+    mid = [n for n in names if n not in first and n not in last]
+    return [n for n in first if n in names] + mid + [n for n in last if n in names]
+
+
+def markdown(study: dict) -> str:
+    def f(x, fmt="{:.3f}"):
+        return "n/a" if x is None or not np.isfinite(x) else fmt.format(x)
+
+    lines = ["# Budget study: stopping policies at several running-time budgets", "",
+             "Each budget's profiles are derived from the recorded improvement events "
+             "(`ProfileDataset.at_budget`); training and held-out test split, scoring optimum "
+             f"and normaliser ({study['meta']['normaliser']}) as in `metareason train` / "
+             "`metareason evaluate`. Mean over the (planner, w) cells; G = gap closed vs fixed "
+             "time (oracle = 1, fixed time = 0). Time saved: share of the budget not planned.",
+             ""]
+    for key, cells in study["budgets"].items():
+        names = _order(list(study["mean_G"][key]))
+        b = float(key)
+        lines += [f"## Budget {key} s", "",
+                  "| method | mean G vs fixed time | mean G, cells with a clear oracle gain | "
+                  "mean G vs best fixed time | cells below fixed time | time saved | "
+                  "mean planning time (s) |",
+                  "|---|---|---|---|---|---|---|"]
+        for m in names:
+            ts = study["time_saved"][key][m]
+            ts = float("nan") if ts is None else ts
+            gc = (study.get("mean_G_clear_cells") or {}).get(key, {}).get(m, {})
+            lines.append(f"| {m} | {f(study['mean_G'][key][m])} | "
+                         f"{f(gc.get('mean_G'))} ({gc.get('cells', 0)} cells) | "
+                         f"{f(study['mean_G_best_fixed_time'][key][m])} | "
+                         f"{study['below_fixed_time'][key][m]} | {f(100 * ts, '{:.0f}')}% "
+                         f"({f(ts * b, '{:.2f}')} s) | "
+                         f"{f(study['mean_planning_time_s'][key][m], '{:.2f}')} |")
+        q = [c["mean_q_end"] for pc in cells.values() for c in pc.values()]
+        lines += ["", f"Mean normalised quality at the end of the budget: {np.mean(q):.3f}.", ""]
+    m = study["meta"]
+    lines += [f"Data: {', '.join(d['dir'] for d in m['datasets'])}; w {', '.join(m['ws'])}; "
+              f"seed {m['seed']}; {m['wall_s']:.0f} s on {m['machine']['machine']} "
+              f"({m['machine']['cpus']} CPUs), {m['date']}.", ""]
+    return "\n".join(lines)
+
+
+def _num(v) -> float:
+    return float("nan") if v is None else float(v)
+
+
+def plot(study: dict, path: str) -> str:
+    """Two panels against the budget: mean G per method (solid: vs fixed time; dashed: vs best
+    fixed time), and the share of the budget each method plans."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = list(study["budgets"])
+    x = np.array([float(k) for k in keys])
+    names = _order(list(study["mean_G"][keys[0]]))
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.2))
+    lo = 0.0
+    for j, m in enumerate(n for n in names if n != "random"):
+        c = plt.cm.tab10(j % 10)
+        if m not in ("oracle", FULL_BUDGET):  # G of running to the end dwarfs the rest
+            lo = min([lo] + [v for k in keys for v in (study["mean_G"][k].get(m),
+                                                      study["mean_G_best_fixed_time"][k].get(m))
+                             if v is not None and np.isfinite(v)])
+            a1.plot(x, [_num(study["mean_G"][k].get(m)) for k in keys], "o-", color=c, label=m)
+            a1.plot(x, [_num(study["mean_G_best_fixed_time"][k].get(m)) for k in keys], "s--",
+                    color=c, alpha=0.7)
+        a2.plot(x, [1.0 - _num(study["time_saved"][k].get(m)) for k in keys], "o-", color=c,
+                label=m)
+    a1.axhline(0, color="k", lw=0.5)
+    a1.axhline(1, color="k", lw=0.5, ls=":")
+    a1.set_ylim(max(lo, -3.0) - 0.1, 1.1)  # clipped at -3: G of noisy cells can be huge
+    a1.set_xlabel("budget (s)")
+    a1.set_ylabel("mean G (solid: vs fixed time, dashed: vs best fixed time)")
+    a1.set_title("gap closed")
+    a1.legend(fontsize=7)
+    a2.set_xlabel("budget (s)")
+    a2.set_ylabel("mean share of the budget planned")
+    a2.set_ylim(0, 1.05)
+    a2.set_title("planning time used")
+    a2.legend(fontsize=7)
+    for a in (a1, a2):
+        a.set_xticks(x)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+__all__ = ["budget_study", "budget_key", "check_budgets", "profiles_at", "markdown", "plot",
+           "DEFAULT_BUDGETS", "FULL_BUDGET"]

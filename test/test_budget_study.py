@@ -1,0 +1,113 @@
+"""`metareason budget-study` on a tiny dataset with improvement events, made by the real CLI."""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+METHODS = ["fixed_time", "best_fixed_time", "model_based"]
+BUDGETS = (0.2, 0.4)
+
+
+@pytest.fixture(scope="module")
+def dataset(tmp_path_factory):
+    out = tmp_path_factory.mktemp("budget") / "ds"
+    proc = subprocess.run(
+        [sys.executable, "-m", "metareason_ros.cli.main", "generate", "--env", "two_passages",
+         "--planner", "RRTstar", "--workspaces", "6", "--runs-per-workspace", "2",
+         "--running-time", "0.4", "--steps", "20", "--clock", "work", "--seed", "3",
+         "--reference-planners", "RRTstar", "--reference-time", "0.4", "--no-lattice-optimum",
+         "--out", str(out), "--workers", "1", "--no-progress"],
+        cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    return str(out)
+
+
+@pytest.fixture(scope="module")
+def study(dataset):
+    from metareason_ros.core.evaluation.budget import budget_study
+
+    return budget_study([dataset], budgets=BUDGETS, methods=METHODS, progress=False, seed=0)
+
+
+def test_structure_and_bounds(study):
+    assert list(study["budgets"]) == ["0.2", "0.4"]
+    for key in ("mean_G", "mean_G_best_fixed_time", "below_fixed_time", "time_saved"):
+        assert list(study[key]) == ["0.2", "0.4"], key
+    names = {"oracle", *METHODS, "full_budget", "random"}
+    for b, per_planner in study["budgets"].items():
+        budget = float(b)
+        assert list(per_planner) == ["RRTstar"]
+        cells = per_planner["RRTstar"]
+        assert list(cells) == ["0.8", "0.6", "0.4", "0.2"]
+        for w, cell in cells.items():
+            assert set(cell["methods"]) == names
+            assert {"gain_fixed_time", "ci"} <= set(cell["oracle_gap"])
+            assert 0.0 <= cell["mean_q_end"] <= 1.0
+            u_oracle = cell["methods"]["oracle"]["U"]
+            for m, r in cell["methods"].items():
+                assert {"U", "ci", "G", "G_best_fixed_time", "mean_planning_time_s"} <= set(r)
+                assert u_oracle >= r["U"] - 1e-12, (b, w, m)
+                assert 0.0 <= r["mean_planning_time_s"] <= budget + 1e-12, (b, w, m)
+            assert cell["methods"]["full_budget"]["mean_planning_time_s"] == pytest.approx(budget)
+            assert cell["methods"]["fixed_time"]["G"] == 0.0
+        assert set(study["mean_G"][b]) == names
+        assert all(isinstance(v, int) for v in study["below_fixed_time"][b].values())
+        assert study["time_saved"][b]["full_budget"] == pytest.approx(0.0)
+        assert all(0.0 <= v <= 1.0 for v in study["time_saved"][b].values())
+    meta = study["meta"]
+    assert meta["budgets"] == ["0.2", "0.4"] and meta["seed"] == 0
+    assert meta["datasets"][0]["fingerprint"] and meta["datasets"][0]["runs_per_planner"] == {
+        "RRTstar": 12}
+    json.dumps(study)  # JSON-ready (NaN aside, which the CLI maps to null)
+
+
+def test_recorded_budget_is_the_identity_and_matches_load_many(dataset):
+    """At the recorded budget the derived profiles are the dataset's own, and the sets the study
+    trains and tests on are the ones `metareason train` / `evaluate` build (load_many)."""
+    from metareason_ros.core.data.datasets import load_dataset
+    from metareason_ros.core.evaluation.budget import profiles_at
+    from metareason_ros.core.policies.data import load_many
+
+    ds = load_dataset(dataset)
+    same = ds.at_budget(0.4, ds.steps)
+    np.testing.assert_array_equal(same.costs, ds.costs)
+    ref = load_many([dataset], planner="RRTstar")
+    for b in BUDGETS:
+        mine = profiles_at(ds.at_budget(b, ds.steps), "RRTstar", None)
+        np.testing.assert_array_equal(mine.workspace_id, ref.workspace_id)
+        np.testing.assert_array_equal(mine.held_out, ref.held_out)
+        np.testing.assert_array_equal(mine.optimum, ref.optimum)
+        np.testing.assert_array_equal(mine.predicted, ref.predicted)
+        assert mine.steps == ref.steps and mine.running_time == pytest.approx(b)
+        if b == 0.4:
+            np.testing.assert_array_equal(mine.costs, ref.costs)
+        else:  # a shorter budget: never better than the full one at the same step share
+            assert np.all(mine.costs[:, -1] >= ref.costs[:, -1] - 1e-9)
+    assert ref.held_out.any() and (~ref.held_out).any()
+
+
+def test_cli_writes_reports_and_rejects_a_longer_budget(dataset, tmp_path, capsys):
+    from metareason_ros.cli.main import main
+
+    js, md, png = tmp_path / "s.json", tmp_path / "s.md", tmp_path / "s.png"
+    rc = main(["budget-study", "--data", dataset, "--budgets", "0.2", "0.4", "--methods",
+               "fixed_time", "best_fixed_time", "--w", "0.6", "0.2", "--json", str(js),
+               "--out", str(md), "--plot", str(png)])
+    err = capsys.readouterr().err
+    assert rc == 0, err
+    assert err.count("budget-study [") == 2  # one line per (budget, planner) stage, no tty
+    out = json.loads(js.read_text())
+    assert list(out["budgets"]) == ["0.2", "0.4"]
+    assert list(out["budgets"]["0.4"]["RRTstar"]) == ["0.6", "0.2"]
+    assert "## Budget 0.2 s" in md.read_text() and png.stat().st_size > 5_000
+
+    rc = main(["budget-study", "--data", dataset, "--budgets", "0.2", "0.8", "--json",
+               str(tmp_path / "x.json"), "--no-progress"])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert "--budgets" in err and "0.8" in err and "Traceback" not in err
+    assert len(err.strip().splitlines()) == 1 and not (tmp_path / "x.json").exists()
