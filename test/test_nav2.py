@@ -61,10 +61,24 @@ def nav2_map() -> Workspace:
     return Workspace(occ, RES, 0.0, 0.0)
 
 
+_TAKEN = set()
+
+
+def new_domain() -> int:
+    """A domain of this module's own (91..96; test_nodes uses 30..90), never one another stack
+    of this run has had: two live stacks on one domain would answer each other's requests."""
+    for _ in range(1000):
+        d = harness.pick_domain_id(91, 96)
+        if d not in _TAKEN and str(d) != os.environ.get("ROS_DOMAIN_ID"):
+            _TAKEN.add(d)
+            return d
+    raise RuntimeError("no unused ROS domain id left in 91..96")
+
+
 class Nav2Stack:
     def __init__(self, tmp, *, autostart=True, planner_params=None):
         self.tmp = tmp
-        self.domain = harness.pick_domain_id(91, 99)
+        self.domain = new_domain()
         extra = {} if autostart else {"autostart": False}
         self.planner = self.start("planner_node", {**PLANNER, **extra, **(planner_params or {})})
         self.mr = self.start("metareasoner_node", {**NODE_PARAMS, **extra, "policy": "fraction",

@@ -254,6 +254,8 @@ class PlannerNode(LifecycleNode):
         self._preempted = set()  # goal ids stopped by a newer goal
         self._action_type, self._action_source = interfaces.compute_path_to_pose()
         self._build_lock = threading.Lock()
+        self._pub_diag = self.create_publisher(DiagnosticArray, proto.TOPIC_DIAGNOSTICS,
+                                               proto.DIAGNOSTICS_QOS)
         self.create_timer(1.0, self._diag_state)  # the node's state for aggregators
         start_lifecycle(self, self.get_parameter("autostart").value)
 
@@ -283,7 +285,6 @@ class PlannerNode(LifecycleNode):
                                 proto.PROFILE_QOS)
         self._pub_episode = pub(DiagnosticStatus, proto.TOPIC_EPISODE, proto.EPISODE_QOS)
         self._pub_plan = pub(Path, proto.TOPIC_PLAN, proto.PLAN_QOS)
-        self._pub_diag = pub(DiagnosticArray, proto.TOPIC_DIAGNOSTICS, proto.DIAGNOSTICS_QOS)
         made = [(self.destroy_publisher, p) for p in (self._pub_profile, self._pub_episode,
                                                       self._pub_plan)]
         qos = map_qos(values)
@@ -428,7 +429,7 @@ class PlannerNode(LifecycleNode):
 
     def _diag_state(self) -> None:
         """Every second: the lifecycle state, the map and the planner, under the node's name."""
-        if not hasattr(self, "_pub_diag") or self._shutting_down:
+        if self._shutting_down:
             return
         state = "active" if self._active else ("inactive" if self._entities else
                                                "unconfigured")
