@@ -7,7 +7,7 @@ import json
 import math
 import sys
 
-from metareason_ros.core.evaluation.protocol import paper
+from metareason_ros.core.evaluation import paper
 
 METHODS = ("oracle", "fixed_time", "best_fixed_time", "fixed_quality", "model_based", "mlp",
            "rnn", "dos")
