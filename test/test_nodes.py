@@ -994,8 +994,10 @@ def test_shipped_models_plan_inside_the_nodes(make_stack, bundled):
     assert replay == {k: by_step[k] for k in replay} and len(replay) == len(by_step)
     if end["stop_reason"] == "metareasoner":
         assert end["decision_step"] == min(k for k, v in by_step.items() if v)
-    else:
-        assert end["stop_reason"] == "running_time" and not any(by_step.values())
+    else:  # no stop before the end; one for the last step itself comes after the run ended
+        assert end["stop_reason"] == "running_time"
+        stops = [k for k, v in by_step.items() if v]
+        assert not stops or min(stops) == end["stop_step"], (stops, end["stop_step"])
 
 
 # ----------------------------- shutdown
