@@ -1,15 +1,20 @@
-"""The lattice optimum against long sampling runs, per distribution (resumable JSON report).
+"""The reference optimum against long sampling runs, per distribution (resumable JSON report).
 
-    .venv/bin/python scripts/check_optimum.py --per-env 10 --time 20 \
-        --planners BITstar RRTstar --out reports/optimum_check.json
+    .venv/bin/python scripts/check_optimum.py --per-env 50 --time 20 --clock cpu \
+        --planners BITstar RRTstar --seeds 1 --jobs 2 --out reports/optimum_check.json
 
 For workspaces drawn evenly from each published dataset (and the bundled sample map with its
-demo start and goal), runs each planner for --time seconds of the work clock (seeded) and
-compares the best of those long runs with the lattice optimum (core/optimum.py) computed here.
-"at least as good" means lattice <= long-run best x 1.005. Finished entries are kept in --out,
-so a rerun resumes; the summary is rewritten after every workspace.
+demo start and goal), runs each planner for --time seconds (seeded; the "cpu" clock counts the
+worker process's CPU time, so other load does not shorten a run) and compares the best of those
+long runs with (a) the lattice optimum (core/optimum/lattice.py) computed here and (b) the
+optimum the dataset stores and scores with (``best_known_optimum``: the lattice, the reference
+runs and every run's final cost). "at least as good" means optimum <= long-run best x 1.005.
+Finished entries are kept in --out, so a rerun resumes; the summary is rewritten after every
+workspace. ``--relattice`` recomputes only the lattice columns with the current code (the
+long runs stay).
 """
 import argparse
+import functools
 import json
 import math
 import os
@@ -18,103 +23,152 @@ import time
 
 import numpy as np
 
-from metareason_ros.core.data.datasets import dataset_robot, load_dataset
-from metareason_ros.core.optimum.lattice import lattice_optimum
+from metareason_ros.core.data.datasets import dataset_robot, load_dataset, pool_map
+from metareason_ros.core.optimum.lattice import METHOD, lattice_optimum
 from metareason_ros.core.planning.planner import PlannerSpec, PlanningContext, RunConfig
 
 ENVS = ("two_passages", "forest", "maze", "bugtrap", "rooms")
 
 
-def _problems(data_dir, per_env):
+def _problem_ids(data_dir, per_env):
+    yield "sample_map", 0
+    for env in ENVS:
+        ids = sorted(load_dataset(os.path.join(data_dir, env)).workspaces)
+        pick = [ids[i] for i in np.linspace(0, len(ids) - 1, per_env).round().astype(int)]
+        for k in dict.fromkeys(pick):
+            yield env, int(k)
+
+
+def _problem(data_dir, env, k):
+    """(workspace, start, goal, robot, stored optimum) of one problem."""
     from metareason_ros.core.world.workspace import Workspace
     from metareason_ros.data import SAMPLE_MAP
     import yaml
 
-    with open(SAMPLE_MAP, encoding="utf-8") as f:
-        meta = yaml.safe_load(f)
-    yield "sample_map", 0, Workspace.from_yaml(SAMPLE_MAP), meta["start"], meta["goal"], None
-    for env in ENVS:
-        ds = load_dataset(os.path.join(data_dir, env))
-        ids = sorted(ds.workspaces)
-        pick = [ids[i] for i in np.linspace(0, len(ids) - 1, per_env).round().astype(int)]
-        for k in dict.fromkeys(pick):
-            w = ds.workspaces[k]
-            yield env, int(k), ds.workspace(k), w["start"], w["goal"], dataset_robot(ds)
+    if env == "sample_map":
+        with open(SAMPLE_MAP, encoding="utf-8") as f:
+            meta = yaml.safe_load(f)
+        return Workspace.from_yaml(SAMPLE_MAP), meta["start"], meta["goal"], None, None
+    ds = load_dataset(os.path.join(data_dir, env))
+    w = ds.workspaces[k]
+    return ds.workspace(k), w["start"], w["goal"], dataset_robot(ds), \
+        float(w["best_known_optimum"])
+
+
+def _lattice(ctx, start, goal, k) -> dict:
+    lat = lattice_optimum(ctx, start, goal, RunConfig().goal_tolerance, seed=k + 1)
+    fin = (lambda v: v if math.isfinite(v) else None)
+    return {"lattice": fin(lat.lattice_cost), "lattice_raw": fin(lat.lattice_raw),
+            "lattice_seconds": round(lat.seconds, 3), "expansions": lat.expansions,
+            "relaxed": fin(lat.relaxed), "lattice_method": METHOD}
+
+
+def check_one(args, item) -> dict:
+    """One workspace: the lattice optimum and the long runs (runs in a pool worker)."""
+    env, k = item
+    ws, start, goal, robot, stored = _problem(args["data"], env, k)
+    ctx = PlanningContext(ws, robot)
+    entry = {"env": env, "workspace": k, "stored_optimum": stored,
+             **_lattice(ctx, start, goal, k)}
+    runs = []
+    for planner in args["planners"]:
+        for seed in args["seeds"]:
+            t = time.process_time()
+            res = ctx.plan(tuple(start), tuple(goal), PlannerSpec(planner),
+                           RunConfig(running_time=args["time"], steps=10,
+                                     phase1_time=args["time"], seed=seed,
+                                     clock=args["clock"]))
+            runs.append({"planner": planner, "seed": seed,
+                         "cost": float(res.cost) if res.status == "solved" else None,
+                         "cpu_s": round(time.process_time() - t, 2)})
+    costs = [r["cost"] for r in runs if r["cost"] is not None]
+    entry["long_best"] = min(costs) if costs else None
+    entry["long_runs"] = runs
+    return entry
+
+
+def _share(entries, key, tol):
+    mine = [e for e in entries if e["long_best"] is not None and e.get(key) is not None]
+    good = [e for e in mine if e[key] <= e["long_best"] * (1 + tol)]
+    return mine, good
 
 
 def _summary(entries, tol):
     out = {}
-    for env in sorted({e["env"] for e in entries}):
-        mine = [e for e in entries if e["env"] == env and e["long_best"] is not None]
-        good = [e for e in mine if e["lattice"] is not None
-                and e["lattice"] <= e["long_best"] * (1 + tol)]
-        out[env] = {"workspaces": len(mine), "at_least_as_good": len(good),
-                    "share": round(len(good) / len(mine), 4) if mine else None,
-                    "median_gain_pct": round(statistics.median(
-                        100 * (e["long_best"] - e["lattice"]) / e["long_best"]
-                        for e in mine if e["lattice"] is not None), 3) if good else None,
-                    "lattice_seconds_median": round(statistics.median(
-                        e["lattice_seconds"] for e in mine), 2) if mine else None,
-                    "lattice_seconds_max": round(max(
-                        e["lattice_seconds"] for e in mine), 2) if mine else None}
-    allm = [e for e in entries if e["long_best"] is not None and e["env"] != "sample_map"]
-    good = [e for e in allm if e["lattice"] is not None
-            and e["lattice"] <= e["long_best"] * (1 + tol)]
-    out["all_distributions"] = {"workspaces": len(allm), "at_least_as_good": len(good),
-                                "share": round(len(good) / len(allm), 4) if allm else None}
+    for env in sorted({e["env"] for e in entries}) + ["all_distributions"]:
+        mine = [e for e in entries if (e["env"] == env if env != "all_distributions"
+                                       else e["env"] != "sample_map")]
+        row = {"workspaces": len([e for e in mine if e["long_best"] is not None])}
+        for key in ("lattice", "stored_optimum"):
+            have, good = _share(mine, key, tol)
+            if not have:
+                continue
+            gains = [100 * (e["long_best"] - e[key]) / e["long_best"] for e in have]
+            row[key] = {"compared": len(have), "at_least_as_good": len(good),
+                        "share": round(len(good) / len(have), 4),
+                        "median_gain_pct": round(statistics.median(gains), 3),
+                        "worst_gain_pct": round(min(gains), 3)}
+        secs = [e["lattice_seconds"] for e in mine]
+        if secs:
+            row["lattice_seconds_median"] = round(statistics.median(secs), 2)
+            row["lattice_seconds_max"] = round(max(secs), 2)
+        out[env] = row
     return out
+
+
+def _write(path, args, entries, started):
+    report = {"command": "scripts/check_optimum.py " + " ".join(
+                  f"--{k.replace('_', '-')} "
+                  + (" ".join(map(str, v)) if isinstance(v, list) else str(v))
+                  for k, v in vars(args).items() if k != "relattice"),
+              "date": time.strftime("%Y-%m-%d"), "machine": f"{os.cpu_count()} cores",
+              "tolerance": args.tolerance, "seconds_per_long_run": args.time,
+              "clock": args.clock, "lattice_method": METHOD,
+              "summary": _summary(entries, args.tolerance),
+              "entries": sorted(entries, key=lambda e: (e["env"], e["workspace"]))}
+    report["wall_seconds_this_call"] = round(time.monotonic() - started, 1)
+    tmp = path + ".tmp"
+    with open(tmp, "w", encoding="utf-8") as f:
+        json.dump(report, f, indent=1)
+    os.replace(tmp, path)
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default="data/published", help="published datasets directory")
     ap.add_argument("--per-env", type=int, default=10, help="workspaces per distribution")
-    ap.add_argument("--time", type=float, default=20.0, help="seconds per long run (work clock)")
+    ap.add_argument("--time", type=float, default=20.0, help="seconds per long run")
+    ap.add_argument("--clock", choices=("cpu", "work", "wall"), default="cpu")
     ap.add_argument("--planners", nargs="+", default=["BITstar", "RRTstar"])
     ap.add_argument("--seeds", type=int, nargs="+", default=[1])
     ap.add_argument("--tolerance", type=float, default=0.005)
+    ap.add_argument("--jobs", type=int, default=1, help="worker processes")
+    ap.add_argument("--relattice", action="store_true",
+                    help="recompute the lattice columns of --out with this code; no long runs")
     ap.add_argument("--out", default="reports/optimum_check.json")
     args = ap.parse_args()
+    started = time.monotonic()
     done = {}
     if os.path.exists(args.out):
         with open(args.out, encoding="utf-8") as f:
             done = {(e["env"], e["workspace"]): e for e in json.load(f)["entries"]}
-    t_start = time.monotonic()
-    for env, k, ws, start, goal, robot in _problems(args.data, args.per_env):
-        if (env, k) in done:
-            continue
-        ctx = PlanningContext(ws, robot)
-        lat = lattice_optimum(ctx, start, goal, RunConfig().goal_tolerance, seed=k + 1)
-        runs = []
-        for planner in args.planners:
-            for seed in args.seeds:
-                res = ctx.plan(tuple(start), tuple(goal), PlannerSpec(planner),
-                               RunConfig(running_time=args.time, steps=10,
-                                         phase1_time=args.time, seed=seed, clock="work"))
-                runs.append({"planner": planner, "seed": seed,
-                             "cost": float(res.cost) if res.status == "solved" else None})
-        costs = [r["cost"] for r in runs if r["cost"] is not None]
-        entry = {"env": env, "workspace": k,
-                 "lattice": lat.lattice_cost if math.isfinite(lat.lattice_cost) else None,
-                 "lattice_raw": lat.lattice_raw if math.isfinite(lat.lattice_raw) else None,
-                 "lattice_seconds": round(lat.seconds, 3), "expansions": lat.expansions,
-                 "relaxed": lat.relaxed if math.isfinite(lat.relaxed) else None,
-                 "long_best": min(costs) if costs else None, "long_runs": runs}
-        done[(env, k)] = entry
-        print(json.dumps(entry), flush=True)
-        entries = list(done.values())
-        report = {"command": "scripts/check_optimum.py " + " ".join(
-                      f"--{k.replace('_', '-')} "
-                      + (" ".join(map(str, v)) if isinstance(v, list) else str(v))
-                      for k, v in vars(args).items()),
-                  "date": time.strftime("%Y-%m-%d"), "machine": f"{os.cpu_count()} cores",
-                  "tolerance": args.tolerance, "seconds_per_long_run": args.time,
-                  "summary": _summary(entries, args.tolerance), "entries": entries}
-        tmp = args.out + ".tmp"
-        with open(tmp, "w", encoding="utf-8") as f:
-            json.dump(report, f, indent=1)
-        os.replace(tmp, args.out)
-    print(json.dumps({"seconds": round(time.monotonic() - t_start, 1)}))
+    if args.relattice:
+        for (env, k), e in sorted(done.items()):
+            ws, start, goal, robot, _ = _problem(args.data, env, k)
+            e.update(_lattice(PlanningContext(ws, robot), start, goal, k))
+            print(env, k, e["lattice"], e["long_best"], flush=True)
+        _write(args.out, args, list(done.values()), started)
+        return
+    todo = [p for p in _problem_ids(args.data, args.per_env) if p not in done]
+
+    def accept(entry):
+        done[(entry["env"], entry["workspace"])] = entry
+        print(json.dumps({k: entry[k] for k in ("env", "workspace", "lattice", "stored_optimum",
+                                                 "long_best")}), flush=True)
+        _write(args.out, args, list(done.values()), started)
+
+    pool_map(functools.partial(check_one, vars(args)), todo, args.jobs, accept)
+    print(json.dumps({"seconds": round(time.monotonic() - started, 1)}))
 
 
 if __name__ == "__main__":

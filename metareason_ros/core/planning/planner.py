@@ -133,7 +133,9 @@ class RunConfig:
     phase1_time: float = 5.0
     goal_tolerance: float = 1.0  # OMPL's SE(2) distance: metres + 0.5 x |yaw difference|
     seed: int | None = None
-    clock: str = "wall"  # "wall": steady clock; "work": collision-checking work (reproducible)
+    # "wall": steady clock; "work": collision-checking work (reproducible); "cpu": this
+    # process's CPU time (long reference runs that other load must not shorten)
+    clock: str = "wall"
     work_rate: float | None = None  # units per simulated second (a v1 clock); None: work_model
     work_model: str = WORK_MODEL  # "v2" (CPU-proportional at every budget) or "v1" (old data)
     record_profile: bool = True  # False only to measure what recording costs
@@ -159,9 +161,9 @@ class RunConfig:
         if self.work_model not in WORK_MODELS:
             raise PlanningError("INVALID_CONFIG", f"work_model must be one of "
                                 f"{', '.join(sorted(WORK_MODELS))}, got {self.work_model!r}")
-        if self.clock not in ("wall", "work"):
-            raise PlanningError("INVALID_CONFIG", f"clock must be 'wall' or 'work', got "
-                                f"{self.clock!r}")
+        if self.clock not in ("wall", "work", "cpu"):
+            raise PlanningError("INVALID_CONFIG", f"clock must be 'wall', 'work' or 'cpu', "
+                                f"got {self.clock!r}")
         if not (math.isfinite(self.path_resolution) and self.path_resolution >= 0):
             raise PlanningError("INVALID_CONFIG", f"path_resolution must be a finite number "
                                 f">= 0, got {self.path_resolution!r}")
@@ -442,6 +444,7 @@ class _Run:
         self.times = np.full(T + 1, np.nan)
         self.next_step = 0
         self.t0 = time.monotonic()
+        self._cpu0 = time.process_time() if config.clock == "cpu" else 0.0
         self.t_first: float | None = None  # clock value at the first solution
         self.phase1_s = math.nan
         self.stop_reason = ""
@@ -484,6 +487,8 @@ class _Run:
             k = self.iterations
             return self.model.seconds(self.ctx.work - PTC_WORK * k, k, self.growth,
                                       self.search)
+        if self.cfg.clock == "cpu":
+            return time.process_time() - self._cpu0
         return time.monotonic() - self.t0
 
     def _cost_from_solution(self) -> float:
