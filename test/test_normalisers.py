@@ -84,3 +84,57 @@ def test_compiled_march_matches_scipy_edt_mask_and_is_exact_on_a_grid_line():
     free = np.ones((50, 60), bool)
     field = march(free, 0.5, 10, 5, 10, 45)
     assert math.isclose(field[10, 45], 20.0, rel_tol=1e-9)
+
+
+def test_footprint_geodesic_is_a_relaxation_that_closes_gaps_the_footprint_cannot_pass():
+    from metareason_ros.core.normalise.normalisers import FootprintGeodesic
+    from metareason_ros.core.world.robot import Robot
+
+    robot = Robot.circle(3.0)  # needs a gap a little over 6 m (plus the planning margin)
+    occ = np.zeros((100, 100), bool)
+    occ[:, 50] = True
+    start, goal = (10.0, 50.0, 0.0), (90.0, 50.0, 0.0)
+    narrow = occ.copy()
+    narrow[48:52, 50] = False  # 4 m: closed at every heading
+    fg = FootprintGeodesic(robot)
+    assert fg.length(Workspace(narrow, 1.0), start, goal) == math.inf
+    assert math.isclose(fg.predict(Workspace(narrow, 1.0), start, goal), 80.0)
+    wide = occ.copy()
+    wide[40:60, 50] = False  # 20 m: open, and the route is the straight line
+    got = fg.length(Workspace(wide, 1.0), start, goal)
+    assert 79.0 <= got <= 81.0, got
+    # on an empty map it is the straight line (cell centres: within a cell)
+    ws = Workspace(np.zeros((200, 300), bool), 1.0)
+    s, g = (20.3, 30.0, 0.0), (270.0, 170.6, 1.0)
+    assert abs(fg.predict(ws, s, g) - math.hypot(270.0 - 20.3, 170.6 - 30.0)) < 2.0
+
+
+def test_footprint_geodesic_and_the_cnn_floor_on_the_sample_map():
+    """The L shape cannot pass the sample map's narrow passage at any heading: the footprint
+    geodesic goes the wide way, stays below the lattice optimum, and lifts the shipped CNN's
+    prediction to within 5% of it."""
+    import os
+
+    import yaml
+
+    from metareason_ros.core.normalise.loading import load_normaliser
+    from metareason_ros.core.normalise.normalisers import FootprintGeodesic
+    from metareason_ros.core.optimum.lattice import lattice_optimum
+    from metareason_ros.core.planning.planner import PlanningContext
+    from metareason_ros.data import SAMPLE_MAP
+
+    ws = Workspace.from_yaml(SAMPLE_MAP)
+    with open(SAMPLE_MAP, encoding="utf-8") as f:
+        meta = yaml.safe_load(f)
+    start, goal = meta["start"], meta["goal"]
+    optimum = lattice_optimum(PlanningContext(ws), start, goal).cost
+    disc = Geodesic().predict(ws, start, goal)
+    fg = FootprintGeodesic().predict(ws, start, goal)
+    assert disc < 0.8 * optimum  # the disc passes the gap the footprint cannot
+    assert 0.97 * optimum <= fg <= optimum, (fg, optimum)
+    models = os.path.join(os.path.dirname(__file__), "..", "models")
+    cnn = load_normaliser("cnn", models)
+    assert isinstance(cnn.floor, FootprintGeodesic)
+    net, pred = cnn.predict_net(ws, start, goal), cnn.predict(ws, start, goal)
+    assert pred == max(net, cnn.floor.predict(ws, start, goal))
+    assert abs(pred - optimum) <= 0.05 * optimum, (net, pred, optimum)

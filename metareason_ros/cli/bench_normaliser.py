@@ -45,6 +45,9 @@ def run(args) -> int:
     if os.path.isfile(stem + ".json") or os.path.isfile(stem + ".pt"):
         # timing only: a CNN of another robot costs the same, so it is timed too
         cnn = norms["cnn"] = CNNNormaliser.load(stem)
+        cnn.floor = CLASSICAL["footprint_geodesic"](cnn.robot)  # as load_normaliser("cnn")
+        norms["cnn_net"] = CNNNormaliser.load(stem)
+        notes["cnn_net"] = "the network alone, without the footprint floor"
         other = ("" if same_robot(cnn.robot, Robot.l_shape())
                  else " for another footprint (timed on the L-shape maps)")
         notes["cnn"] = f"trained ({cnn.config.mode}) from {models}{other}"

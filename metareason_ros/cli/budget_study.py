@@ -38,7 +38,8 @@ def add_parser(sub) -> None:
                    help="trade-offs (default: %(default)s)")
     p.add_argument("--planner", nargs="+", default=None, help="only these planners")
     p.add_argument("--normaliser", default="ground_truth",
-                   choices=("ground_truth", "geodesic", "straight_line", "cnn"),
+                   choices=("ground_truth", "geodesic", "footprint_geodesic", "straight_line", "cnn",
+                            "cnn_net"),
                    help="what the policies' q is computed with (default: %(default)s)")
     p.add_argument("--normaliser-models", default=None,
                    help="model directory holding normaliser/cnn.pt (for --normaliser cnn)")

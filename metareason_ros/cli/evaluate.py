@@ -34,7 +34,8 @@ def add_parser(sub) -> None:
     p.add_argument("--w", nargs="+", type=float, default=[0.8, 0.6, 0.4, 0.2])
     p.add_argument("--planner", nargs="+", default=None, help="only these planners")
     p.add_argument("--normaliser", default="ground_truth",
-                   choices=("cnn", "geodesic", "straight_line", "ground_truth"),
+                   choices=("cnn", "cnn_net", "geodesic", "footprint_geodesic", "straight_line",
+                            "ground_truth"),
                    help="what the policies' q is computed with (default: %(default)s)")
     p.add_argument("--normaliser-models", default=None,
                    help="directory with normaliser/cnn.pt (default: --models)")

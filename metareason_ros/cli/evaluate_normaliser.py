@@ -15,7 +15,8 @@ import numpy as np
 from ..core.modelfiles import manifest_path
 from .common import dump_json, finite
 
-DEFAULT_NORMALISERS = ("straight_line", "geodesic", "cnn", "ground_truth")
+DEFAULT_NORMALISERS = ("straight_line", "geodesic", "footprint_geodesic", "cnn_net", "cnn",
+                       "ground_truth")
 
 
 def add_parser(sub) -> None:
@@ -81,12 +82,21 @@ def table_one(problems, normalisers: dict, progress: bool = True) -> dict:
     result = {}
     for name, norm in normalisers.items():
         t0 = time.perf_counter()
-        pred = np.array([norm.predict(p[2], p[3], p[4]) for p in problems])
+        floor = getattr(norm, "floor", None)
+        if floor is not None:  # the net and its floor apart: how often the floor decides
+            net = np.array([norm.predict_net(p[2], p[3], p[4]) for p in problems])
+            low = np.array([floor.predict(p[2], p[3], p[4]) for p in problems])
+            pred = np.maximum(net, low)
+        else:
+            pred = np.array([norm.predict(p[2], p[3], p[4]) for p in problems])
         dt = (time.perf_counter() - t0) / max(len(problems), 1)
         per = {d: {"accuracy": accuracy(pred[dist == d], opt[dist == d]),
                    "mean_predicted": float(pred[dist == d].mean()),
                    "mean_optimal": float(opt[dist == d].mean()), "n": int((dist == d).sum())}
                for d in sorted(set(dist.tolist()))}
+        if floor is not None:
+            for d in per:
+                per[d]["floor_binds"] = int((low[dist == d] > net[dist == d]).sum())
         result[name] = {"predicted": pred.tolist(), "per_distribution": per,
                         "accuracy_all": accuracy(pred, opt), "predict_ms_mean": 1e3 * dt}
         if progress:
@@ -142,6 +152,11 @@ def markdown(t1: dict, t2: dict, ws, everything: bool = False) -> str:
         n = t1[names[0]]["per_distribution"][d]["n"]
         lines.append(f"| {d} | {n} | " + " | ".join(
             f"{t1[m]['per_distribution'][d]['accuracy']:.2f}" for m in names) + " |")
+    floored = [m for m in names if "floor_binds" in next(iter(t1[m]["per_distribution"].values()))]
+    for m in floored:
+        lines += ["", f"{m}: problems where the floor (footprint geodesic) is above the net's "
+                  "prediction and decides: " + ", ".join(
+                      f"{d} {t1[m]['per_distribution'][d]['floor_binds']}" for d in dists)]
     lines += ["", "### Table II: mean predicted length (m) and utility of the policy per "
               "normaliser", "", "| distribution | normaliser | mean predicted | "
               + " | ".join(f"U (w={w:g})" for w in ws) + " |",

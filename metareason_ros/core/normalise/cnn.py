@@ -196,14 +196,27 @@ class CNNNormaliser(Normaliser):
         self._features = RouteFeatures(config, self.robot)
         self._occupancy: tuple | None = None  # (fingerprint, occupancy channel): once per map
         self._pool = None  # one helper thread for the convolutions (``predict``)
+        # a lower bound the prediction never goes below (``load_normaliser`` sets the
+        # footprint geodesic): the net cannot know that a gap is closed at every heading
+        self.floor = None
 
     def prepare(self, workspace) -> None:
         wide = self._helper().submit(self._features.prepare_wide, workspace)  # beside the rest
         try:
             self._features.prepare_base(workspace)
             self._occupancy_of(workspace)
+            if self.floor is not None:
+                self.floor.prepare(workspace)
         finally:
             wide.result()
+
+    def predict(self, workspace, start, goal) -> float:
+        """The net's prediction (``predict_net``), raised to ``floor``'s where that is
+        higher."""
+        v = self.predict_net(workspace, start, goal)
+        if self.floor is not None:
+            v = max(v, float(self.floor.predict(workspace, start, goal)))
+        return v
 
     def _occupancy_of(self, workspace) -> np.ndarray:
         key = workspace.fingerprint()
@@ -211,8 +224,8 @@ class CNNNormaliser(Normaliser):
             self._occupancy = (key, occupancy_channel(workspace))
         return self._occupancy[1]
 
-    def predict(self, workspace, start, goal) -> float:
-        """Predicted optimum; on a problem the network was trained on, the out-of-fold
+    def predict_net(self, workspace, start, goal) -> float:
+        """The network's predicted optimum; on a problem the network was trained on, the out-of-fold
         prediction of a network that was not (``out_of_fold``), so training sees honest q."""
         if self.oof:
             v = self.oof.get(problem_key(workspace, start, goal))

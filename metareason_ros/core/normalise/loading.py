@@ -6,10 +6,13 @@ importing the other.
 from __future__ import annotations
 
 from ..world.robot import Robot
-from .normalisers import Geodesic, StraightLine
+from .normalisers import FootprintGeodesic, Geodesic, StraightLine
 
-CLASSICAL = {"straight_line": StraightLine, "geodesic": Geodesic}
-LEARNED = ("cnn",)
+CLASSICAL = {"straight_line": StraightLine, "geodesic": Geodesic,
+             "footprint_geodesic": FootprintGeodesic}
+# classical normalisers that predict for a given robot (the others ignore it)
+_OF_ROBOT = {"geodesic", "footprint_geodesic"}
+LEARNED = ("cnn", "cnn_net")  # cnn_net: the network alone, without the footprint floor
 CNN_FILE = "normaliser/cnn"  # models/normaliser/cnn.pt + cnn.json
 
 
@@ -27,7 +30,8 @@ def load_normaliser(name: str, model_dir: str | None = None,
     """A normaliser by name: a classical one, or the CNN from ``model_dir/normaliser/cnn.pt``.
 
     ``robot`` (default: the L shape) is whose optimum is predicted: the geodesic's disc is its
-    inscribed circle; a CNN must have been trained for the same footprint.
+    inscribed circle; a CNN must have been trained for the same footprint, and its prediction
+    never goes below the footprint geodesic of that robot (``CNNNormaliser.floor``).
     Raises ValueError naming the choices for an unknown name, FileNotFoundError when the CNN's
     files are not in ``model_dir``, NormaliserFileError (a ValueError naming the file) when
     they are broken or of another format version, and NormaliserRobotError when the CNN
@@ -36,22 +40,25 @@ def load_normaliser(name: str, model_dir: str | None = None,
     import os
 
     robot = robot or Robot.l_shape()
-    if name == "geodesic":
-        return Geodesic(robot)
+    if name in _OF_ROBOT:
+        return CLASSICAL[name](robot)
     if name in CLASSICAL:
         return CLASSICAL[name]()
     if name not in LEARNED:
         raise ValueError(f"normaliser: unknown name {name!r}; choose one of {', '.join(names())}")
     if not model_dir:
-        raise ValueError("normaliser 'cnn': give the model directory that holds "
+        raise ValueError(f"normaliser {name!r}: give the model directory that holds "
                          f"{CNN_FILE}.pt and {CNN_FILE}.json")
     stem = os.path.join(model_dir, CNN_FILE)
     if not (os.path.isfile(stem + ".json") or os.path.isfile(stem + ".pt")):
-        raise FileNotFoundError(f"normaliser 'cnn': no {stem}.json / .pt (train one with "
+        raise FileNotFoundError(f"normaliser {name!r}: no {stem}.json / .pt (train one with "
                                 "`metareason train --method cnn`)")
     from .cnn import CNNNormaliser
 
-    return check_robot(CNNNormaliser.load(stem), robot, stem)
+    cnn = check_robot(CNNNormaliser.load(stem), robot, stem)
+    if name == "cnn":
+        cnn.floor = FootprintGeodesic(cnn.robot)
+    return cnn
 
 
 def check_robot(cnn, robot: Robot | None, stem: str):

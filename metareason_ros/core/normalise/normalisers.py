@@ -125,6 +125,65 @@ class Geodesic(Normaliser):
         return d if math.isfinite(d) else StraightLine().predict(workspace, start, goal)
 
 
+class FootprintGeodesic(Normaliser):
+    """Shortest route of the robot's reference point over the cells some heading of its
+    footprint may occupy (``CSpaceMap.passable``, from the planner's own C-space map), by fast
+    marching.
+
+    A relaxation of the planning problem, so (to the grid's accuracy) a lower bound of the
+    optimum's length: every pose of a collision-free path lies in such a cell. Unlike the
+    inscribed disc it closes a gap the footprint cannot pass at any heading, which is why the
+    CNN uses it as its floor (``CNNNormaliser.floor``). The C-space map costs about a second
+    per 500 x 500 map (once per map, ``prepare``); each request is one march. Falls back to the
+    straight line where no cell route exists.
+    """
+
+    name = "footprint_geodesic"
+
+    def __init__(self, robot: Robot | None = None, max_cells: int = 262_144, n_yaw: int = 64,
+                 margin: float = 0.25):
+        self.robot = robot or Robot.l_shape()
+        self.max_cells = int(max_cells)
+        self.n_yaw, self.margin = int(n_yaw), float(margin)  # as PlanningContext builds it
+        self._cache: tuple | None = None  # (fingerprint, passable mask, factor)
+
+    def _mask(self, ws: Workspace) -> tuple:
+        from ..world.collision import CSpaceMap
+
+        key = ws.fingerprint()
+        if self._cache is None or self._cache[0] != key:
+            passable = CSpaceMap.build(ws, self.robot, n_yaw=self.n_yaw,
+                                       margin=self.margin).passable()
+            f = max(1, math.ceil(math.sqrt(passable.size / self.max_cells)))
+            if f > 1:  # a block is passable if any of its cells is: still a relaxation
+                h, w = passable.shape
+                pad = np.zeros((-(-h // f) * f, -(-w // f) * f), dtype=bool)
+                pad[:h, :w] = passable
+                passable = pad.reshape(pad.shape[0] // f, f, pad.shape[1] // f, f).any(
+                    axis=(1, 3))
+            self._cache = (key, np.ascontiguousarray(passable), f)
+        return self._cache[1:]
+
+    def prepare(self, workspace: Workspace) -> None:
+        self._mask(workspace)
+
+    def length(self, workspace, start, goal) -> float:
+        """Cell-centre route length (m) from the goal's cell to the start's; inf: none."""
+        from ._fmm import march
+
+        passable, f = self._mask(workspace)
+        (sc, sr), (gc, gr) = (Geodesic._block(workspace, p, f, passable.shape)
+                              for p in (start, goal))
+        if not (passable[sr, sc] and passable[gr, gc]):
+            return math.inf
+        field = march(passable, workspace.resolution * f, gr, gc, sr, sc)
+        return float(field[sr, sc])
+
+    def predict(self, workspace, start, goal) -> float:
+        d = self.length(workspace, start, goal)
+        return d if math.isfinite(d) else StraightLine().predict(workspace, start, goal)
+
+
 class GroundTruth(Normaliser):
     """The dataset's reference optimum, looked up by workspace content (evaluation only)."""
 

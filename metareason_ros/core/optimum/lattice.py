@@ -61,7 +61,7 @@ def lattice_optimum(ctx: PlanningContext, start, goal, tolerance: float = 1.0, *
     ctx.check_pose(goal, "goal")
     cs = ctx.cspace
     inv = 1.0 / cs.resolution
-    passable = (cs.cube.min(axis=0) < 2).astype(np.uint8)
+    passable = cs.passable().astype(np.uint8)
     h2d = _search.relaxed_distance(passable, cs.resolution, float(goal[0]), float(goal[1]),
                                     float(tolerance), cs.origin_x, cs.origin_y)
     args = (cs.cube, cs.occupied, cs.footprint, cs.origin_x, cs.origin_y, inv, cs.margin,

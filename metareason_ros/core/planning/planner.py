@@ -388,7 +388,7 @@ class PlanningContext:
         from ..optimum._search import relaxed_distance
 
         cs = self.cspace
-        passable = (cs.cube.min(axis=0) < 2).astype(np.uint8)
+        passable = cs.passable().astype(np.uint8)
         h2d = relaxed_distance(passable, cs.resolution, float(goal[0]), float(goal[1]),
                                float(tolerance), cs.origin_x, cs.origin_y)
         inv = 1.0 / cs.resolution

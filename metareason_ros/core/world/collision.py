@@ -117,6 +117,12 @@ class CSpaceMap:
         """
         return 2.0 * self.margin * self.resolution
 
+    def passable(self) -> np.ndarray:
+        """Cells where some pose of some yaw bin is not BLOCKED: the projection of the free
+        C-space onto the plane. Every pose of a collision-free path lies in one, so a shortest
+        route over them is a relaxation of the planning problem (a lower bound of its length)."""
+        return self.cube.min(axis=0) < BLOCKED
+
     @property
     def radius(self) -> float:
         return float(np.max(np.hypot(self.footprint[:, 0], self.footprint[:, 1])))
