@@ -69,15 +69,14 @@ def test_recorded_budget_is_the_identity_and_matches_load_many(dataset):
     """At the recorded budget the derived profiles are the dataset's own, and the sets the study
     trains and tests on are the ones `metareason train` / `evaluate` build (load_many)."""
     from metareason_ros.core.data.datasets import load_dataset
-    from metareason_ros.core.evaluation.budget import profiles_at
-    from metareason_ros.core.policies.data import load_many
+    from metareason_ros.core.policies.data import load_many, profile_set
 
     ds = load_dataset(dataset)
     same = ds.at_budget(0.4, ds.steps)
     np.testing.assert_array_equal(same.costs, ds.costs)
     ref = load_many([dataset], planner="RRTstar")
     for b in BUDGETS:
-        mine = profiles_at(ds.at_budget(b, ds.steps), "RRTstar", None)
+        mine = profile_set(ds.at_budget(b, ds.steps), None, "RRTstar")
         np.testing.assert_array_equal(mine.workspace_id, ref.workspace_id)
         np.testing.assert_array_equal(mine.held_out, ref.held_out)
         np.testing.assert_array_equal(mine.optimum, ref.optimum)

@@ -10,6 +10,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
+from _procs import children
 from metareason_ros.core.data.datasets import (DatasetError, GenerateSpec, ReferenceSpec, generate,
                                                load_dataset)
 
@@ -94,20 +95,6 @@ def _runs_by_id(path: str) -> dict:
                 for x in t.column(c).to_pylist()] for c in cols}
 
 
-def _children(pid):
-    out = []
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                with open(f"/proc/{entry}/stat", encoding="utf-8") as f:
-                    fields = f.read().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if int(fields[1]) == pid and fields[0] != "Z":
-                out.append(int(entry))
-    return out
-
-
 def test_sigkill_and_resume_with_two_workers_repeatedly(local_dataset, tmp_path):
     """SIGKILL to the command and its pool (as an OOM kill or a lost machine would), twice: once
     after the first shard landed, once while the resumed call's workers were starting; the third
@@ -146,7 +133,7 @@ def test_sigkill_and_resume_with_two_workers_repeatedly(local_dataset, tmp_path)
     # 2: resumed, and killed again while its two workers start
     proc = start()
     deadline = time.monotonic() + 300
-    while len(_children(proc.pid)) < 2 and proc.poll() is None and time.monotonic() < deadline:
+    while len(children(proc.pid)) < 2 and proc.poll() is None and time.monotonic() < deadline:
         time.sleep(0.02)
     done2 = kill(proc)
     assert done2 >= done1 and len(done2) < 4

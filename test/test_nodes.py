@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 import yaml
 
+from _procs import children
 from metareason_ros.core.world.workspace import Workspace
 from metareason_ros.data import SAMPLE_MAP
 from metareason_ros.nodes import conversions as conv
@@ -329,21 +330,6 @@ def _occupied_point(ws):
     return float(x), float(y)
 
 
-def _children(pid):
-    """Process ids whose parent is ``pid`` (from /proc: no procps needed)."""
-    out = []
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                with open(f"/proc/{entry}/stat", encoding="utf-8") as f:
-                    fields = f.read().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            if int(fields[1]) == pid:
-                out.append(int(entry))
-    return out
-
-
 def _line(goal, start):
     return math.hypot(goal[0] - start[0], goal[1] - start[1])
 
@@ -457,7 +443,7 @@ def test_parameter_change_takes_effect_at_the_next_episode(stack, bundled):
 def test_a_crashed_planning_worker_fails_one_request_and_is_replaced(make_stack, sample):
     ws, start, goal = sample
     stack = make_stack(planner_params={"running_time": 3.0})  # killed well inside phase 2
-    workers = _children(stack.planner.pid)
+    workers = children(stack.planner.pid)
     assert len(workers) == 1, workers  # planning runs in a process of its own
     t0 = time.monotonic()
     fut = stack.mon.call_async(stack.mon.request(start, goal))
@@ -475,7 +461,7 @@ def test_a_crashed_planning_worker_fails_one_request_and_is_replaced(make_stack,
     assert path.poses
     assert _end(stack, t1)["status"] == "solved"
     assert stack.planner.poll() is None
-    new = _children(stack.planner.pid)
+    new = children(stack.planner.pid)
     assert len(new) == 1 and new != workers
     assert "map rebuilt in the new planning worker" in stack.log(stack.planner)
 
@@ -845,11 +831,7 @@ def test_no_route_is_no_valid_path(make_stack, sample):
     goal is not connected to the start, so NO_VALID_PATH (not TIMEOUT), an episode that ends
     without a start, and no profile."""
     ws, start, goal = sample
-    stack = make_stack(metareasoner=False, publish_map=False,
-                       planner_params={"phase1_time": 0.3})
-    t0 = time.monotonic()
-    stack.mon.publish_map(_closed(ws))
-    assert stack.mon.wait_status("planner_node: map", "ready", STARTUP, since=t0), stack.logs()
+    stack = _closed_stack(make_stack, ws, phase1_time=0.3)
     path, _, t1 = _plan(stack, start, goal)
     assert not path.poses
     st = _failure(stack, t1, "NO_VALID_PATH")
@@ -860,23 +842,25 @@ def test_no_route_is_no_valid_path(make_stack, sample):
     assert not stack.mon.samples(end["episode_id"])
 
 
-def _closed(ws):
-    """The map with its wall's two passages closed: start and goal free, no route between."""
+def _closed_stack(make_stack, ws, phase1_time: float):
+    """A planner alone (no meta-reasoner) on the map with its wall's two passages closed: start
+    and goal free, no route between; returned once the planner says the map is ready."""
     occ = ws.occupied.copy()
     cols = np.flatnonzero(occ.any(axis=0))
     occ[:, cols.min():cols.max() + 1] = True
-    return Workspace(occ, ws.resolution, ws.origin_x, ws.origin_y)
+    stack = make_stack(metareasoner=False, publish_map=False,
+                       planner_params={"phase1_time": phase1_time})
+    t0 = time.monotonic()
+    stack.mon.publish_map(Workspace(occ, ws.resolution, ws.origin_x, ws.origin_y))
+    assert stack.mon.wait_status("planner_node: map", "ready", STARTUP, since=t0), stack.logs()
+    return stack
 
 
 def test_sigterm_before_a_first_solution_is_canceled(make_stack, sample):
     """A plan still in phase 1 (no route: it would search its 600 s of work) when SIGTERM
     comes: answered at once with an empty path and CANCELED, and the node exits 0."""
     ws, start, goal = sample
-    stack = make_stack(metareasoner=False, publish_map=False,
-                       planner_params={"phase1_time": 600.0})
-    t0 = time.monotonic()
-    stack.mon.publish_map(_closed(ws))
-    assert stack.mon.wait_status("planner_node: map", "ready", STARTUP, since=t0), stack.logs()
+    stack = _closed_stack(make_stack, ws, phase1_time=600.0)
     t1 = time.monotonic()
     fut = stack.mon.call_async(stack.mon.request(start, goal))
     eid = _request_event(stack, t1)
@@ -1006,7 +990,7 @@ def test_nodes_shut_down_cleanly_on_sigterm(make_stack, sample):
     still answers it, closes its worker and exits 0; the meta-reasoner exits 0 too."""
     ws, start, goal = sample
     stack = make_stack(planner_params={"running_time": 10.0}, mr_params={"policy": "none"})
-    workers = _children(stack.planner.pid)
+    workers = children(stack.planner.pid)
     assert len(workers) == 1
     t0 = time.monotonic()
     fut = stack.mon.call_async(stack.mon.request(start, goal))

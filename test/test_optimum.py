@@ -81,3 +81,45 @@ def test_combine_takes_the_least_and_says_where_it_came_from():
     assert combine(none, [105.0]).cost == 105.0
     assert combine(none, []).source == "none"
     assert combine(lat, []).to_dict()["sampling_cost"] is None  # strict JSON: no inf
+
+
+def test_vertex_moves_and_partial_shortcuts_straighten_a_bent_path():
+    """A path bent away from the straight line on an open map: the single-vertex moves and the
+    partial shortcuts (each alone) shorten it toward the straight line, never into a wall."""
+    from metareason_ros.core.optimum import _search
+
+    ctx = _ctx(_open_map())
+    cs = ctx.cspace
+    args = (cs.cube, cs.occupied, cs.footprint, cs.origin_x, cs.origin_y, 1.0 / cs.resolution,
+            cs.margin, cs.radius, cs.motion_step)
+    bent = np.array([[10.0, 30.0, 0.0], [20.0, 40.0, 0.8], [30.0, 45.0, -0.8],
+                     [40.0, 40.0, 0.8], [50.0, 30.0, 0.0]])
+    before = _search.se2_length(bent)
+    moved = bent
+    for sigma in (4.0, 2.0, 1.0, 0.5):
+        moved = _search.perturb(*args, moved, 3000, 5, sigma)
+    partial = _search.partial_shortcut(*args, bent, 3000, 5)
+    for path in (moved, partial):
+        assert np.allclose(path[0], bent[0]) and np.allclose(path[-1], bent[-1])
+        assert cs.path_free(path)
+        assert _search.se2_length(path) < 0.95 * before
+    assert _search.se2_length(moved) < 40.0 * 1.02  # near the straight 40 m line
+
+
+def test_both_searches_find_the_turning_direction_a_weighted_one_misses():
+    """two_passages workspace 0 of the published data: the weighted search alone ends turning
+    the other way and stays 1.6% above a 20 s RRT* run (324.78); the plain search beside it
+    finds the shorter direction."""
+    import os
+
+    from metareason_ros.core.data.datasets import dataset_robot, load_dataset
+
+    ds = load_dataset(os.path.join(os.path.dirname(__file__), "..", "data", "published",
+                                   "two_passages"))
+    w = ds.workspaces[0]
+    ctx = PlanningContext(ds.workspace(0), dataset_robot(ds))
+    weighted = lattice_optimum(ctx, w["start"], w["goal"], seed=1, weights=(1.05,))
+    both = lattice_optimum(ctx, w["start"], w["goal"], seed=1)
+    assert weighted.cost > 324.78 * 1.01
+    assert both.cost <= 324.78 * 1.005 and both.cost <= weighted.cost
+    assert ctx.cspace.path_free(both.path)

@@ -100,6 +100,23 @@ def test_work_clock_is_reproducible(two_passage_problem, two_passage_context):
     assert np.array_equal(a.path, b.path)
 
 
+def test_cpu_clock_counts_this_process_cpu_time(two_passage_problem, two_passage_context):
+    """The "cpu" clock: phase 2 lasts running_time seconds of the process's CPU time, whatever
+    else the machine runs (long reference runs use it)."""
+    import time
+
+    pr, ctx = two_passage_problem, two_passage_context
+    cpu0 = time.process_time()
+    res = ctx.plan(pr.start, pr.goal, PlannerSpec("RRTstar"),
+                   RunConfig(running_time=0.5, steps=10, seed=2, clock="cpu"))
+    used = time.process_time() - cpu0
+    assert res.status == "solved" and res.stop_reason == "running_time"
+    assert res.profile.times[-1] == pytest.approx(0.5, abs=0.05)  # the profile's own clock
+    assert used >= 0.5  # phase 1 + 0.5 s of phase 2, all on this process's CPU
+    with pytest.raises(PlanningError, match="'wall', 'work' or 'cpu'"):
+        RunConfig(clock="gpu")
+
+
 @pytest.mark.parametrize("start, code", [
     ((-10.0, 250.0, 0.0), "START_OUTSIDE_MAP"),
     ((float("nan"), 250.0, 0.0), "START_INVALID"),

@@ -78,23 +78,6 @@ def _derive(parts, dataset_dirs, budget: float):
     return ProfileDataset.concat(out)
 
 
-def profiles_at(ds, planner, pred, levels: int = 30):
-    """The ProfileSet ``policies.data.load_many`` builds, from an already derived (and
-    concatenated) dataset ``ds`` and the normaliser's per-run prediction ``pred`` (None: ground
-    truth). The same steps as load_many: from_dataset, then the held-out flag on its rows."""
-    from ..policies.data import from_dataset, held_out_rows
-
-    out = from_dataset(ds, predicted=pred, planner=planner, levels=levels)
-    costs = np.asarray(ds.costs, dtype=float)
-    ok = np.asarray(ds.ok, bool) & np.all(np.isfinite(costs), axis=1) & np.isfinite(ds.optimum)
-    if pred is not None:
-        ok &= np.isfinite(pred)
-    if planner is not None:
-        ok &= np.asarray(ds.planner).astype(str) == planner
-    out.held_out = held_out_rows(ds)[ok]
-    return out
-
-
 class _Progress:
     """One line per finished stage on stderr when it is not a terminal, a tqdm bar on a
     terminal, nothing when disabled."""
@@ -152,7 +135,7 @@ def budget_study(dataset_dirs, budgets=DEFAULT_BUDGETS, ws=DEFAULT_WS, planners=
                  val_fraction: float = 0.2, argv=None, method_opts: dict | None = None) -> dict:
     """Train and evaluate every method at every budget (see the module docstring); a JSON-ready
     dict (NaN may remain: pass it through ``cli.common.finite`` before writing)."""
-    from ..policies.data import planners_in, predicted_optima
+    from ..policies.data import planners_in, predicted_optima, profile_set
     from ..policies.registry import METHODS
     from ..policies.simple import FixedTimePolicy, RandomStopPolicy
     from ..data.datasets import ProfileDataset
@@ -194,7 +177,7 @@ def budget_study(dataset_dirs, budgets=DEFAULT_BUDGETS, ws=DEFAULT_WS, planners=
             results, cells = {}, {}
             for planner in planners:
                 t0 = time.monotonic()
-                data = profiles_at(ds, planner, pred)
+                data = profile_set(ds, pred, planner)
                 data.spec = {**spec, "budget": b}
                 train = data.subset(~data.held_out)
                 test = data.subset(data.held_out)
@@ -366,5 +349,5 @@ def plot(study: dict, path: str) -> str:
     return path
 
 
-__all__ = ["budget_study", "budget_key", "check_budgets", "profiles_at", "markdown", "plot",
+__all__ = ["budget_study", "budget_key", "check_budgets", "markdown", "plot",
            "DEFAULT_BUDGETS", "FULL_BUDGET"]

@@ -6,7 +6,7 @@ importing the other.
 from __future__ import annotations
 
 from ..world.robot import Robot
-from .normalisers import FootprintGeodesic, Geodesic, StraightLine
+from .normalisers import FootprintGeodesic, Geodesic, Normaliser, StraightLine
 
 CLASSICAL = {"straight_line": StraightLine, "geodesic": Geodesic,
              "footprint_geodesic": FootprintGeodesic}

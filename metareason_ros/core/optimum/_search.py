@@ -303,3 +303,101 @@ def shortcut(cube, occ, fp, ox, oy, inv_res, margin, radius, step, poses, tries,
         q[i + 3:] = p[j + 1:]
         p = q
     return p
+
+
+@jit
+def partial_shortcut(cube, occ, fp, ox, oy, inv_res, margin, radius, step, poses, tries, seed):
+    """Shortcuts of one part of the pose at a time (as OMPL's partial shortcutting): between two
+    points along the path, either x, y move on the straight line while each vertex between
+    keeps its yaw (the robot still turns where it must, so the line can pass a corner the full
+    SE(2) interpolation would clip), or the yaw turns evenly while x, y stay. Kept when shorter
+    in SE(2) length and every piece passes the planner's motion check. Seeded."""
+    np.random.seed(seed)
+    p = poses.copy()
+    for _ in range(tries):
+        n = p.shape[0]
+        if n < 3:
+            break
+        cum = _cumulative(p)
+        total = cum[n - 1]
+        a = np.random.random() * total
+        b = np.random.random() * total
+        if a > b:
+            a, b = b, a
+        i, x1, y1, t1 = _pose_at(p, cum, a)
+        j, x2, y2, t2 = _pose_at(p, cum, b)
+        if j <= i or b - a <= 0.0:
+            continue
+        m = j - i  # vertices i+1 .. j lie between the two points
+        q = np.empty((m + 2, 3))
+        q[0, 0], q[0, 1], q[0, 2] = x1, y1, t1
+        q[m + 1, 0], q[m + 1, 1], q[m + 1, 2] = x2, y2, t2
+        xy_mode = np.random.random() < 0.5
+        turn = wrap_delta(t2 - t1)
+        for k in range(1, m + 1):
+            f = (cum[i + k] - a) / (b - a)
+            if xy_mode:
+                q[k, 0] = x1 + f * (x2 - x1)
+                q[k, 1] = y1 + f * (y2 - y1)
+                q[k, 2] = p[i + k, 2]
+            else:
+                q[k, 0] = p[i + k, 0]
+                q[k, 1] = p[i + k, 1]
+                yaw = t1 + f * turn
+                if yaw >= math.pi:
+                    yaw -= 2.0 * math.pi
+                elif yaw < -math.pi:
+                    yaw += 2.0 * math.pi
+                q[k, 2] = yaw
+        if se2_length(q) >= (b - a) - 1e-9:
+            continue
+        ok = True
+        for k in range(m + 1):
+            if motion_free(cube, occ, fp, ox, oy, inv_res, margin, radius, step,
+                           q[k, 0], q[k, 1], q[k, 2], q[k + 1, 0], q[k + 1, 1],
+                           q[k + 1, 2]) <= 0:
+                ok = False
+                break
+        if not ok:
+            continue
+        r = np.empty((i + 1 + (m + 2) + (n - j - 1), 3))
+        r[:i + 1] = p[:i + 1]
+        r[i + 1:i + 3 + m] = q
+        r[i + 3 + m:] = p[j + 1:]
+        p = r
+    return p
+
+
+@jit
+def perturb(cube, occ, fp, ox, oy, inv_res, margin, radius, step, poses, tries, seed, sigma):
+    """Moves of single interior vertices (x, y and yaw by a Gaussian of ``sigma`` metres, and
+    sigma / 2 radians), kept when the path gets shorter and both of the vertex's motions pass the
+    planner's check: slides a bend along an obstacle to the corner that shortcuts between the
+    path's own points cannot reach (as OMPL's perturbPath). Seeded."""
+    np.random.seed(seed)
+    p = poses.copy()
+    n = p.shape[0]
+    if n < 3:
+        return p
+    for _ in range(tries):
+        k = 1 + int(np.random.random() * (n - 2))
+        a0, a1, a2 = p[k - 1, 0], p[k - 1, 1], p[k - 1, 2]
+        c0, c1, c2 = p[k + 1, 0], p[k + 1, 1], p[k + 1, 2]
+        old = math.hypot(p[k, 0] - a0, p[k, 1] - a1) + math.hypot(c0 - p[k, 0], c1 - p[k, 1]) \
+            + YAW_WEIGHT * (abs(wrap_delta(p[k, 2] - a2)) + abs(wrap_delta(c2 - p[k, 2])))
+        x = p[k, 0] + sigma * np.random.standard_normal()
+        y = p[k, 1] + sigma * np.random.standard_normal()
+        yaw = p[k, 2] + 0.5 * sigma * np.random.standard_normal()
+        yaw = (yaw + math.pi) % (2.0 * math.pi) - math.pi
+        new = math.hypot(x - a0, y - a1) + math.hypot(c0 - x, c1 - y) \
+            + YAW_WEIGHT * (abs(wrap_delta(yaw - a2)) + abs(wrap_delta(c2 - yaw)))
+        if new >= old - 1e-9:
+            continue
+        if motion_free(cube, occ, fp, ox, oy, inv_res, margin, radius, step,
+                       a0, a1, a2, x, y, yaw) <= 0:
+            continue
+        if motion_free(cube, occ, fp, ox, oy, inv_res, margin, radius, step,
+                       x, y, yaw, c0, c1, c2) <= 0:
+            continue
+        p[k, 0], p[k, 1], p[k, 2] = x, y, yaw
+    return p

@@ -3,8 +3,10 @@
 A* over the planner's own C-space cube (states: yaw bin x cell; see ``_search``) with an
 admissible heuristic (octile distance on the cells some yaw can occupy), every state and move
 checked by the planner's compiled checker, then shortened (a greedy string pull, then seeded
-random shortcuts between points anywhere along the path), cut where it enters the goal region,
-and verified with the exact footprint check.
+rounds of random shortcuts between points anywhere along the path, partial shortcuts of x, y or
+yaw alone, and single-vertex moves that slide a bend to its corner), cut where it enters the
+goal region, and verified with the exact footprint check. Plain A* and a weighted one (1.05)
+are both searched: they can end in opposite turning directions, and either may shorten better.
 The lattice is resolution-complete: where a passage is too tight for cell-centred poses the
 search finds the wide route or nothing, so the optimum is the least of the shortened lattice
 path and the best cost any sampling planner found for the problem (``combine``). What each
@@ -21,10 +23,14 @@ import numpy as np
 from . import _search
 from ..planning.planner import PlanningContext
 
-METHOD = "lattice-astar-v1"  # recorded in manifests; change it when the search changes
+METHOD = "lattice-astar-v2"  # recorded in manifests; change it when the search changes
 SHORTCUT_ROUNDS = 8
 SHORTCUT_TRIES = 2000
-WEIGHT = 1.05  # heuristic inflation of the lattice A*: at most 5% over the lattice optimum
+PERTURB_SIGMAS = (2.0, 0.5, 0.125)  # cells: vertex moves of each round, coarse to fine
+# heuristic inflations of the lattice A*: 1.0 is the lattice optimum; 1.05 (at most 5% over it,
+# far fewer expansions) often ends in another turning direction that shortens better. The
+# shorter of the two shortened paths is kept.
+WEIGHTS = (1.0, 1.05)
 
 
 @dataclass
@@ -52,10 +58,11 @@ class OptimumResult:
 
 
 def lattice_optimum(ctx: PlanningContext, start, goal, tolerance: float = 1.0, *,
-                    seed: int = 1, weight: float = WEIGHT,
+                    seed: int = 1, weights: tuple = WEIGHTS,
                     max_expansions: int = 40_000_000) -> OptimumResult:
     """Search the lattice of ``ctx``'s C-space cube from ``start`` to within ``tolerance`` of
-    ``goal`` (OMPL's SE(2) distance, as the planner's goal region), shorten and verify."""
+    ``goal`` (OMPL's SE(2) distance, as the planner's goal region), shorten and verify; one
+    search per heuristic weight in ``weights``, the shortest verified path kept."""
     t0 = time.monotonic()
     ctx.check_pose(start, "start")
     ctx.check_pose(goal, "goal")
@@ -71,23 +78,30 @@ def lattice_optimum(ctx: PlanningContext, start, goal, tolerance: float = 1.0, *
     syaw, gyaw = _wrap(syaw), _wrap(gyaw)
     relaxed = float(h2d[int((sy - cs.origin_y) * inv) * cs.cube.shape[2]
                         + int((sx - cs.origin_x) * inv)])
-    raw, states, expansions = _search.lattice_search(*args, h2d, sx, sy, syaw, gx, gy, gyaw,
-                                                      float(tolerance), float(weight),
-                                                      int(max_expansions))
-    if not math.isfinite(raw):
-        return OptimumResult(math.nan, "none", math.inf, math.inf, math.inf, int(expansions),
+    best, best_raw, best_path, expansions = math.inf, math.inf, None, 0
+    for weight in weights:
+        raw, states, n = _search.lattice_search(*args, h2d, sx, sy, syaw, gx, gy, gyaw,
+                                                float(tolerance), float(weight),
+                                                int(max_expansions))
+        expansions += int(n)
+        if not math.isfinite(raw):
+            break  # no lattice path: another weight finds none either
+        best_raw = min(best_raw, float(raw))
+        poses = np.vstack([[sx, sy, syaw], _state_poses(cs, states)])
+        poses = _search.string_pull(*args, _turning_points(poses))
+        poses = _simplify(ctx, poses, seed)
+        poses = _enter_goal_region(poses, (gx, gy, gyaw), float(tolerance))
+        if not cs.path_free(poses):
+            continue  # never report a path the exact check rejects
+        cost = float(_search.se2_length(poses))
+        if cost < best:
+            best, best_path = cost, poses
+    if best_path is None:
+        # no lattice path, or none that verified: the sampling runs decide instead
+        return OptimumResult(math.nan, "none", math.inf, best_raw, math.inf, expansions,
                              time.monotonic() - t0, relaxed=relaxed)
-    poses = np.vstack([[sx, sy, syaw], _state_poses(cs, states)])
-    poses = _search.string_pull(*args, _turning_points(poses))
-    poses = _simplify(ctx, poses, seed)
-    poses = _enter_goal_region(poses, (gx, gy, gyaw), float(tolerance))
-    if not cs.path_free(poses):
-        # Never report a path the exact check rejects; the sampling runs decide instead.
-        return OptimumResult(math.nan, "none", math.inf, float(raw), math.inf,
-                             int(expansions), time.monotonic() - t0, relaxed=relaxed)
-    cost = float(_search.se2_length(poses))
-    return OptimumResult(cost, "lattice", cost, float(raw), math.inf, int(expansions),
-                         time.monotonic() - t0, relaxed=relaxed, path=poses)
+    return OptimumResult(best, "lattice", best, best_raw, math.inf, expansions,
+                         time.monotonic() - t0, relaxed=relaxed, path=best_path)
 
 
 def combine(result: OptimumResult, sampling_costs) -> OptimumResult:
@@ -133,6 +147,10 @@ def _simplify(ctx: PlanningContext, poses: np.ndarray, seed: int) -> np.ndarray:
     best = _search.se2_length(poses)
     for r in range(SHORTCUT_ROUNDS):
         poses = _search.shortcut(*args, poses, SHORTCUT_TRIES, int(seed) * 1009 + r)
+        poses = _search.partial_shortcut(*args, poses, SHORTCUT_TRIES, int(seed) * 2003 + r)
+        for j, sigma in enumerate(PERTURB_SIGMAS):
+            poses = _search.perturb(*args, poses, SHORTCUT_TRIES, int(seed) * 3001 + 17 * r + j,
+                                    sigma * cs.resolution)
         new = _search.se2_length(poses)
         if new > best - 1e-3:
             break

@@ -241,6 +241,22 @@ def held_out_rows(ds) -> np.ndarray:
     return np.array([flag.get(int(i), False) for i in ds.workspace_id], dtype=bool)
 
 
+def profile_set(ds, pred=None, planner: str | None = None, levels: int = 30) -> ProfileSet:
+    """The ProfileSet of ``planner``'s complete runs in a loaded dataset (one, concatenated, or
+    derived for a shorter budget), q from the per-run prediction ``pred`` (None: ground truth),
+    with the held-out flag on its rows: what `train`, `evaluate` and the budget study use."""
+    out = from_dataset(ds, predicted=pred, planner=planner, levels=levels)
+    # from_dataset keeps complete runs of that planner: recompute its row mask for the flag
+    costs = np.asarray(ds.costs, dtype=float)
+    ok = np.asarray(ds.ok, bool) & np.all(np.isfinite(costs), axis=1) & np.isfinite(ds.optimum)
+    if pred is not None:
+        ok &= np.isfinite(pred)
+    if planner is not None:
+        ok &= np.asarray(ds.planner).astype(str) == planner
+    out.held_out = held_out_rows(ds)[ok]
+    return out
+
+
 def load_many(paths, planner: str | None = None, normaliser: str = "ground_truth",
               model_dir: str | None = None, levels: int = 30) -> ProfileSet:
     """Several dataset directories as one ProfileSet of one planner, with the held-out flag;
@@ -254,16 +270,7 @@ def load_many(paths, planner: str | None = None, normaliser: str = "ground_truth
         except Exception as exc:
             raise ValueError(f"--data: {p}: {exc}") from exc
     ds = ProfileDataset.concat(parts)
-    pred = predicted_optima(ds, normaliser, model_dir)
-    out = from_dataset(ds, predicted=pred, planner=planner, levels=levels)
-    # from_dataset keeps complete runs of that planner: recompute its row mask for the flag
-    costs = np.asarray(ds.costs, dtype=float)
-    ok = np.asarray(ds.ok, bool) & np.all(np.isfinite(costs), axis=1) & np.isfinite(ds.optimum)
-    if pred is not None:
-        ok &= np.isfinite(pred)
-    if planner is not None:
-        ok &= np.asarray(ds.planner).astype(str) == planner
-    out.held_out = held_out_rows(ds)[ok]
+    out = profile_set(ds, predicted_optima(ds, normaliser, model_dir), planner, levels)
     out.spec = {"data": [manifest_path(p) for p in paths],
                 "fingerprints": [d.spec.get("fingerprint") for d in parts],
                 "normaliser": normaliser or "ground_truth"}
