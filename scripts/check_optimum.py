@@ -63,6 +63,13 @@ def _lattice(ctx, start, goal, k) -> dict:
             "relaxed": fin(lat.relaxed), "lattice_method": METHOD}
 
 
+def relattice_one(data_dir, item) -> dict:
+    """The lattice columns of one entry, with this code (runs in a pool worker)."""
+    env, k = item
+    ws, start, goal, robot, _ = _problem(data_dir, env, k)
+    return {"env": env, "workspace": k, **_lattice(PlanningContext(ws, robot), start, goal, k)}
+
+
 def check_one(args, item) -> dict:
     """One workspace: the lattice optimum and the long runs (runs in a pool worker)."""
     env, k = item
@@ -153,10 +160,11 @@ def main() -> None:
         with open(args.out, encoding="utf-8") as f:
             done = {(e["env"], e["workspace"]): e for e in json.load(f)["entries"]}
     if args.relattice:
-        for (env, k), e in sorted(done.items()):
-            ws, start, goal, robot, _ = _problem(args.data, env, k)
-            e.update(_lattice(PlanningContext(ws, robot), start, goal, k))
-            print(env, k, e["lattice"], e["long_best"], flush=True)
+        def update(part):
+            done[(part["env"], part["workspace"])].update(part)
+            print(part["env"], part["workspace"], part["lattice"], flush=True)
+
+        pool_map(functools.partial(relattice_one, args.data), sorted(done), args.jobs, update)
         _write(args.out, args, list(done.values()), started)
         return
     todo = [p for p in _problem_ids(args.data, args.per_env) if p not in done]

@@ -270,6 +270,21 @@ def _cumulative(poses):
 
 
 @jit
+def _random_span(p):
+    """Two random points along the path (SE(2) arc lengths a <= b) and the poses there:
+    (cumulative lengths, a, b, i, x1, y1, yaw1, j, x2, y2, yaw2), i and j their segments."""
+    cum = _cumulative(p)
+    total = cum[p.shape[0] - 1]
+    a = np.random.random() * total
+    b = np.random.random() * total
+    if a > b:
+        a, b = b, a
+    i, x1, y1, t1 = _pose_at(p, cum, a)
+    j, x2, y2, t2 = _pose_at(p, cum, b)
+    return cum, a, b, i, x1, y1, t1, j, x2, y2, t2
+
+
+@jit
 def shortcut(cube, occ, fp, ox, oy, inv_res, margin, radius, step, poses, tries, seed):
     """Random shortcuts between two points anywhere along the path (not only its vertices),
     kept when the straight SE(2) motion is shorter and passes the planner's motion check.
@@ -280,14 +295,7 @@ def shortcut(cube, occ, fp, ox, oy, inv_res, margin, radius, step, poses, tries,
         n = p.shape[0]
         if n < 2:
             break
-        cum = _cumulative(p)
-        total = cum[n - 1]
-        a = np.random.random() * total
-        b = np.random.random() * total
-        if a > b:
-            a, b = b, a
-        i, x1, y1, t1 = _pose_at(p, cum, a)
-        j, x2, y2, t2 = _pose_at(p, cum, b)
+        cum, a, b, i, x1, y1, t1, j, x2, y2, t2 = _random_span(p)
         if j <= i:
             continue  # both on one segment: it is straight already
         direct = math.hypot(x2 - x1, y2 - y1) + YAW_WEIGHT * abs(wrap_delta(t2 - t1))
@@ -318,14 +326,7 @@ def partial_shortcut(cube, occ, fp, ox, oy, inv_res, margin, radius, step, poses
         n = p.shape[0]
         if n < 3:
             break
-        cum = _cumulative(p)
-        total = cum[n - 1]
-        a = np.random.random() * total
-        b = np.random.random() * total
-        if a > b:
-            a, b = b, a
-        i, x1, y1, t1 = _pose_at(p, cum, a)
-        j, x2, y2, t2 = _pose_at(p, cum, b)
+        cum, a, b, i, x1, y1, t1, j, x2, y2, t2 = _random_span(p)
         if j <= i or b - a <= 0.0:
             continue
         m = j - i  # vertices i+1 .. j lie between the two points
