@@ -123,7 +123,7 @@ def test_cnn_held_out_accuracy_is_what_its_manifest_says():
 
     with open(os.path.join(ROOT, "test", "data", "cnn_held_out_labels.json")) as f:
         frozen = json.load(f)["distributions"]
-    cnn = load_normaliser("cnn", MODELS)
+    cnn = load_normaliser("cnn_net", MODELS)  # the manifest's figures are the network's
     metrics = cnn.manifest["metrics"]
     per = metrics["held_out_accuracy_per_distribution"]
     counts = {env: len(rows) for env, rows in frozen.items()}
