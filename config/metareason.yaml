@@ -24,7 +24,7 @@
     model_dir: ""                 # "" = the installed share/metareason_ros/models
     model_file: ""                # optional: a policy model file to load (checked at start-up)
     planner: RRTstar              # planner whose models are loaded at start-up
-    normaliser: auto              # auto (cnn if models/normaliser/cnn.pt, else geodesic) | cnn geodesic straight_line
+    normaliser: auto              # auto (cnn if models/normaliser/cnn.pt, else geodesic) | cnn cnn_net footprint_geodesic geodesic straight_line
     levels: 30                    # Q
     stop_fraction: 0.3            # the built-in 'fraction' policy's stop point
     autostart: true               # configure (load models) + activate at start-up

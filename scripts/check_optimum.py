@@ -10,8 +10,8 @@ long runs with (a) the lattice optimum (core/optimum/lattice.py) computed here a
 optimum the dataset stores and scores with (``best_known_optimum``: the lattice, the reference
 runs and every run's final cost). "at least as good" means optimum <= long-run best x 1.005.
 Finished entries are kept in --out, so a rerun resumes; the summary is rewritten after every
-workspace. ``--relattice`` recomputes only the lattice columns with the current code (the
-long runs stay).
+workspace, with a markdown table beside it (same name, .md). ``--relattice`` recomputes only
+the lattice columns with the current code (the long runs and their settings stay).
 """
 import argparse
 import functools
@@ -123,21 +123,53 @@ def _summary(entries, tol):
     return out
 
 
-def _write(path, args, entries, started):
-    report = {"command": "scripts/check_optimum.py " + " ".join(
-                  f"--{k.replace('_', '-')} "
-                  + (" ".join(map(str, v)) if isinstance(v, list) else str(v))
-                  for k, v in vars(args).items() if k != "relattice"),
-              "date": time.strftime("%Y-%m-%d"), "machine": f"{os.cpu_count()} cores",
-              "tolerance": args.tolerance, "seconds_per_long_run": args.time,
-              "clock": args.clock, "lattice_method": METHOD,
-              "summary": _summary(entries, args.tolerance),
-              "entries": sorted(entries, key=lambda e: (e["env"], e["workspace"]))}
+def markdown(report: dict) -> str:
+    """The summary as a table: per distribution, how often each optimum is at least as good
+    as the best long run, and the lattice's time."""
+    lines = [f"Optimum against the best of {', '.join(report['planners'])} runs of "
+             f"{report['seconds_per_long_run']:g} s ({report['clock']} clock, seeds "
+             f"{', '.join(map(str, report['seeds']))}); at least as good: within "
+             f"{100 * report['tolerance']:g}%. Gain: (long run - optimum) / long run.", "",
+             "| distribution | workspaces | stored optimum at least as good | its median / worst "
+             "gain | lattice alone at least as good | its median / worst gain | lattice s "
+             "(median / max) |", "|---|---|---|---|---|---|---|"]
+    for env, row in report["summary"].items():
+        cells = []
+        for key in ("stored_optimum", "lattice"):
+            r = row.get(key)
+            cells += ([f"{r['at_least_as_good']} of {r['compared']} ({100 * r['share']:.1f}%)",
+                       f"{r['median_gain_pct']:+.2f}% / {r['worst_gain_pct']:+.2f}%"]
+                      if r else ["-", "-"])
+        secs = (f"{row['lattice_seconds_median']:.1f} / {row['lattice_seconds_max']:.1f}"
+                if "lattice_seconds_median" in row else "-")
+        lines.append(f"| {env} | {row['workspaces']} | " + " | ".join(cells) + f" | {secs} |")
+    return "\n".join(lines) + "\n"
+
+
+def _write(path, args, entries, started, previous=None):
+    """The report; with ``previous`` (a --relattice call) the long runs' settings stay its."""
+    command = "scripts/check_optimum.py " + " ".join(
+        f"--{k.replace('_', '-')} " + (" ".join(map(str, v)) if isinstance(v, list) else str(v))
+        for k, v in vars(args).items() if k != "relattice")
+    report = {"command": command, "date": time.strftime("%Y-%m-%d"),
+              "machine": f"{os.cpu_count()} cores", "tolerance": args.tolerance,
+              "seconds_per_long_run": args.time, "clock": args.clock,
+              "planners": args.planners, "seeds": args.seeds}
+    if previous is not None:
+        report.update({k: previous[k] for k in report if k in previous})
+        report["relattice"] = {"command": command + " --relattice",
+                               "date": time.strftime("%Y-%m-%d")}
+        report["wall_seconds_long_runs"] = previous.get(
+            "wall_seconds_long_runs", previous.get("wall_seconds_this_call"))
+    report.update({"lattice_method": METHOD, "summary": _summary(entries, report["tolerance"]),
+                   "entries": sorted(entries, key=lambda e: (e["env"], e["workspace"]))})
     report["wall_seconds_this_call"] = round(time.monotonic() - started, 1)
-    tmp = path + ".tmp"
-    with open(tmp, "w", encoding="utf-8") as f:
-        json.dump(report, f, indent=1)
-    os.replace(tmp, path)
+    for name, text in ((path, json.dumps(report, indent=1)),
+                       (os.path.splitext(path)[0] + ".md", markdown(report))):
+        tmp = name + ".tmp"
+        with open(tmp, "w", encoding="utf-8") as f:
+            f.write(text)
+        os.replace(tmp, name)
 
 
 def main() -> None:
@@ -155,17 +187,18 @@ def main() -> None:
     ap.add_argument("--out", default="reports/optimum_check.json")
     args = ap.parse_args()
     started = time.monotonic()
-    done = {}
+    done, previous = {}, None
     if os.path.exists(args.out):
         with open(args.out, encoding="utf-8") as f:
-            done = {(e["env"], e["workspace"]): e for e in json.load(f)["entries"]}
+            previous = json.load(f)
+        done = {(e["env"], e["workspace"]): e for e in previous["entries"]}
     if args.relattice:
         def update(part):
             done[(part["env"], part["workspace"])].update(part)
             print(part["env"], part["workspace"], part["lattice"], flush=True)
 
         pool_map(functools.partial(relattice_one, args.data), sorted(done), args.jobs, update)
-        _write(args.out, args, list(done.values()), started)
+        _write(args.out, args, list(done.values()), started, previous)
         return
     todo = [p for p in _problem_ids(args.data, args.per_env) if p not in done]
 
