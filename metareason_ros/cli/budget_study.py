@@ -6,6 +6,8 @@ import json
 import os
 import sys
 
+from .common import add_quality_normaliser_args
+
 DESCRIPTION = """\
 Does a learned stop gain more, and save more real planning time, at longer budgets?
 
@@ -37,12 +39,7 @@ def add_parser(sub) -> None:
     p.add_argument("--w", nargs="+", type=float, default=[0.8, 0.6, 0.4, 0.2],
                    help="trade-offs (default: %(default)s)")
     p.add_argument("--planner", nargs="+", default=None, help="only these planners")
-    p.add_argument("--normaliser", default="ground_truth",
-                   choices=("ground_truth", "geodesic", "footprint_geodesic", "straight_line", "cnn",
-                            "cnn_net"),
-                   help="what the policies' q is computed with (default: %(default)s)")
-    p.add_argument("--normaliser-models", default=None,
-                   help="model directory holding normaliser/cnn.pt (for --normaliser cnn)")
+    add_quality_normaliser_args(p, "model directory holding normaliser/cnn.pt (for --normaliser cnn)")
     p.add_argument("--methods", nargs="+", default=None, choices=sorted(METHODS),
                    metavar="METHOD", help="only these methods, plus fixed_time and best_fixed_time "
                                           "(the baselines of G) (default: all: "

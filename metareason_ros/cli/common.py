@@ -21,8 +21,18 @@ def add_planner_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--phase1-time", type=float, default=5.0,
                    help="seconds allowed to find a first solution (default: %(default)s)")
     g.add_argument("--seed", type=int, default=None, help="OMPL random seed")
-    g.add_argument("--clock", choices=("wall", "work"), default="wall",
-                   help="wall: steady clock; work: planner work, reproducible with --seed")
+    g.add_argument("--clock", choices=("wall", "work", "cpu"), default="wall",
+                   help="wall: steady clock; work: planner work, reproducible with --seed; "
+                        "cpu: this process's CPU time")
+
+
+def add_quality_normaliser_args(p: argparse.ArgumentParser, models_help: str) -> None:
+    """--normaliser (what the policies' q is computed with) and --normaliser-models."""
+    from ..core.normalise.loading import names
+
+    p.add_argument("--normaliser", default="ground_truth", choices=names() + ["ground_truth"],
+                   help="what the policies' q is computed with (default: %(default)s)")
+    p.add_argument("--normaliser-models", default=None, help=models_help)
 
 
 def planner_from_args(args) -> tuple[PlannerSpec, RunConfig]:

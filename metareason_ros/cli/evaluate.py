@@ -7,6 +7,8 @@ import os
 import sys
 import time
 
+from .common import add_quality_normaliser_args
+
 DESCRIPTION = """\
 Evaluate trained stopping policies with the paper's protocol.
 
@@ -33,12 +35,7 @@ def add_parser(sub) -> None:
     p.add_argument("--models", required=True, help="model directory (see above)")
     p.add_argument("--w", nargs="+", type=float, default=[0.8, 0.6, 0.4, 0.2])
     p.add_argument("--planner", nargs="+", default=None, help="only these planners")
-    p.add_argument("--normaliser", default="ground_truth",
-                   choices=("cnn", "cnn_net", "geodesic", "footprint_geodesic", "straight_line",
-                            "ground_truth"),
-                   help="what the policies' q is computed with (default: %(default)s)")
-    p.add_argument("--normaliser-models", default=None,
-                   help="directory with normaliser/cnn.pt (default: --models)")
+    add_quality_normaliser_args(p, "directory with normaliser/cnn.pt (default: --models)")
     p.add_argument("--ours", default="dos", help="the method the summary leads with")
     p.add_argument("--no-table2", action="store_true", help="skip Table II")
     p.add_argument("--json", default=None, metavar="OUT.json", help="write all numbers here")
