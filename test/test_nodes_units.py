@@ -190,3 +190,19 @@ def test_a_model_file_of_another_planner_and_a_w_out_of_range_are_refused(tmp_pa
             loading.load_policy("auto", planner="PRMstar", w=w, model_dir=str(tmp_path))
         assert loading.load_policy("fraction", planner="PRMstar", w=w, model_dir="").name == \
             "fraction"  # the built-ins take any w in [0, 1]
+
+
+def test_budget_note_says_when_an_episode_runs_another_budget_than_the_policy_learned():
+    from metareason_ros.core.policies import load_policy_for
+    from metareason_ros.nodes.loading import budget_note, default_model_dir
+
+    dos = load_policy_for(default_model_dir(), "dos", "RRTstar", 0.8)
+    trained = dos.manifest["data"]["running_time"]
+    assert trained == 1.0  # the shipped models learned 1 s profiles
+    assert budget_note(dos, 1.0) == ""
+    note = budget_note(dos, 5.0)
+    assert "trained for a 1 s budget" in note and "runs 5 s" in note
+    assert "best fixed time" in note  # why no 5 s models ship
+    from metareason_ros.nodes.fallbacks import FractionPolicy
+
+    assert budget_note(FractionPolicy(0.5), 5.0) == ""  # a built-in rule learned no budget

@@ -171,3 +171,21 @@ def prepare_normaliser(obj, workspace) -> None:
             obj.predict(workspace, centre, centre)
         except Exception:  # noqa: BLE001 - a real episode reports the normaliser's errors
             pass
+
+
+def budget_note(policy, running_time: float) -> str:
+    """What to say when an episode's running time is not the budget ``policy`` was trained for
+    (its manifest's ``data.running_time``); "" when it is, or when the file does not say.
+
+    The policy still decides (its inputs are fractions of the budget), but it learned the
+    profiles of another budget, and the package ships models for one budget only: at 5 s no
+    learned stop beat the best fixed time (the budget study in docs/results.md)."""
+    data = (getattr(policy, "manifest", None) or {}).get("data") or {}
+    trained = data.get("running_time") if isinstance(data, dict) else None
+    if not (isinstance(trained, (int, float)) and trained > 0 and running_time > 0):
+        return ""
+    if abs(running_time - trained) <= 0.01 * trained:
+        return ""
+    return (f"trained for a {trained:g} s budget, this episode runs {running_time:g} s: it "
+            "decides on fractions of the budget; no models for other budgets ship (at 5 s no "
+            "learned stop beat the best fixed time: docs/results.md, the budget study)")

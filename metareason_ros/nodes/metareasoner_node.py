@@ -40,8 +40,8 @@ from .fallbacks import FractionPolicy
 from ..core.normalise.loading import names as normaliser_names
 from .map_input import (MAP_PARAMETERS, grid_workspace, image_workspace, map_qos,
                         robot_from_values, validate_map_values)
-from .loading import (AUTO_POLICIES, ModelLoadError, default_model_dir, load_normaliser,
-                      load_policy, prepare_normaliser)
+from .loading import (AUTO_POLICIES, ModelLoadError, budget_note, default_model_dir,
+                      load_normaliser, load_policy, prepare_normaliser)
 
 NODE_NAME = "metareasoner_node"
 # Parameters whose change reloads the policy / normaliser (checked at once, used next episode).
@@ -391,13 +391,17 @@ class MetareasonerNode(LifecycleNode):
             self.get_logger().warning(f"episode {eid}: planner's map (stamp {stamp}) is not the "
                                       f"one this node holds (stamp {self._map_stamp})")
         self._current = ep
+        budget = budget_note(ep.policy, float(info.get("running_time_s") or 0.0))
+        if budget:
+            self.get_logger().warning(f"episode {eid}: policy {ep.policy_name} {budget}")
         self.get_logger().info(
             f"episode {eid}: policy {ep.policy_name}, w {ep.w:g}, predicted optimum "
             f"{ep.predicted:.2f} ({ep.normaliser_note}, {1e3 * (time.monotonic() - t0):.1f} ms)")
         self._diag("episode", DiagnosticStatus.OK, f"episode {eid}",
                    {"episode_id": eid, "policy": ep.policy_name, "w": ep.w,
                     "normaliser": self._normaliser.name, "normaliser_method": ep.normaliser_note,
-                    "predicted_optimum": ep.predicted, "policy_note": ep.policy_loaded.note})
+                    "predicted_optimum": ep.predicted,
+                    "policy_note": "; ".join(n for n in (ep.policy_loaded.note, budget) if n)})
         for s in self._orphans.pop(eid, []):
             ep.pending.append(s)
         return ep

@@ -61,7 +61,6 @@ from sensor_msgs.msg import Image
 from ..core.planning.planner import (ANYTIME_PLANNERS, DEFAULT_PARAMS, PlannerSpec,
                                      PlanningError, RunConfig, StopHandle)
 from ..core.planning.worker import PlanningWorker, WorkerCrashed
-from ..core.world.robot import FootprintError
 from . import conversions as conv
 from . import interfaces
 from . import protocol as proto
@@ -877,7 +876,7 @@ class PlannerNode(LifecycleNode):
         threading.Thread(target=write, daemon=True).start()
 
     # ------------------------------------------------------------------ decisions
-    def _on_decision(self, msg: Float64MultiArray) -> None:
+    def _on_decision(self, msg) -> None:  # a typed Decision or the arrays layout
         t = time.monotonic()
         try:
             d = proto.parse_decision(msg)
