@@ -64,6 +64,34 @@ def test_relabel_stores_the_least_optimum_and_resumes(old_dataset):
         assert optima[k]["expansions"] > 0 and optima[k]["seconds"] > 0
 
 
+def test_optima_of_an_older_method_are_counted_and_searched_again_on_request(old_dataset):
+    """The manifest names every method its optima came from; --redo-older searches the older
+    ones again beside them (nothing deleted), and the newer result is the one read."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from metareason_ros.core.optimum.lattice import METHOD
+
+    relabel(old_dataset, workers=1, progress=False)  # every workspace has an optimum
+    d = os.path.join(old_dataset, "optima")
+    shards = sorted(f for f in os.listdir(d) if f.endswith(".parquet"))
+    path = os.path.join(d, shards[0])
+    rows = pq.read_table(path).to_pylist()
+    older = rows[0]["workspace_id"]
+    lattice = json.loads(rows[0]["lattice"])
+    rows[0]["lattice"] = json.dumps({**lattice, "method": "lattice-astar-v0"})
+    pq.write_table(pa.Table.from_pylist(rows, schema=pq.read_schema(path)), path)
+    assert relabel(old_dataset, workers=1, progress=False)["added"] == 0  # present: kept
+    m = json.load(open(os.path.join(old_dataset, "manifest.json")))["optimum"]
+    assert m["method"] == "mixed" and m["methods"] == {"lattice-astar-v0": 1, METHOD: 1}
+    assert relabel(old_dataset, workers=1, progress=False, redo_older=True)["added"] == 1
+    assert relabel(old_dataset, workers=1, progress=False, redo_older=True)["added"] == 0
+    m = json.load(open(os.path.join(old_dataset, "manifest.json")))["optimum"]
+    assert m["method"] == METHOD and m["methods"] == {METHOD: 2} and m["workspaces"] == 2
+    assert read_optima(old_dataset)[older]["method"] == METHOD
+    assert len(os.listdir(d)) == len(shards) + 1  # the older shard is still there
+
+
 def test_rerun_replaces_one_planner_only_once_complete(old_dataset, tmp_path):
     before = load_dataset(old_dataset)
     partial = rerun(old_dataset, "PRMstar", workers=1, progress=False, limit=1)

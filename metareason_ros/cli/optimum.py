@@ -18,6 +18,9 @@ def add_parser(sub) -> None:
     p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     p.add_argument("--limit", type=int, default=None,
                    help="at most this many new workspaces per dataset (grow in steps)")
+    p.add_argument("--redo-older", action="store_true",
+                   help="also search again the workspaces whose optimum an older method found "
+                        "(the manifest's optimum.methods counts them); the new one is read")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run_optimum)
     r = sub.add_parser(
@@ -48,7 +51,7 @@ def run_optimum(args) -> int:
     _check(args.data)
     for path in args.data:
         print(json.dumps({path: relabel(path, args.workers, not args.no_progress,
-                                        args.limit)}), flush=True)
+                                        args.limit, args.redo_older)}), flush=True)
     return 0
 
 

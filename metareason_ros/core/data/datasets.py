@@ -873,8 +873,19 @@ def _events(runs) -> np.ndarray:
     return out
 
 
+def method_version(method) -> tuple:
+    """Sort key of an optimum method name ("lattice-astar-v2" -> ("lattice-astar-v", 2)): a
+    later version of a method sorts after the earlier ones."""
+    import re
+
+    m = re.fullmatch(r"(.*?)(\d+)", str(method or ""))
+    return (m.group(1), int(m.group(2))) if m else (str(method or ""), -1)
+
+
 def read_optima(path: str) -> dict:
-    """workspace_id -> the stored lattice result (dict, see OptimumResult.to_dict)."""
+    """workspace_id -> the stored lattice result (dict, see OptimumResult.to_dict); where a
+    workspace was searched more than once (``metareason optimum --redo-older``), the result of
+    the latest method version."""
     import pyarrow.parquet as pq
 
     d = os.path.join(path, OPTIMA_DIR)
@@ -884,7 +895,11 @@ def read_optima(path: str) -> dict:
     for name in sorted(os.listdir(d)):
         if name.endswith(".parquet"):
             for row in pq.read_table(os.path.join(d, name)).to_pylist():
-                out[row["workspace_id"]] = json.loads(row["lattice"])
+                new = json.loads(row["lattice"])
+                old = out.get(row["workspace_id"])
+                if old is None or method_version(new.get("method")) > \
+                        method_version(old.get("method")):
+                    out[row["workspace_id"]] = new
     return out
 
 

@@ -98,9 +98,13 @@ def rerun_unit(spec_dict: dict, planner: str, row: dict) -> dict:
 
 # ----------------------------------------------------------------------------- drivers
 def relabel(path: str, workers: int | None = None, progress: bool = True,
-            limit: int | None = None) -> dict:
-    """Compute the missing lattice optima of dataset ``path`` (resumable); returns counts."""
+            limit: int | None = None, redo_older: bool = False) -> dict:
+    """Compute the missing lattice optima of dataset ``path`` (resumable); returns counts.
+    With ``redo_older`` also the workspaces whose stored optimum an older method searched (the
+    new result is written beside the old one, and read instead of it)."""
     import pyarrow as pa
+
+    from ..optimum.lattice import METHOD
 
     manifest = D.read_manifest(path)
     footprint = manifest["spec"].get("footprint")
@@ -108,6 +112,8 @@ def relabel(path: str, workers: int | None = None, progress: bool = True,
     out_dir = os.path.join(path, OPTIMA_DIR)
     os.makedirs(out_dir, exist_ok=True)
     done = _done(out_dir)
+    if redo_older:
+        done = {k for k, v in read_optima(path).items() if v.get("method") == METHOD}
     todo = [rows[k] for k in sorted(rows) if k not in done][:limit]
     schema = pa.schema([("workspace_id", pa.int64()), ("lattice", pa.string())])
 
@@ -121,12 +127,15 @@ def relabel(path: str, workers: int | None = None, progress: bool = True,
                    progress, f"optima {os.path.basename(path.rstrip('/'))}",
                    cpu=lambda u: json.loads(u["lattice"])["cpu_s"])
     optima = read_optima(path)
-    from ..optimum.lattice import METHOD
-
     entry = dict(manifest.get("optimum", {}))
     history = _history(entry, stats)
     found = sum(1 for v in optima.values() if v.get("lattice_cost") is not None)
-    entry.update(method=METHOD, workspaces=len(optima), lattice_found=found,
+    methods: dict = {}
+    for v in optima.values():
+        methods[v.get("method", "unknown")] = methods.get(v.get("method", "unknown"), 0) + 1
+    entry.update(method=next(iter(methods)) if len(methods) == 1 else "mixed",
+                 methods=dict(sorted(methods.items())), workspaces=len(optima),
+                 lattice_found=found,
                  status="complete" if len(optima) >= len(rows) else "running",
                  history=history)
     _update_manifest(path, {"optimum": entry})
