@@ -7,8 +7,10 @@ For workspaces drawn evenly from each published dataset (and the bundled sample 
 demo start and goal), runs each planner for --time seconds (seeded; the "cpu" clock counts the
 worker process's CPU time, so other load does not shorten a run) and compares the best of those
 long runs with (a) the lattice optimum (core/optimum/lattice.py) computed here and (b) the
-optimum the dataset stores and scores with (``best_known_optimum``: the lattice, the reference
-runs and every run's final cost). "at least as good" means optimum <= long-run best x 1.005.
+optimum the dataset stores and scores with (``best_known_optimum``: the lattice of the method
+that searched it, the reference runs and every run's final cost) and (c) the optimum the
+current method stores (``method_optimum``: the lattice found here, combined with the same
+sampling costs). "at least as good" means optimum <= long-run best x 1.005.
 Finished entries are kept in --out, so a rerun resumes; the summary is rewritten after every
 workspace, with a markdown table beside it (same name, .md). ``--relattice`` recomputes only
 the lattice columns with the current code (the long runs and their settings stay).
@@ -55,6 +57,36 @@ def _problem(data_dir, env, k):
         float(w["best_known_optimum"])
 
 
+_SAMPLING: dict = {}
+
+
+def _sampling_best(data_dir, env, k):
+    """The best sampling cost the dataset holds for workspace ``k``: its reference runs and
+    every run's final cost (what a relabel combines with the lattice); None for the sample map."""
+    if env == "sample_map":
+        return None
+    if env not in _SAMPLING:
+        ds = load_dataset(os.path.join(data_dir, env))
+        best = {}
+        final = np.asarray(ds.costs, dtype=float)[:, -1]
+        for wid, c, ok in zip(ds.workspace_id.tolist(), final, np.asarray(ds.ok, bool)):
+            if ok and math.isfinite(c):
+                best[int(wid)] = min(best.get(int(wid), math.inf), float(c))
+        for wid, w in ds.workspaces.items():
+            ref = w.get("sampling_optimum")
+            if ref is not None and math.isfinite(ref):
+                best[int(wid)] = min(best.get(int(wid), math.inf), float(ref))
+        _SAMPLING[env] = best
+    v = _SAMPLING[env].get(int(k), math.inf)
+    return v if math.isfinite(v) else None
+
+
+def _method(entry):
+    """The optimum the current method stores: the lattice combined with the sampling costs."""
+    costs = [c for c in (entry.get("lattice"), entry.get("sampling_best")) if c is not None]
+    return min(costs) if costs else None
+
+
 def _lattice(ctx, start, goal, k) -> dict:
     lat = lattice_optimum(ctx, start, goal, RunConfig().goal_tolerance, seed=k + 1)
     fin = (lambda v: v if math.isfinite(v) else None)
@@ -67,7 +99,8 @@ def relattice_one(data_dir, item) -> dict:
     """The lattice columns of one entry, with this code (runs in a pool worker)."""
     env, k = item
     ws, start, goal, robot, _ = _problem(data_dir, env, k)
-    return {"env": env, "workspace": k, **_lattice(PlanningContext(ws, robot), start, goal, k)}
+    return {"env": env, "workspace": k, "sampling_best": _sampling_best(data_dir, env, k),
+            **_lattice(PlanningContext(ws, robot), start, goal, k)}
 
 
 def check_one(args, item) -> dict:
@@ -76,6 +109,7 @@ def check_one(args, item) -> dict:
     ws, start, goal, robot, stored = _problem(args["data"], env, k)
     ctx = PlanningContext(ws, robot)
     entry = {"env": env, "workspace": k, "stored_optimum": stored,
+             "sampling_best": _sampling_best(args["data"], env, k),
              **_lattice(ctx, start, goal, k)}
     runs = []
     for planner in args["planners"]:
@@ -106,7 +140,9 @@ def _summary(entries, tol):
         mine = [e for e in entries if (e["env"] == env if env != "all_distributions"
                                        else e["env"] != "sample_map")]
         row = {"workspaces": len([e for e in mine if e["long_best"] is not None])}
-        for key in ("lattice", "stored_optimum"):
+        for e in mine:
+            e["method_optimum"] = _method(e)
+        for key in ("method_optimum", "stored_optimum", "lattice"):
             have, good = _share(mine, key, tol)
             if not have:
                 continue
@@ -130,35 +166,37 @@ def markdown(report: dict) -> str:
              f"{report['seconds_per_long_run']:g} s ({report['clock']} clock, seeds "
              f"{', '.join(map(str, report['seeds']))}); at least as good: within "
              f"{100 * report['tolerance']:g}%. Gain: (long run - optimum) / long run.", "",
-             "| distribution | workspaces | stored optimum at least as good | its median / worst "
-             "gain | lattice alone at least as good | its median / worst gain | lattice s "
-             "(median / max) |", "|---|---|---|---|---|---|---|"]
+             "| distribution | workspaces | optimum (lattice + sampling) at least as good | "
+             "its median / worst gain | stored optimum at least as good | its median / worst "
+             "gain | lattice alone | lattice s (median / max) |", "|---|---|---|---|---|---|---|---|"]
     for env, row in report["summary"].items():
         cells = []
-        for key in ("stored_optimum", "lattice"):
+        for key in ("method_optimum", "stored_optimum", "lattice"):
             r = row.get(key)
-            cells += ([f"{r['at_least_as_good']} of {r['compared']} ({100 * r['share']:.1f}%)",
-                       f"{r['median_gain_pct']:+.2f}% / {r['worst_gain_pct']:+.2f}%"]
-                      if r else ["-", "-"])
+            text = [f"{r['at_least_as_good']} of {r['compared']} ({100 * r['share']:.1f}%)",
+                    f"{r['median_gain_pct']:+.2f}% / {r['worst_gain_pct']:+.2f}%"] if r \
+                else ["-", "-"]
+            cells += text if key != "lattice" else text[:1]
         secs = (f"{row['lattice_seconds_median']:.1f} / {row['lattice_seconds_max']:.1f}"
                 if "lattice_seconds_median" in row else "-")
         lines.append(f"| {env} | {row['workspaces']} | " + " | ".join(cells) + f" | {secs} |")
     return "\n".join(lines) + "\n"
 
 
-def _write(path, args, entries, started, previous=None):
-    """The report; with ``previous`` (a --relattice call) the long runs' settings stay its."""
+def _write(path, args, entries, started, previous=None, mode="relattice"):
+    """The report; with ``previous`` (a --relattice or --summarise call) the long runs'
+    settings stay its."""
     command = "scripts/check_optimum.py " + " ".join(
         f"--{k.replace('_', '-')} " + (" ".join(map(str, v)) if isinstance(v, list) else str(v))
-        for k, v in vars(args).items() if k != "relattice")
+        for k, v in vars(args).items() if k not in ("relattice", "summarise"))
     report = {"command": command, "date": time.strftime("%Y-%m-%d"),
               "machine": f"{os.cpu_count()} cores", "tolerance": args.tolerance,
               "seconds_per_long_run": args.time, "clock": args.clock,
               "planners": args.planners, "seeds": args.seeds}
     if previous is not None:
         report.update({k: previous[k] for k in report if k in previous})
-        report["relattice"] = {"command": command + " --relattice",
-                               "date": time.strftime("%Y-%m-%d")}
+        report["relattice"] = previous.get("relattice")
+        report[mode] = {"command": f"{command} --{mode}", "date": time.strftime("%Y-%m-%d")}
         report["wall_seconds_long_runs"] = previous.get(
             "wall_seconds_long_runs", previous.get("wall_seconds_this_call"))
     report.update({"lattice_method": METHOD, "summary": _summary(entries, report["tolerance"]),
@@ -184,6 +222,8 @@ def main() -> None:
     ap.add_argument("--jobs", type=int, default=1, help="worker processes")
     ap.add_argument("--relattice", action="store_true",
                     help="recompute the lattice columns of --out with this code; no long runs")
+    ap.add_argument("--summarise", action="store_true",
+                    help="only rewrite --out's summary (filling the sampling costs); no search")
     ap.add_argument("--out", default="reports/optimum_check.json")
     args = ap.parse_args()
     started = time.monotonic()
@@ -192,6 +232,11 @@ def main() -> None:
         with open(args.out, encoding="utf-8") as f:
             previous = json.load(f)
         done = {(e["env"], e["workspace"]): e for e in previous["entries"]}
+    if args.summarise:
+        for (env, k), e in done.items():
+            e.setdefault("sampling_best", _sampling_best(args.data, env, k))
+        _write(args.out, args, list(done.values()), started, previous, "summarise")
+        return
     if args.relattice:
         def update(part):
             done[(part["env"], part["workspace"])].update(part)
