@@ -133,7 +133,7 @@ class FootprintGeodesic(Normaliser):
     A relaxation of the planning problem, so (to the grid's accuracy) a lower bound of the
     optimum's length: every pose of a collision-free path lies in such a cell. Unlike the
     inscribed disc it closes a gap the footprint cannot pass at any heading, which is why the
-    CNN uses it as its floor (``CNNNormaliser.floor``). The C-space map costs about a second
+    CNN uses it as its floor (``CNNNormaliser.floor``). The C-space map costs about half a second
     per 500 x 500 map (once per map, ``prepare``); each request is one march, on blocks of at
     most ``max_cells`` cells (2 x 2 on a 500 x 500 map: 5 ms instead of 21 ms for the full grid,
     the route within 0.5% of it on the maps tried). Falls back to the straight line where no
