@@ -109,6 +109,48 @@ def test_footprint_geodesic_is_a_relaxation_that_closes_gaps_the_footprint_canno
     assert abs(fg.predict(ws, s, g) - math.hypot(270.0 - 20.3, 170.6 - 30.0)) < 2.0
 
 
+def test_footprint_geodesic_answers_a_problem_again_from_its_memo():
+    """train and evaluate ask for every problem once per planner: the second instance answers
+    from the process-wide memo without building the C-space map; another robot or another map
+    is marched afresh."""
+    from metareason_ros.core.normalise.normalisers import FootprintGeodesic
+    from metareason_ros.core.world.robot import Robot
+
+    occ = np.zeros((60, 60), bool)
+    occ[10:50, 30] = True
+    start, goal = (5.0, 30.0, 0.0), (55.0, 30.2, 0.0)
+    first = FootprintGeodesic(Robot.circle(1.0)).predict(Workspace(occ, 1.0), start, goal)
+    again = FootprintGeodesic(Robot.circle(1.0))
+    assert again.predict(Workspace(occ.copy(), 1.0), start, goal) == first
+    assert again._cache is None  # answered without a C-space map
+    other = FootprintGeodesic(Robot.circle(2.0))
+    other.predict(Workspace(occ, 1.0), start, goal)
+    assert other._cache is not None
+    moved = occ.copy()
+    moved[5:55, 30] = True
+    longer = again.predict(Workspace(moved, 1.0), start, goal)
+    assert again._cache is not None and longer > first + 1.0, (first, longer)
+
+
+def test_footprint_geodesic_fill_marches_each_new_problem_once_on_a_pool():
+    from metareason_ros.core.normalise.normalisers import FootprintGeodesic
+    from metareason_ros.core.world.robot import Robot
+
+    problems = []
+    for k in range(5):
+        occ = np.zeros((60, 60), bool)
+        occ[:, 30] = True
+        occ[8 + 9 * k:16 + 9 * k, 30] = False  # the gap moves: five different routes
+        problems.append((Workspace(occ, 1.0), (5.0, 30.0, 0.0), (55.0, 30.0, 0.0)))
+    fg = FootprintGeodesic(Robot.circle(1.5))
+    assert fg.fill(problems + problems[:2], workers=2) == 5
+    assert fg.fill(problems) == 0
+    pooled = [fg.length(*p) for p in problems]
+    FootprintGeodesic.forget()
+    assert [FootprintGeodesic(Robot.circle(1.5)).length(*p) for p in problems] == pooled
+    assert len(set(pooled)) == 5 and all(math.isfinite(v) for v in pooled)
+
+
 def test_footprint_geodesic_and_the_cnn_floor_on_the_sample_map():
     """The L shape cannot pass the sample map's narrow passage at any heading: the footprint
     geodesic goes the wide way, stays below the lattice optimum, and lifts the shipped CNN's

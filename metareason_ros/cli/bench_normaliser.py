@@ -60,6 +60,7 @@ def run(args) -> int:
     result = {"bench": "normaliser", "map_cells": [500, 500], "repeats": args.repeats,
               "torch_threads": 1, "machine": machine_info(), "notes": notes}
     for name, norm in norms.items():
+        CLASSICAL["footprint_geodesic"].forget()  # each normaliser marches its own requests
         p0 = problems[0]
         norm.predict(p0.workspace, p0.start, p0.goal)  # warm-up (and numba's cache load)
         cold, prep, warm = [], [], []

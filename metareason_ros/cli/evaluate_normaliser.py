@@ -74,7 +74,9 @@ def _problems(datasets, everything: bool):
 
 
 def table_one(problems, normalisers: dict, progress: bool = True) -> dict:
-    """Per normaliser: predictions (per problem), accuracy per distribution, predict time."""
+    """Per normaliser: predictions (per problem), accuracy per distribution, mean time per
+    problem here (footprint routes another normaliser already marched are memo lookups; the
+    speed of each is `metareason bench normaliser`'s)."""
     from ..core.normalise.cnn import accuracy
 
     opt = np.array([p[5] for p in problems])

@@ -548,7 +548,7 @@ def rooms(seed: int) -> Problem:
                 width = rng.uniform(31, 45)
             else:
                 continue
-            (i, j), (i2, j2) = a, b
+            (i, j), (i2, _) = a, b
             if i2 == i + 1:  # door in the vertical wall at xs[i + 1], between ys[j], ys[j + 1]
                 lo, hi = ys[j] + t / 2 + 3, ys[j + 1] - t / 2 - 3
                 c = rng.uniform(lo + width / 2, max(lo + width / 2, hi - width / 2))

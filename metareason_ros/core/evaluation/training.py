@@ -279,7 +279,7 @@ def train_rnn(fit: ProfileSet, val: ProfileSet, ws, seed=0, hidden=300, epochs=2
               lr=3e-3, patience=4, clip=1.0, calibrate=True, progress=False, **_):
     torch = _torch(seed)
     nn = torch.nn
-    Q, T = fit.levels, fit.steps
+    T = fit.steps
     t = np.arange(T + 1) / T
     nets, val_u, epochs_run = [], {}, {}
     for w in ws:

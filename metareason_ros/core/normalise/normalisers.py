@@ -141,6 +141,11 @@ class FootprintGeodesic(Normaliser):
     """
 
     name = "footprint_geodesic"
+    # route lengths by (settings, map, start, goal), shared by every instance of a process: the
+    # offline tools ask for each problem once per planner and per command (train, evaluate),
+    # and the C-space map behind an answer costs half a second
+    _lengths: dict = {}
+    MEMO_SIZE = 50_000  # entries (about 15 MB); cleared when full
 
     def __init__(self, robot: Robot | None = None, max_cells: int = 65_536, n_yaw: int = 64,
                  margin: float = 0.25):
@@ -148,6 +153,7 @@ class FootprintGeodesic(Normaliser):
         self.max_cells = int(max_cells)
         self.n_yaw, self.margin = int(n_yaw), float(margin)  # as PlanningContext builds it
         self._cache: tuple | None = None  # (fingerprint, passable mask, factor)
+        self._settings = (tuple(self.robot.flat()), self.max_cells, self.n_yaw, self.margin)
 
     def _mask(self, ws: Workspace) -> tuple:
         from ..world.collision import CSpaceMap
@@ -169,21 +175,72 @@ class FootprintGeodesic(Normaliser):
     def prepare(self, workspace: Workspace) -> None:
         self._mask(workspace)
 
+    @classmethod
+    def forget(cls) -> None:
+        """Empty the memo of route lengths (a benchmark times marches, not lookups)."""
+        cls._lengths.clear()
+
     def length(self, workspace, start, goal) -> float:
         """Cell-centre route length (m) from the goal's cell to the start's; inf: none."""
         from ._fmm import march
 
+        key = self._key(workspace, start, goal)
+        memo = FootprintGeodesic._lengths
+        if key in memo:
+            return memo[key]
         passable, f = self._mask(workspace)
         (sc, sr), (gc, gr) = (Geodesic._block(workspace, p, f, passable.shape)
                               for p in (start, goal))
         if not (passable[sr, sc] and passable[gr, gc]):
-            return math.inf
-        field = march(passable, workspace.resolution * f, gr, gc, sr, sc)
-        return float(field[sr, sc])
+            d = math.inf
+        else:
+            d = float(march(passable, workspace.resolution * f, gr, gc, sr, sc)[sr, sc])
+        if len(memo) >= self.MEMO_SIZE:
+            memo.clear()
+        memo[key] = d
+        return d
 
     def predict(self, workspace, start, goal) -> float:
         d = self.length(workspace, start, goal)
         return d if math.isfinite(d) else StraightLine().predict(workspace, start, goal)
+
+    def fill(self, problems, workers: int | None = None) -> int:
+        """March the (workspace, start, goal) ``problems`` not yet in the memo on a pool of
+        ``workers`` processes (default: all cores), so that a dataset's thousand C-space maps
+        are built side by side; returns how many were marched."""
+        import os
+
+        from ..data.datasets import pool_map
+
+        memo = FootprintGeodesic._lengths
+        todo, seen = [], set()
+        for ws, start, goal in problems:
+            key = self._key(ws, start, goal)
+            if key not in memo and key not in seen:
+                seen.add(key)
+                todo.append((self._settings, ws, tuple(start), tuple(goal)))
+        workers = max(1, min(workers or os.cpu_count() or 1, len(todo)))
+        if len(todo) < 4 or workers == 1:  # not worth the processes
+            for _, ws, start, goal in todo:
+                self.length(ws, start, goal)
+            return len(todo)
+        if len(memo) + len(todo) > self.MEMO_SIZE:
+            memo.clear()
+        pool_map(_march_one, todo, workers, lambda kv: memo.__setitem__(*kv))
+        return len(todo)
+
+    def _key(self, workspace, start, goal) -> tuple:
+        return (self._settings, workspace.fingerprint(), tuple(map(float, start[:2])),
+                tuple(map(float, goal[:2])))
+
+
+def _march_one(item) -> tuple:
+    """(memo key, route length) of one problem: a pool worker's unit of ``fill``."""
+    (flat, max_cells, n_yaw, margin), ws, start, goal = item
+    fg = FootprintGeodesic(Robot(np.asarray(flat, float).reshape(-1, 2)), max_cells, n_yaw,
+                           margin)
+    d = fg.length(ws, start, goal)
+    return fg._key(ws, start, goal), d
 
 
 class GroundTruth(Normaliser):

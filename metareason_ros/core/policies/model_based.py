@@ -87,7 +87,7 @@ class TransitionModel:
 
     # -- keys
     def radices(self) -> list:
-        Q, T = self.levels, self.steps
+        Q = self.levels
         size = {"t": self.t_bins, "q": Q + 1, "q_prev": Q + 1, "slope": len(SLOPE_EDGES),
                 "flatness": len(FLAT_EDGES)}
         return [size[f] for f in self.features]
