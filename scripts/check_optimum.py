@@ -13,7 +13,8 @@ current method stores (``method_optimum``: the lattice found here, combined with
 sampling costs). "at least as good" means optimum <= long-run best x 1.005.
 Finished entries are kept in --out, so a rerun resumes; the summary is rewritten after every
 workspace, with a markdown table beside it (same name, .md). ``--relattice`` recomputes only
-the lattice columns with the current code (the long runs and their settings stay).
+the lattice columns with the current code (the long runs and their settings stay);
+``--summarise`` rewrites the summary with the optima the datasets store now.
 """
 import argparse
 import functools
@@ -79,6 +80,15 @@ def _sampling_best(data_dir, env, k):
         _SAMPLING[env] = best
     v = _SAMPLING[env].get(int(k), math.inf)
     return v if math.isfinite(v) else None
+
+
+def _stored(data_dir, env, k):
+    """The optimum dataset ``env`` stores and scores with for workspace ``k``."""
+    if ("stored", env) not in _SAMPLING:
+        ds = load_dataset(os.path.join(data_dir, env))
+        _SAMPLING["stored", env] = {int(wid): float(w["best_known_optimum"])
+                                    for wid, w in ds.workspaces.items()}
+    return _SAMPLING["stored", env][int(k)]
 
 
 def _method(entry):
@@ -223,7 +233,8 @@ def main() -> None:
     ap.add_argument("--relattice", action="store_true",
                     help="recompute the lattice columns of --out with this code; no long runs")
     ap.add_argument("--summarise", action="store_true",
-                    help="only rewrite --out's summary (filling the sampling costs); no search")
+                    help="only rewrite --out's summary with the optima the datasets store "
+                         "now (and their sampling costs); no search")
     ap.add_argument("--out", default="reports/optimum_check.json")
     args = ap.parse_args()
     started = time.monotonic()
@@ -232,9 +243,11 @@ def main() -> None:
         with open(args.out, encoding="utf-8") as f:
             previous = json.load(f)
         done = {(e["env"], e["workspace"]): e for e in previous["entries"]}
-    if args.summarise:
+    if args.summarise:  # with the optima the datasets store now (after a relabel, say)
         for (env, k), e in done.items():
             e.setdefault("sampling_best", _sampling_best(args.data, env, k))
+            if env != "sample_map":
+                e["stored_optimum"] = _stored(args.data, env, k)
         _write(args.out, args, list(done.values()), started, previous, "summarise")
         return
     if args.relattice:

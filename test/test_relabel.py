@@ -92,6 +92,82 @@ def test_optima_of_an_older_method_are_counted_and_searched_again_on_request(old
     assert len(os.listdir(d)) == len(shards) + 1  # the older shard is still there
 
 
+def test_a_newer_method_is_read_only_once_it_covers_every_workspace(old_dataset):
+    """A relabel by a newer method grows across sittings: until it has searched every
+    workspace of the older one, the older optima are read (all of one kind), and the manifest
+    says how far the newer one is."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from metareason_ros.core.optimum.lattice import METHOD
+
+    relabel(old_dataset, workers=1, progress=False)
+    d = os.path.join(old_dataset, "optima")
+    for name in os.listdir(d):  # as if an older method had searched both workspaces
+        path = os.path.join(d, name)
+        rows = pq.read_table(path).to_pylist()
+        for r in rows:
+            r["lattice"] = json.dumps({**json.loads(r["lattice"]), "method": "lattice-astar-v0"})
+        pq.write_table(pa.Table.from_pylist(rows, schema=pq.read_schema(path)), path)
+    before = load_dataset(old_dataset).optimum
+    assert relabel(old_dataset, workers=1, progress=False, redo_older=True, limit=1)["added"] == 1
+    m = json.load(open(os.path.join(old_dataset, "manifest.json")))["optimum"]
+    assert m["methods"] == {"lattice-astar-v0": 2}
+    assert m["searched"] == {"lattice-astar-v0": 2, METHOD: 1}
+    assert {v["method"] for v in read_optima(old_dataset).values()} == {"lattice-astar-v0"}
+    assert np.array_equal(load_dataset(old_dataset).optimum, before)
+    # the resumed relabel searches only the other workspace, then the newer method is read
+    assert relabel(old_dataset, workers=1, progress=False, redo_older=True)["added"] == 1
+    m = json.load(open(os.path.join(old_dataset, "manifest.json")))["optimum"]
+    assert m["methods"] == {METHOD: 2} and m["searched"] == {"lattice-astar-v0": 2, METHOD: 2}
+    assert {v["method"] for v in read_optima(old_dataset).values()} == {METHOD}
+
+
+def test_an_interrupted_relabel_records_what_it_wrote_and_resumes(tmp_path):
+    """Ctrl-C on `metareason optimum`: exit 130, the shards written stay, the manifest counts
+    them with their compute (marked interrupted), and the rerun searches only the rest."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from metareason_ros.core.optimum.lattice import METHOD
+
+    out = str(tmp_path / "six")
+    generate(dataclasses.replace(_old_spec(), workspaces=6), out, workers=1, progress=False)
+    cmd = [sys.executable, "-m", "metareason_ros.cli.main", "optimum", "--data", out,
+           "--workers", "1", "--no-progress"]
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                            start_new_session=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    optima = os.path.join(out, "optima")
+    try:
+        deadline = time.monotonic() + 300
+        while not (os.path.isdir(optima) and any(f.endswith(".parquet")
+                                                 for f in os.listdir(optima))):
+            assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
+            time.sleep(0.05)
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=120) == 130, proc.stderr.read()[-2000:]
+    finally:
+        try:
+            os.killpg(proc.pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    done = len(read_optima(out))
+    assert 1 <= done < 6
+    m = json.load(open(os.path.join(out, "manifest.json")))["optimum"]
+    assert m["status"] == "running" and m["workspaces"] == done
+    assert m["searched"] == {METHOD: done}
+    assert [(h["workspaces_added"], h.get("interrupted"), h["method"]) for h in m["history"]] \
+        == [(done, True, METHOD)]
+    assert relabel(out, workers=1, progress=False) == {"workspaces": 6, "done": 6,
+                                                       "added": 6 - done}
+    m = json.load(open(os.path.join(out, "manifest.json")))["optimum"]
+    assert m["status"] == "complete" and [h["workspaces_added"] for h in m["history"]] == \
+        [done, 6 - done]
+
+
 def test_rerun_replaces_one_planner_only_once_complete(old_dataset, tmp_path):
     before = load_dataset(old_dataset)
     partial = rerun(old_dataset, "PRMstar", workers=1, progress=False, limit=1)

@@ -883,23 +883,39 @@ def method_version(method) -> tuple:
 
 
 def read_optima(path: str) -> dict:
-    """workspace_id -> the stored lattice result (dict, see OptimumResult.to_dict); where a
-    workspace was searched more than once (``metareason optimum --redo-older``), the result of
-    the latest method version."""
+    """workspace_id -> the stored lattice result (dict, see OptimumResult.to_dict). Where a
+    workspace was searched by more than one method (``metareason optimum --redo-older``), the
+    latest version is read once it covers every workspace the older one does; until then the
+    older one, so a dataset's optima change all at once, not as a relabel grows."""
+    by_ws = searched_optima(path)
+    covers: dict = {}
+    for wid, results in by_ws.items():
+        for method in results:
+            covers.setdefault(method, set()).add(wid)
+    out = {}
+    for wid, results in by_ws.items():
+        order = sorted(results, key=method_version)
+        pick = order[0]
+        for method in order[1:]:
+            if covers[method] >= covers[pick]:
+                pick = method
+        out[wid] = results[pick]
+    return out
+
+
+def searched_optima(path: str) -> dict:
+    """workspace_id -> {method: stored lattice result} of every method that searched it."""
     import pyarrow.parquet as pq
 
     d = os.path.join(path, OPTIMA_DIR)
-    out = {}
+    out: dict = {}
     if not os.path.isdir(d):
         return out
     for name in sorted(os.listdir(d)):
         if name.endswith(".parquet"):
             for row in pq.read_table(os.path.join(d, name)).to_pylist():
                 new = json.loads(row["lattice"])
-                old = out.get(row["workspace_id"])
-                if old is None or method_version(new.get("method")) > \
-                        method_version(old.get("method")):
-                    out[row["workspace_id"]] = new
+                out.setdefault(row["workspace_id"], {}).setdefault(str(new.get("method")), new)
     return out
 
 

@@ -24,7 +24,7 @@ import zlib
 import numpy as np
 
 from . import datasets as D
-from .datasets import OPTIMA_DIR, RERUNS_DIR, read_optima
+from .datasets import OPTIMA_DIR, RERUNS_DIR, read_optima, searched_optima
 
 
 # ----------------------------------------------------------------------------- reading
@@ -113,7 +113,7 @@ def relabel(path: str, workers: int | None = None, progress: bool = True,
     os.makedirs(out_dir, exist_ok=True)
     done = _done(out_dir)
     if redo_older:
-        done = {k for k, v in read_optima(path).items() if v.get("method") == METHOD}
+        done = {k for k, v in searched_optima(path).items() if METHOD in v}
     todo = [rows[k] for k in sorted(rows) if k not in done][:limit]
     schema = pa.schema([("workspace_id", pa.int64()), ("lattice", pa.string())])
 
@@ -123,23 +123,40 @@ def relabel(path: str, workers: int | None = None, progress: bool = True,
         D._write_atomic(pa.Table.from_pylist(batch, schema=schema),
                         os.path.join(out_dir, name))
 
-    stats = _drive(functools.partial(optimum_unit, footprint), todo, workers, write,
-                   progress, f"optima {os.path.basename(path.rstrip('/'))}",
-                   cpu=lambda u: json.loads(u["lattice"])["cpu_s"])
+    stats = _new_stats()
+    try:
+        _drive(functools.partial(optimum_unit, footprint), todo, workers, write, progress,
+               f"optima {os.path.basename(path.rstrip('/'))}",
+               cpu=lambda u: json.loads(u["lattice"])["cpu_s"], stats=stats)
+    except BaseException:
+        stats["interrupted"] = True
+        raise
+    finally:  # also when interrupted: the manifest counts what was written, and its compute
+        optima = _record_optima(path, manifest, rows, stats)
+    return {"workspaces": len(rows), "done": len(optima), "added": stats["units"]}
+
+
+def _record_optima(path: str, manifest: dict, rows: dict, stats: dict) -> dict:
+    from ..optimum.lattice import METHOD
+
     optima = read_optima(path)
     entry = dict(manifest.get("optimum", {}))
-    history = _history(entry, stats)
+    history = _history(entry, stats, method=METHOD)
     found = sum(1 for v in optima.values() if v.get("lattice_cost") is not None)
     methods: dict = {}
     for v in optima.values():
         methods[v.get("method", "unknown")] = methods.get(v.get("method", "unknown"), 0) + 1
+    searched: dict = {}  # every method's workspaces, read or not yet
+    for v in searched_optima(path).values():
+        for m in v:
+            searched[m] = searched.get(m, 0) + 1
     entry.update(method=next(iter(methods)) if len(methods) == 1 else "mixed",
-                 methods=dict(sorted(methods.items())), workspaces=len(optima),
-                 lattice_found=found,
+                 methods=dict(sorted(methods.items())), searched=dict(sorted(searched.items())),
+                 workspaces=len(optima), lattice_found=found,
                  status="complete" if len(optima) >= len(rows) else "running",
                  history=history)
     _update_manifest(path, {"optimum": entry})
-    return {"workspaces": len(rows), "done": len(optima), "added": stats["units"]}
+    return optima
 
 
 def rerun(path: str, planner: str, workers: int | None = None, progress: bool = True,
@@ -176,9 +193,20 @@ def rerun(path: str, planner: str, workers: int | None = None, progress: bool = 
                                      schema=D._runs_schema(spec.steps, spec.events))
         D._write_atomic(table, os.path.join(out_dir, name))
 
-    stats = _drive(functools.partial(rerun_unit, spec_d, planner), todo, workers, write,
-                   progress, f"rerun {planner} {os.path.basename(path.rstrip('/'))}",
-                   cpu=lambda u: u["cpu_s"])
+    stats = _new_stats()
+    try:
+        _drive(functools.partial(rerun_unit, spec_d, planner), todo, workers, write, progress,
+               f"rerun {planner} {os.path.basename(path.rstrip('/'))}",
+               cpu=lambda u: u["cpu_s"], stats=stats)
+    except BaseException:
+        stats["interrupted"] = True
+        raise
+    finally:  # also when interrupted: what was written, and its compute
+        n_done = _record_rerun(path, manifest, planner, old, model, rows, out_dir, stats)
+    return {"workspaces": len(rows), "done": n_done, "added": stats["units"]}
+
+
+def _record_rerun(path, manifest, planner, old, model, rows, out_dir, stats) -> int:
     n_done = len(_done(out_dir) & set(rows))
     entry = dict(old or {})
     history = _history(entry, stats)
@@ -187,26 +215,32 @@ def rerun(path: str, planner: str, workers: int | None = None, progress: bool = 
     reruns = dict(manifest.get("reruns") or {})
     reruns[planner] = entry
     _update_manifest(path, {"reruns": reruns})
-    return {"workspaces": len(rows), "done": n_done, "added": stats["units"]}
+    return n_done
 
 
-def _history(entry: dict, stats: dict) -> list:
+def _history(entry: dict, stats: dict, **extra) -> list:
     """An entry's compute history, plus this call when it added workspaces."""
     history = list(entry.get("history", []))
     if stats["units"]:
         history.append({"date": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
                         "workspaces_added": stats["units"],
                         "core_seconds": round(stats["cpu"], 1),
-                        "wall_seconds": round(stats["wall"], 1)})
+                        "wall_seconds": round(stats["wall"], 1), **extra})
+        if stats.get("interrupted"):
+            history[-1]["interrupted"] = True
     return history
 
 
-def _drive(fn, todo, workers, write, progress, desc, cpu) -> dict:
+def _new_stats() -> dict:
+    return {"units": 0, "cpu": 0.0, "wall": 0.0}
+
+
+def _drive(fn, todo, workers, write, progress, desc, cpu, stats: dict) -> dict:
     """Run ``fn`` over ``todo`` on worker processes (datasets.pool_map), writing results
-    in batches; whatever finished is written, also on Ctrl-C or a failed unit."""
+    in batches and counting them in ``stats``; whatever finished is written, also on Ctrl-C or
+    a failed unit (the caller records ``stats`` in the manifest then too)."""
     workers = max(1, workers or os.cpu_count() or 1)
     flush = max(1, min(16, len(todo) // (4 * workers) or 1))
-    stats = {"units": 0, "cpu": 0.0, "wall": 0.0}
     pending = []
     t0 = time.monotonic()
     bar = D._progress(len(todo), progress, desc) if todo else None
