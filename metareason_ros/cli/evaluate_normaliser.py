@@ -8,7 +8,6 @@ when it is told each normaliser's prediction (scored, as always, with the refere
 from __future__ import annotations
 
 import json
-import time
 
 import numpy as np
 
@@ -74,16 +73,14 @@ def _problems(datasets, everything: bool):
 
 
 def table_one(problems, normalisers: dict, progress: bool = True) -> dict:
-    """Per normaliser: predictions (per problem), accuracy per distribution, mean time per
-    problem here (footprint routes another normaliser already marched are memo lookups; the
-    speed of each is `metareason bench normaliser`'s)."""
+    """Per normaliser: predictions (per problem) and accuracy per distribution (their speed is
+    `metareason bench normaliser`'s: here the footprint routes come from a memo filled first)."""
     from ..core.normalise.cnn import accuracy
 
     opt = np.array([p[5] for p in problems])
     dist = np.array([p[6] for p in problems])
     result = {}
     for name, norm in normalisers.items():
-        t0 = time.perf_counter()
         floor = getattr(norm, "floor", None)
         if floor is not None:  # the net and its floor apart: how often the floor decides
             net = np.array([norm.predict_net(p[2], p[3], p[4]) for p in problems])
@@ -91,7 +88,6 @@ def table_one(problems, normalisers: dict, progress: bool = True) -> dict:
             pred = np.maximum(net, low)
         else:
             pred = np.array([norm.predict(p[2], p[3], p[4]) for p in problems])
-        dt = (time.perf_counter() - t0) / max(len(problems), 1)
         per = {d: {"accuracy": accuracy(pred[dist == d], opt[dist == d]),
                    "mean_predicted": float(pred[dist == d].mean()),
                    "mean_optimal": float(opt[dist == d].mean()), "n": int((dist == d).sum())}
@@ -100,7 +96,7 @@ def table_one(problems, normalisers: dict, progress: bool = True) -> dict:
             for d in per:
                 per[d]["floor_binds"] = int((low[dist == d] > net[dist == d]).sum())
         result[name] = {"predicted": pred.tolist(), "per_distribution": per,
-                        "accuracy_all": accuracy(pred, opt), "predict_ms_mean": 1e3 * dt}
+                        "accuracy_all": accuracy(pred, opt)}
         if progress:
             print(f"  {name}: accuracy {result[name]['accuracy_all']:.2f}%", flush=True)
     return result
@@ -217,6 +213,10 @@ def evaluate_normalisers(data_dirs, models: str, names, ws, planner="RRTstar",
 
     robot = common_robot(datasets, data_dirs)  # the normalisers predict this robot's optima
     norms = {n: _normaliser(n, models, optima, robot) for n in names}
+    for norm in norms.values():  # the footprint geodesic's C-space maps on every core first
+        floor = getattr(norm, "floor", None) or norm
+        if hasattr(floor, "fill"):
+            floor.fill((p[2], p[3], p[4]) for p in problems)
     t1 = table_one(problems, norms, progress)
     try:
         t2 = table_two(datasets, problems, t1, models, planner, method, ws)
