@@ -2,8 +2,10 @@
 
     .venv/bin/python scripts/optimum_stats.py data/published/{two_passages,forest,maze,bugtrap,rooms}
 
-Per dataset (and planner): the share of workspaces whose optimum came from the lattice search
-(reference_source), the lattice's median gain over the sampling references, and the share of
+Per dataset (and planner): the lattice method the stored optima come from, what each method
+searched, how the stored optimum moved where a newer method replaced an older one, the share of
+workspaces whose optimum came from the lattice search (reference_source), the lattice's median
+gain over the sampling references, and the share of
 runs whose final cost beats the stored optimum by more than 0.5% (the target is <= 1%), with
 the same figure against the sampling references alone; the mean q at the end of the budget
 (against the scoring optimum, Q = 30 levels) and the oracle's mean utility over w = 0.8, 0.6,
@@ -16,7 +18,33 @@ import numpy as np
 
 W = (0.8, 0.6, 0.4, 0.2)
 
-from metareason_ros.core.data.datasets import load_dataset
+from metareason_ros.core.data.datasets import (combined_optimum, load_dataset, read_manifest,
+                                               read_optima, searched_optima)
+
+
+def method_change(path: str, ws: dict) -> dict:
+    """Per older lattice method that searched the workspaces the read one covers: how the
+    stored optimum (the lattice combined with the sampling references) differs between them."""
+    read = read_optima(path)
+    out = {}
+    for wid, results in searched_optima(path).items():
+        now = read.get(wid)
+        if now is None or wid not in ws:
+            continue
+        row = {"reference_optimum": ws[wid].get("sampling_optimum",
+                                                ws[wid]["reference_optimum"])}
+        new = combined_optimum(row, now)[0]
+        for method, old in results.items():
+            if method != now.get("method"):
+                change = 100 * (new - combined_optimum(row, old)[0]) / new
+                out.setdefault(f"{method} -> {now.get('method')}", []).append(change)
+    return {k: {"workspaces": len(v), "lower": int(sum(c < -1e-9 for c in v)),
+                "higher": int(sum(c > 1e-9 for c in v)),
+                "median_drop_pct_where_lower": round(float(-np.median([c for c in v
+                                                                      if c < -1e-9])), 3)
+                if any(c < -1e-9 for c in v) else 0.0,
+                "max_drop_pct": round(float(-min(v)), 3), "max_rise_pct": round(float(max(v)), 3)}
+            for k, v in out.items()}
 
 
 def stats(path: str) -> dict:
@@ -26,7 +54,10 @@ def stats(path: str) -> dict:
     lat = [w for w in ws.values() if "sampling_optimum" in w]
     gain = [100 * (w["sampling_optimum"] - w["reference_optimum"]) / w["sampling_optimum"]
             for w in lat if np.isfinite(w["sampling_optimum"])]
+    entry = read_manifest(path).get("optimum", {})
     out = {"workspaces": len(ws), "relabelled": len(lat),
+           "method": entry.get("method"), "searched": entry.get("searched"),
+           "method_change": method_change(path, ws),
            "from_lattice": int(sum(s == "lattice" for s in src)),
            "lattice_gain_pct_median": round(float(np.median(gain)), 2) if gain else None,
            "lattice_gain_pct_max": round(float(np.max(gain)), 2) if gain else None,
