@@ -10,7 +10,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from _procs import children
+from _procs import children, ctrl_c_when, has_parquet
 from metareason_ros.core.data.datasets import (DatasetError, GenerateSpec, ReferenceSpec, generate,
                                                load_dataset)
 
@@ -168,22 +168,10 @@ def test_ctrl_c_drops_the_queue_and_keeps_what_is_done(tmp_path):
     args = [a if a != "4" else "40" for a in ARGS]  # 40 workspaces on the pool: minutes
     cmd = [sys.executable, "-m", "metareason_ros.cli.main", "generate", *args, "--out", out,
            "--workers", "2", "--no-progress"]
-    # own session: whatever happens, the pool's workers go with the test (killpg below)
-    # SIGINT back to its default in the child: a test run started as a background job inherits
-    # it ignored (POSIX shells do that to background jobs), and Ctrl-C could never reach it
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            start_new_session=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    try:
-        runs = os.path.join(out, "runs")
-        _wait_for_first_part(proc, runs, 180)
-        proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=120) == 130, proc.stderr.read()[-2000:]
-    finally:
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
+    runs = os.path.join(out, "runs")
+    # own session: whatever happens, the pool's workers go with the test (killpg)
+    code, err = ctrl_c_when(cmd, lambda: has_parquet(runs), 180)
+    assert code == 130, err[-2000:]
     with pytest.raises(DatasetError, match="not complete"):
         load_dataset(out)
     done = len(set(pq.read_table(runs).column("workspace_id").to_pylist()))

@@ -126,34 +126,17 @@ def test_a_newer_method_is_read_only_once_it_covers_every_workspace(old_dataset)
 def test_an_interrupted_relabel_records_what_it_wrote_and_resumes(tmp_path):
     """Ctrl-C on `metareason optimum`: exit 130, the shards written stay, the manifest counts
     them with their compute (marked interrupted), and the rerun searches only the rest."""
-    import signal
-    import subprocess
     import sys
-    import time
 
+    from _procs import ctrl_c_when, has_parquet
     from metareason_ros.core.optimum.lattice import METHOD
 
     out = str(tmp_path / "six")
     generate(dataclasses.replace(_old_spec(), workspaces=6), out, workers=1, progress=False)
     cmd = [sys.executable, "-m", "metareason_ros.cli.main", "optimum", "--data", out,
            "--workers", "1", "--no-progress"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                            start_new_session=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
-    optima = os.path.join(out, "optima")
-    try:
-        deadline = time.monotonic() + 300
-        while not (os.path.isdir(optima) and any(f.endswith(".parquet")
-                                                 for f in os.listdir(optima))):
-            assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
-            time.sleep(0.05)
-        proc.send_signal(signal.SIGINT)
-        assert proc.wait(timeout=120) == 130, proc.stderr.read()[-2000:]
-    finally:
-        try:
-            os.killpg(proc.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
+    code, err = ctrl_c_when(cmd, lambda: has_parquet(os.path.join(out, "optima")), 300)
+    assert code == 130, err[-2000:]
     done = len(read_optima(out))
     assert 1 <= done < 6
     m = json.load(open(os.path.join(out, "manifest.json")))["optimum"]
