@@ -23,8 +23,10 @@ from metareason_ros.core.data.datasets import (combined_optimum, load_dataset, r
 
 
 def method_change(path: str, ws: dict) -> dict:
-    """Per older lattice method that searched the workspaces the read one covers: how the
-    stored optimum (the lattice combined with the sampling references) differs between them."""
+    """Per other lattice method that searched a dataset's workspaces ("A -> B", B the method
+    read): how the stored optimum (the lattice combined with the sampling references) read
+    differs from the one A gives: "lower" counts the workspaces where B's is lower. Before a
+    relabel covers a dataset, A is the newer method and "higher" says where it would lower it."""
     read = read_optima(path)
     out = {}
     for wid, results in searched_optima(path).items():
