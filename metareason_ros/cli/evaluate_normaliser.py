@@ -213,10 +213,10 @@ def evaluate_normalisers(data_dirs, models: str, names, ws, planner="RRTstar",
 
     robot = common_robot(datasets, data_dirs)  # the normalisers predict this robot's optima
     norms = {n: _normaliser(n, models, optima, robot) for n in names}
+    from ..core.normalise.normalisers import fill_routes
+
     for norm in norms.values():  # the footprint geodesic's C-space maps on every core first
-        floor = getattr(norm, "floor", None) or norm
-        if hasattr(floor, "fill"):
-            floor.fill((p[2], p[3], p[4]) for p in problems)
+        fill_routes(norm, [(p[2], p[3], p[4]) for p in problems])
     t1 = table_one(problems, norms, progress)
     try:
         t2 = table_two(datasets, problems, t1, models, planner, method, ws)

@@ -234,6 +234,14 @@ class FootprintGeodesic(Normaliser):
                 tuple(map(float, goal[:2])))
 
 
+def fill_routes(normaliser, problems) -> None:
+    """Before many predictions: march the footprint routes of ``problems`` (workspace, start,
+    goal) on every core, for a footprint geodesic or a normaliser floored by one; else nothing."""
+    floor = getattr(normaliser, "floor", None) or normaliser
+    if isinstance(floor, FootprintGeodesic):
+        floor.fill(problems)
+
+
 def _march_one(item) -> tuple:
     """(memo key, route length) of one problem: a pool worker's unit of ``fill``."""
     (flat, max_cells, n_yaw, margin), ws, start, goal = item

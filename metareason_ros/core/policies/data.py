@@ -224,10 +224,10 @@ def predicted_optima(ds, normaliser: str, model_dir: str | None = None):
     from ..normalise.loading import load_normaliser
 
     norm = load_normaliser(normaliser, model_dir, robot=dataset_robot(ds))  # this data's robot
-    floor = getattr(norm, "floor", None) or norm
-    if hasattr(floor, "fill"):  # the footprint geodesic: its C-space maps on every core first
-        floor.fill((ds.workspace(wid), tuple(w["start"]), tuple(w["goal"]))
-                   for wid, w in ds.workspaces.items())
+    from ..normalise.normalisers import fill_routes
+
+    fill_routes(norm, ((ds.workspace(wid), tuple(w["start"]), tuple(w["goal"]))
+                       for wid, w in ds.workspaces.items()))
     per_ws = {}
     for wid, w in ds.workspaces.items():
         per_ws[wid] = float(norm.predict(ds.workspace(wid), tuple(w["start"]), tuple(w["goal"])))
