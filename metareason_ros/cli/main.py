@@ -2,9 +2,10 @@
 from __future__ import annotations
 
 import argparse
-import sys
-
 import importlib
+import signal
+import sys
+import threading
 
 # Subcommand -> module under metareason_ros.cli exposing add_parser(subparsers). Listed in the
 # order `--help` shows them.
@@ -47,20 +48,40 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (what a cluster scheduler or `kill` sends), unwound like Ctrl-C so that every
+    command keeps and records what it finished before exiting."""
+
+
+def _raise_terminated(signum, frame):
+    raise Terminated()
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     if not getattr(args, "command", None):
         parser.print_help()
         return 2
+    # keep a host's own handler; signals can only be set from the main thread
+    own_term = (threading.current_thread() is threading.main_thread()
+                and signal.getsignal(signal.SIGTERM) is signal.SIG_DFL)
+    if own_term:
+        signal.signal(signal.SIGTERM, _raise_terminated)
     try:
         return int(args.func(args) or 0)
+    except Terminated:
+        print("terminated", file=sys.stderr)
+        return 143
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
     except (ValueError, OSError) as exc:  # our input errors name the field; no traceback
         print(f"metareason {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    finally:
+        if own_term:
+            signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
 
 if __name__ == "__main__":
