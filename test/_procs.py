@@ -23,11 +23,11 @@ def has_parquet(directory: str) -> bool:
     return os.path.isdir(directory) and any(f.endswith(".parquet") for f in os.listdir(directory))
 
 
-def ctrl_c_when(cmd: list, ready, timeout: float) -> tuple:
-    """Run ``cmd`` in its own session, send it SIGINT (Ctrl-C) once ``ready()`` holds, and
-    return (exit status, stderr); its whole process group is killed at the end, whatever
-    happens. SIGINT is set back to its default in the child: a test run started as a
-    background job inherits it ignored (POSIX shells do that to background jobs)."""
+def signal_when(cmd: list, ready, timeout: float, sig=None) -> tuple:
+    """Run ``cmd`` in its own session, send it ``sig`` (SIGINT, Ctrl-C, unless given) once
+    ``ready()`` holds, and return (exit status, stderr); its whole process group is killed at
+    the end, whatever happens. SIGINT is set back to its default in the child: a test run
+    started as a background job inherits it ignored (POSIX shells do that to background jobs)."""
     import signal
     import subprocess
     import time
@@ -41,7 +41,7 @@ def ctrl_c_when(cmd: list, ready, timeout: float) -> tuple:
             assert proc.poll() is None, proc.stderr.read()[-2000:]
             assert time.monotonic() < deadline, "not ready in time"
             time.sleep(0.05)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(signal.SIGINT if sig is None else sig)
         code = proc.wait(timeout=120)
         return code, proc.stderr.read()
     finally:

@@ -10,7 +10,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
-from _procs import children, ctrl_c_when, has_parquet
+from _procs import children, signal_when, has_parquet
 from metareason_ros.core.data.datasets import (DatasetError, GenerateSpec, ReferenceSpec, generate,
                                                load_dataset)
 
@@ -170,7 +170,7 @@ def test_ctrl_c_drops_the_queue_and_keeps_what_is_done(tmp_path):
            "--workers", "2", "--no-progress"]
     runs = os.path.join(out, "runs")
     # own session: whatever happens, the pool's workers go with the test (killpg)
-    code, err = ctrl_c_when(cmd, lambda: has_parquet(runs), 180)
+    code, err = signal_when(cmd, lambda: has_parquet(runs), 180)
     assert code == 130, err[-2000:]
     with pytest.raises(DatasetError, match="not complete"):
         load_dataset(out)

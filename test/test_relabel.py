@@ -123,20 +123,23 @@ def test_a_newer_method_is_read_only_once_it_covers_every_workspace(old_dataset)
     assert {v["method"] for v in read_optima(old_dataset).values()} == {METHOD}
 
 
-def test_an_interrupted_relabel_records_what_it_wrote_and_resumes(tmp_path):
-    """Ctrl-C on `metareason optimum`: exit 130, the shards written stay, the manifest counts
-    them with their compute (marked interrupted), and the rerun searches only the rest."""
+def test_a_terminated_relabel_records_what_it_wrote_and_resumes(tmp_path):
+    """SIGTERM (a scheduler's or `kill`'s stop) on `metareason optimum`: exit 143, the shards
+    written stay, the manifest counts them with their compute (marked interrupted), and the
+    rerun searches only the rest. (Ctrl-C takes the same path: test_generate sends SIGINT.)"""
+    import signal
     import sys
 
-    from _procs import ctrl_c_when, has_parquet
+    from _procs import has_parquet, signal_when
     from metareason_ros.core.optimum.lattice import METHOD
 
     out = str(tmp_path / "six")
     generate(dataclasses.replace(_old_spec(), workspaces=6), out, workers=1, progress=False)
     cmd = [sys.executable, "-m", "metareason_ros.cli.main", "optimum", "--data", out,
            "--workers", "1", "--no-progress"]
-    code, err = ctrl_c_when(cmd, lambda: has_parquet(os.path.join(out, "optima")), 300)
-    assert code == 130, err[-2000:]
+    code, err = signal_when(cmd, lambda: has_parquet(os.path.join(out, "optima")), 300,
+                            signal.SIGTERM)
+    assert code == 143 and b"terminated" in err, err[-2000:]
     done = len(read_optima(out))
     assert 1 <= done < 6
     m = json.load(open(os.path.join(out, "manifest.json")))["optimum"]
