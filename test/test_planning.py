@@ -100,6 +100,25 @@ def test_work_clock_is_reproducible(two_passage_problem, two_passage_context):
     assert np.array_equal(a.path, b.path)
 
 
+def test_the_rrt_star_range_defaults_to_a_fifth_of_the_map(two_passage_problem,
+                                                            two_passage_context):
+    """One rule on every map, so generate, plan and the node run the same planner: 100 m on the
+    paper's 500 m maps (a seeded run with the default repeats one given range=100 exactly, and
+    differs from range=40), 3.2 m on a 16 m building; planners without a range get none."""
+    from metareason_ros.core.planning.planner import default_params
+
+    assert default_params("RRTstar", 16.0) == {"range": pytest.approx(3.2)}
+    assert default_params("PRMstar", 16.0) == {} and PlannerSpec("RRTstar").params == {}
+    pr, ctx = two_passage_problem, two_passage_context
+    cfg = RunConfig(running_time=0.3, steps=30, seed=5, clock="work")
+    default = ctx.plan(pr.start, pr.goal, PlannerSpec("RRTstar"), cfg)
+    given = ctx.plan(pr.start, pr.goal, PlannerSpec("RRTstar", {"range": 100.0}), cfg)
+    shorter = ctx.plan(pr.start, pr.goal, PlannerSpec("RRTstar", {"range": 40.0}), cfg)
+    assert np.array_equal(default.path, given.path)
+    assert np.array_equal(default.profile.costs, given.profile.costs, equal_nan=True)
+    assert not np.array_equal(default.path, shorter.path)
+
+
 def test_cpu_clock_counts_this_process_cpu_time(two_passage_problem, two_passage_context):
     """The "cpu" clock: phase 2 lasts running_time seconds of the process's CPU time, whatever
     else the machine runs (long reference runs use it)."""

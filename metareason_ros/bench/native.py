@@ -28,7 +28,6 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 SOURCE = Path(__file__).with_name("native") / "ompl_bench.cpp"
-DEFAULT_PARAMS = {"RRTstar": {"range": 100.0}}  # as metareason_ros.core.planning.planner
 GOAL_TOLERANCE = 1.0
 _INCLUDE_GLOBS = ("/usr/include/ompl-1.*", "/usr/local/include/ompl-1.*", "/usr/include/ompl")
 
@@ -127,7 +126,7 @@ def native_iterations_per_s(cspace, start, goal, planners=("RRTstar", "PRMstar",
 
     ``cspace`` is a :class:`~metareason_ros.core.world.collision.CSpaceMap`; ``start``/``goal`` are
     (x, y, yaw); goal tolerance 1.0. ``params`` maps a planner name to OMPL parameters (merged
-    over the defaults, RRT* ``range`` 100 as on the Python side). Each planner runs ``seconds``
+    over ``planner.default_params``, as on the Python side). Each planner runs ``seconds``
     per seed; iterations are the planner's ``"iterations INTEGER"`` progress property over the
     wall time of ``solve()``. PRM* keeps OMPL's own solution-checking thread (native behaviour).
 
@@ -141,6 +140,8 @@ def native_iterations_per_s(cspace, start, goal, planners=("RRTstar", "PRMstar",
                    "exact_solution", "status", ...}, ...],   # one per (planner, seed)
          "ompl_version": "1.5.2", "seconds": seconds, "seeds": [...]}
     """
+    from ..core.planning.planner import default_params
+
     try:
         binary = _compile(build_dir)
         if binary is None:
@@ -149,7 +150,8 @@ def native_iterations_per_s(cspace, start, goal, planners=("RRTstar", "PRMstar",
         with tempfile.TemporaryDirectory(prefix="metareason_native_") as tmp:
             _write_problem(Path(tmp), cspace, start, goal)
             for name in planners:
-                merged = {**DEFAULT_PARAMS.get(name, {}), **dict((params or {}).get(name, {}))}
+                side = max(cspace.occupied.shape) * float(cspace.resolution)
+                merged = {**default_params(name, side), **dict((params or {}).get(name, {}))}
                 args = [f"{k}={v}" for k, v in merged.items()]
                 for seed in seeds:
                     cmd = [str(binary), tmp, name, repr(float(seconds)), str(int(seed)), *args]

@@ -58,8 +58,8 @@ from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image
 
-from ..core.planning.planner import (ANYTIME_PLANNERS, DEFAULT_PARAMS, PlannerSpec,
-                                     PlanningError, RunConfig, StopHandle)
+from ..core.planning.planner import (ANYTIME_PLANNERS, PlannerSpec, PlanningError, RunConfig,
+                                     StopHandle)
 from ..core.planning.worker import PlanningWorker, WorkerCrashed
 from . import conversions as conv
 from . import interfaces
@@ -396,7 +396,8 @@ class PlannerNode(LifecycleNode):
     def _run_config(self, state: "_MapState", planner_id: str = "") -> tuple[PlannerSpec,
                                                                                RunConfig]:
         """The planner and run for a request on ``state``'s map; defaults that depend on the
-        map (range, goal tolerance, path resolution) are scaled to it."""
+        map (goal tolerance, path resolution; the range: ``planner.default_params``) are scaled
+        to it."""
         v = self._values()
         seed = v["seed"] if v["seed"] >= 0 else None
         name = planner_id or v["planner"]
@@ -406,8 +407,6 @@ class PlannerNode(LifecycleNode):
                                 "parameter's)")
         params = parse_planner_params(v["planner_params"]) if name == v["planner"] else {}
         ws = state.workspace
-        if "range" in DEFAULT_PARAMS.get(name, {}) and "range" not in params:
-            params["range"] = 0.2 * max(ws.width, ws.height) * ws.resolution
         tolerance = v["goal_tolerance"] or min(1.0, 2.0 * ws.resolution)
         return (PlannerSpec(name, params),
                 RunConfig(running_time=v["running_time"], steps=v["steps"],

@@ -34,9 +34,21 @@ from ..world.workspace import Workspace
 
 ANYTIME_PLANNERS = ("RRTstar", "InformedRRTstar", "SORRTstar", "PRMstar", "LazyPRMstar",
                     "BITstar", "ABITstar", "AITstar", "EITstar")
-# Defaults as in the paper (RRT* range 100: a fast, poor first solution). Keys are OMPL's names.
-DEFAULT_PARAMS = {"RRTstar": {"range": 100.0}, "InformedRRTstar": {"range": 100.0},
-                  "SORRTstar": {"range": 100.0}}
+# The RRT* family's default range: this fraction of the map's larger side. On the paper's 500 m
+# maps that is its range of 100 (a fast, poor first solution); on a 16 m building 3.2 m, so that
+# generate, plan and the node run the same planner on any map.
+RANGE_FRACTION = 0.2
+_RANGED = ("RRTstar", "InformedRRTstar", "SORRTstar")
+
+
+def default_params(name: str, larger_side_m: float) -> dict:
+    """The OMPL parameters ``name`` gets on a map whose larger side is ``larger_side_m`` metres
+    unless the caller gives them."""
+    if name in _RANGED:
+        return {"range": RANGE_FRACTION * float(larger_side_m)}
+    return {}
+
+
 _SLICED = {"PRMstar"}
 SLICE = 0.005  # seconds: the longest slice of a sliced planner's run (see _Run._slice_target)
 # Work units charged per planner iteration (termination-condition call) on top of one per checked
@@ -121,7 +133,7 @@ class PlannerSpec:
         if self.name not in ANYTIME_PLANNERS:
             raise PlanningError("UNKNOWN_PLANNER", f"planner {self.name!r} is not one of "
                                 f"{', '.join(ANYTIME_PLANNERS)}")
-        self.params = {**DEFAULT_PARAMS.get(self.name, {}), **dict(self.params or {})}
+        self.params = dict(self.params or {})  # defaults per map: default_params
 
 
 @dataclass
@@ -354,7 +366,8 @@ class PlanningContext:
         pdef.setStartAndGoalStates(self._state(start), self._state(goal), config.goal_tolerance)
         pl = getattr(og, planner.name)(self.si)
         params = pl.params()
-        for key, value in planner.params.items():
+        for key, value in {**default_params(planner.name, max(self.workspace.size_m)),
+                           **planner.params}.items():
             if not params.hasParam(key):
                 raise PlanningError("INVALID_PLANNER_PARAM", f"{planner.name} has no parameter "
                                     f"{key!r}; it has {sorted(params.getParams().keys())}")
