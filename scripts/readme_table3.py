@@ -1,5 +1,5 @@
-"""Print the README's Table III (one row per planner and w, the paper's value in brackets) from
-the JSON that `metareason reproduce` writes.
+"""Print Table III of docs/results.md (one row per planner and w, the paper's value in brackets)
+from the JSON that `metareason reproduce` writes.
 
     .venv/bin/python scripts/readme_table3.py [reports/table3.json]
 """

@@ -18,8 +18,8 @@ def add_parser(bsub) -> None:
     p = bsub.add_parser(
         "clock", help="work clock vs CPU time per planner and budget",
         description="CPU seconds per work-clock second, per planner and budget, for the "
-                    "current work model and (with --compare) the previous one; same problems "
-                    "and seeds at every budget.")
+                    "work models of --models (v2, the current one, by default; v1 for older data); "
+                    "same problems and seeds at every budget.")
     p.add_argument("--planners", nargs="+", default=["RRTstar", "PRMstar", "LazyPRMstar"])
     p.add_argument("--budgets", nargs="+", type=float, default=[1.0, 2.0, 5.0])
     p.add_argument("--problems", type=int, default=4, help=f"how many of {len(PROBLEMS)} "
