@@ -90,3 +90,20 @@ def test_train_all_and_evaluate_on_a_generated_dataset(tmp_path):
     r = _metareason("train", "--method", "dos", "--data", str(tmp_path / "nope"), "--out",
                     str(tmp_path / "x.npz"))
     assert r.returncode == 2 and "not a directory" in r.stderr
+
+
+def test_model_based_chooses_its_feature_set_on_validation(split):
+    """Without --features the transition model's feature set is the candidate with the best
+    validation utility (each w at its best smoothing); a given set is the only one tried."""
+    from metareason_ros.core.evaluation.training import FEATURE_CANDIDATES
+
+    train, _ = split
+    policy, info = train_method("model_based", train, WS, seed=0)
+    tried = info["validation"]["features_tried"]
+    assert set(tried) == set(FEATURE_CANDIDATES)
+    chosen = info["params"]["features"]
+    assert tried[chosen] == max(tried.values())
+    assert policy.model.features == tuple(chosen.split(","))
+    _, given = train_method("model_based", train, WS, seed=0, features="t")
+    assert list(given["validation"]["features_tried"]) == ["t"]
+    assert given["params"]["features"] == "t"

@@ -51,7 +51,8 @@ def add_parser(sub) -> None:
     p.add_argument("--models", default=None,
                    help="model directory holding normaliser/cnn.pt (for --normaliser cnn)")
     p.add_argument("--features", default=None,
-                   help="model_based: feature set, e.g. t,q,q_prev or t,q,slope,flatness")
+                   help="model_based: feature set, e.g. t,q,q_prev or t,q,slope,flatness "
+                        "(default: the best of t,q / t,q,q_prev / t,q,slope on validation)")
     p.add_argument("--methods", nargs="+", default=None,
                    help="with --method all: only these methods")
     p.add_argument("--quick", action="store_true", help="small networks, few epochs (tests)")

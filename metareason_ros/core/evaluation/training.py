@@ -35,7 +35,7 @@ from ..policies.simple import (BestFixedTimePolicy, CostConvergencePolicy, Fixed
 
 DEFAULT_WS = (0.8, 0.6, 0.4, 0.2)
 ALPHAS = (1.0, 0.3, 0.1, 0.03, 0.01, 0.003, 0.001)
-DEFAULT_FEATURES = {"model_based": "t,q,q_prev", "mlp": ",".join(MLP_FEATURES), "rnn": "U",
+DEFAULT_FEATURES = {"mlp": ",".join(MLP_FEATURES), "rnn": "U",
                     "dos": "q,t,jump,flatness,improvements,gain,w,U"}
 
 
@@ -129,9 +129,14 @@ def train_and_save(method: str, data: ProfileSet, out: str, ws=DEFAULT_WS, seed:
 
 
 # ----------------------------------------------------------------------------- model-based
-def train_model_based(fit: ProfileSet, val: ProfileSet, full: ProfileSet, ws, features=None,
-                      alphas=ALPHAS, t_bins=None, progress=False, **_):
-    feats = parse_features(features or DEFAULT_FEATURES["model_based"])
+# model_based's feature sets tried when none is given (the paper's Table II, those with a
+# planning-relevant state): the one with the best mean validation utility, each w at its best
+# smoothing, is kept; a tie keeps the smaller set
+FEATURE_CANDIDATES = ("t,q", "t,q,q_prev", "t,q,slope")
+
+
+def _score_features(fit: ProfileSet, val: ProfileSet, feats, ws, alphas, t_bins) -> dict:
+    """Validation NLL and utility of one feature set for every smoothing and w."""
     model = TransitionModel.estimate(fit.levels_seen, feats, fit.steps, fit.levels, t_bins)
     nll = {str(a): round(model.nll(val.levels_seen, a)["nll_mean"], 5) for a in alphas}
     scores = {}
@@ -142,13 +147,33 @@ def train_model_based(fit: ProfileSet, val: ProfileSet, full: ProfileSet, ws, fe
             scores[(w, a)] = float(val.utilities(w)[np.arange(len(val)), st].mean())
     del tables
     chosen = [max(alphas, key=lambda a: (scores[(w, a)], a)) for w in ws]
+    mean = float(np.mean([scores[(w, a)] for w, a in zip(ws, chosen)]))
+    return {"nll": nll, "scores": scores, "chosen": chosen,
+            "mean": mean if np.isfinite(mean) else -np.inf}
+
+
+def train_model_based(fit: ProfileSet, val: ProfileSet, full: ProfileSet, ws, features=None,
+                      alphas=ALPHAS, t_bins=None, progress=False, **_):
+    candidates = [features] if features else list(FEATURE_CANDIDATES)
+    tried = {}
+    for name in candidates:
+        feats = parse_features(name)
+        tried[feature_name(feats)] = (feats, _score_features(fit, val, feats, ws, alphas, t_bins))
+    best = None
+    for key, (feats, sc) in sorted(tried.items(), key=lambda kv: len(kv[1][0])):
+        if best is None or sc["mean"] > tried[best][1]["mean"] + 1e-9:
+            best = key
+    feats, sc = tried[best]
+    scores, chosen = sc["scores"], sc["chosen"]
     final = TransitionModel.estimate(full.levels_seen, feats, full.steps, full.levels, t_bins)
     policy = ModelBasedPolicy(final, ws, chosen)
     return policy, {"features": list(feats),
                     "params": {"features": feature_name(feats), "alphas_tried": list(alphas),
                                "alpha": dict(zip(map(str, ws), chosen)),
                                "t_bins": final.t_bins},
-                    "validation": {"nll_mean_by_alpha": nll,
+                    "validation": {"features_tried": {k: round(v[1]["mean"], 5)
+                                                      for k, v in tried.items()},
+                                   "nll_mean_by_alpha": sc["nll"],
                                    "utility_by_alpha": {f"{w}/{a}": round(s, 5)
                                                         for (w, a), s in scores.items()},
                                    "utility": {str(w): scores[(w, a)]
