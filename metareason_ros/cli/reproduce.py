@@ -79,6 +79,10 @@ def _cli(argv: list) -> None:
 
     print("$ metareason " + " ".join(argv), flush=True)
     rc = main(argv)
+    if rc in (130, 143):  # the step was interrupted: so is reproduce (no traceback)
+        from .main import Terminated
+
+        raise Terminated() if rc == 143 else KeyboardInterrupt()
     if rc:
         raise RuntimeError(f"`metareason {' '.join(argv)}` failed with exit code {rc}")
 
