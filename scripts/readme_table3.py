@@ -1,5 +1,5 @@
 """Print Table III of docs/results.md (one row per planner and w, the paper's value in brackets)
-from the JSON that `metareason reproduce` writes.
+and the mean-G table below it, from the JSON that `metareason reproduce` writes.
 
     .venv/bin/python scripts/readme_table3.py [reports/table3.json]
 """
@@ -34,6 +34,19 @@ def main(path: str) -> None:
             g = f"{d['G_fixed_time']:.2f} [{lo:.2f}, {hi:.2f}]"
             best = max(paper.table_3_gap(planner, w, m) for m in PAPER_METHODS if m in pc)
             print(f"| {planner} | {w:g} | " + " | ".join(cells) + f" | {g} | {best:.2f} |")
+    print()
+    summary = json.load(open(path, encoding="utf-8"))["summary"]
+    print("| method | mean G vs fixed time | mean G vs best fixed time | mean G over the cells "
+          "whose oracle gain is clear of noise (n) | cells below fixed time (paired "
+          "difference's 95% CI below 0) |")
+    print("|---|---|---|---|---|")
+    for s in sorted(summary.values(), key=lambda s: -s["mean_G_fixed_time"]):
+        bad = s["cells_below_fixed_time"]
+        below = ("none" if not bad else "all 12 cells" if len(bad) == s["cells"] == 12
+                 else ", ".join(bad) if len(bad) <= 2 else f"{len(bad)} cells")
+        print(f"| {s['method']} | {s['mean_G_fixed_time']:.3f} | "
+              f"{s['mean_G_best_fixed_time']:.3f} | "
+              f"{s['mean_G_fixed_time_clear_cells']:.3f} ({s['clear_cells']}) | {below} |")
 
 
 if __name__ == "__main__":

@@ -191,6 +191,36 @@ def test_ctrl_c_drops_the_queue_and_keeps_what_is_done(tmp_path):
     assert len(set(zip(ds.workspace_id.tolist(), ds.run_seed.tolist()))) == len(ds.costs)
 
 
+_POOL_TERMINATED = """
+import signal, sys, threading, time
+from metareason_ros.cli.main import Terminated, _raise_terminated
+from metareason_ros.core.data.datasets import pool_map
+
+signal.signal(signal.SIGTERM, _raise_terminated)
+
+def to_this_thread():  # the kernel may hand a process's SIGTERM to any of its threads
+    time.sleep(2.0)
+    signal.pthread_kill(threading.get_ident(), signal.SIGTERM)
+
+threading.Thread(target=to_this_thread, daemon=True).start()
+try:
+    pool_map(time.sleep, [120.0] * 4, 2, lambda result: None)
+except Terminated:
+    sys.exit(143)
+sys.exit(1)
+"""
+
+
+def test_a_pool_stops_on_a_sigterm_that_another_thread_received():
+    """SIGTERM delivered to a thread other than the main one (which waits on the pool's
+    results) still stops the pool within seconds, not when a 2-minute unit ends."""
+    t0 = time.monotonic()
+    r = subprocess.run([sys.executable, "-c", _POOL_TERMINATED], capture_output=True, text=True,
+                       timeout=110, start_new_session=True)
+    assert r.returncode == 143, r.stderr[-2000:]
+    assert time.monotonic() - t0 < 60
+
+
 @pytest.mark.parametrize("change, message", [
     (dict(env="nowhere"), "unknown distribution 'nowhere'"),
     (dict(planner="RRTfast"), "unknown name 'RRTfast'"),

@@ -100,6 +100,32 @@ def test_work_clock_is_reproducible(two_passage_problem, two_passage_context):
     assert np.array_equal(a.path, b.path)
 
 
+def test_the_lazy_prm_star_clock_is_its_counters_through_the_work_model(
+        two_passage_problem, two_passage_context, model="v2"):
+    """The work clock read at each step is WorkModel.seconds of the run's counters; the counters
+    only grow, and Lazy PRM* fails checks of candidate paths (each a new A*) on this map."""
+    from metareason_ros.core.planning.planner import work_model
+
+    pr, ctx = two_passage_problem, two_passage_context
+    seen = []
+
+    def on_sample(step, t, cost):
+        seen.append((t, ctx.run_in_progress.counters()))
+
+    cfg = RunConfig(running_time=0.5, steps=25, seed=3, clock="work", work_model=model)
+    ctx.plan(pr.start, pr.goal, PlannerSpec("LazyPRMstar"), cfg, on_sample=on_sample)
+    assert ctx.run_in_progress is None and len(seen) >= 20
+    m = work_model("LazyPRMstar", model)
+    clocks = np.array([m.seconds(**c) for _, c in seen])
+    rel = np.array([t for t, _ in seen])
+    # the profile's times are clock readings relative to the first solution's
+    assert np.allclose(np.diff(clocks), np.diff(rel), atol=1e-9)
+    for key in ("states", "iterations", "growth", "search", "fail_search"):
+        v = np.array([c[key] for _, c in seen])
+        assert (np.diff(v) >= 0).all(), key
+    assert seen[-1][1]["fail_search"] > 0
+
+
 def test_the_rrt_star_range_defaults_to_a_fifth_of_the_map(two_passage_problem,
                                                             two_passage_context):
     """One rule on every map, so generate, plan and the node run the same planner: 100 m on the

@@ -34,7 +34,8 @@ def add_parser(sub) -> None:
     r.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     r.add_argument("--limit", type=int, default=None,
                    help="at most this many new workspaces per dataset (grow in steps)")
-    r.add_argument("--work-model", default=None, help="work clock model (default: current)")
+    r.add_argument("--work-model", default=None, help="work clock model (default: that of a "
+                   "rerun already there, else the current one)")
     r.add_argument("--no-progress", action="store_true", help="no progress bar")
     r.set_defaults(func=run_rerun)
 

@@ -602,7 +602,16 @@ def pool_map(fn, todo, workers, accept) -> None:
     # planner a process made, which adds up over hundreds of workspaces
     pool = ctx.Pool(workers, maxtasksperchild=TASKS_PER_WORKER)
     try:
-        for unit in pool.imap_unordered(fn, todo):
+        results = pool.imap_unordered(fn, todo)
+        while True:
+            # wake every second: a SIGTERM that the kernel hands to one of the pool's threads
+            # only sets a flag, which the main thread acts on when it runs Python again
+            try:
+                unit = results.next(timeout=1.0)
+            except mp.TimeoutError:
+                continue
+            except StopIteration:
+                break
             accept(unit)
     except BaseException:
         # Ctrl-C or a failed unit: stop the workers now (concurrent.futures would run the whole

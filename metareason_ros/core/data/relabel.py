@@ -162,7 +162,8 @@ def _record_optima(path: str, manifest: dict, rows: dict, stats: dict) -> dict:
 def rerun(path: str, planner: str, workers: int | None = None, progress: bool = True,
           limit: int | None = None, work_model: str | None = None) -> dict:
     """Run ``planner`` again on every workspace of dataset ``path`` (resumable) with the current
-    recorder and the given work clock (default: the current one); returns counts."""
+    recorder and the given work clock (default: that of the rerun already there, else the current
+    one); returns counts."""
     import pyarrow as pa
 
     from ..planning.planner import WORK_MODEL
@@ -172,8 +173,8 @@ def rerun(path: str, planner: str, workers: int | None = None, progress: bool = 
     if planner not in spec.planners:
         raise D.DatasetError(f"--planner {planner!r}: {path!r} holds runs of "
                              f"{', '.join(spec.planners)} only")
-    model = work_model or WORK_MODEL
     old = (manifest.get("reruns") or {}).get(planner)
+    model = work_model or (old or {}).get("work_model") or WORK_MODEL  # a rerun keeps its clock
     if old and old.get("work_model") != model:
         raise D.DatasetError(f"{path!r}: the {planner} rerun there is on work model "
                              f"{old.get('work_model')!r}; finish it with --work-model "

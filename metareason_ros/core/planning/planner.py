@@ -81,11 +81,12 @@ class WorkModel:
     per_growth: float = 0.0
     exponent: float = 0.0
     per_search: float = 0.0
+    per_fail: float = 0.0  # x the sum of k over failed checks (Lazy PRM*'s re-searches; v3)
 
     def seconds(self, states: float, iterations: float, growth: float,
-                search: float = 0.0) -> float:
+                search: float = 0.0, fail_search: float = 0.0) -> float:
         return self.per_state * states + self.per_iteration * iterations + \
-            self.per_growth * growth + self.per_search * search
+            self.per_growth * growth + self.per_search * search + self.per_fail * fail_search
 
 
 WORK_MODEL = "v2"  # the work clock of new runs (RunConfig.work_model)
@@ -242,10 +243,11 @@ class _WorkCounter:
     reference cycle Python's collector cannot see, and every context (its C-space map, ~30 MB)
     would stay in memory for the life of the process."""
 
-    __slots__ = ("n",)
+    __slots__ = ("n", "fails")
 
     def __init__(self):
         self.n = 0
+        self.fails = 0  # failed state and motion checks (each sends Lazy PRM* back to A*)
 
 
 class PlanningContext:
@@ -264,6 +266,7 @@ class PlanningContext:
         from ._ompl import ob
 
         self._counter = _WorkCounter()
+        self.run_in_progress: _Run | None = None
         self.workspace = workspace
         self.robot = robot or Robot.l_shape()
         self.cspace = CSpaceMap.build(workspace, self.robot, n_yaw=n_yaw, margin=margin)
@@ -309,14 +312,16 @@ class PlanningContext:
             u = (x - ox) * inv
             v = (y - oy) * inv
             if u < 0.0 or v < 0.0 or u >= w or v >= h:
+                counter.fails += 1
                 return False
             yaw = s.getYaw()
             c = cube[(int((yaw + pi) * per_rad) % n) * hw + int(v) * w + int(u)]
             if c == 0:
                 return True
-            if c == 2:
+            if c == 2 or not exact(occ, fp, ox, oy, inv, margin, x, y, yaw):
+                counter.fails += 1
                 return False
-            return exact(occ, fp, ox, oy, inv, margin, x, y, yaw)
+            return True
 
         return is_valid
 
@@ -384,10 +389,12 @@ class PlanningContext:
         # a ROS executor) in between the termination condition's calls within ~1 ms.
         old_interval = sys.getswitchinterval()
         sys.setswitchinterval(min(old_interval, 0.001))
+        self.run_in_progress = run  # for callbacks that read its work counters
         try:
             run.execute()
         finally:
             sys.setswitchinterval(old_interval)
+            self.run_in_progress = None
         res = run.result(time.monotonic() - t_request)
         if res.stop_reason == "phase1_timeout" and \
                 not self.reachable(start, goal, config.goal_tolerance):
@@ -436,6 +443,7 @@ def _make_motion_validator(ctx: PlanningContext):
             counter.n += r if r > 0 else -r
             if r > 0:
                 return True
+            counter.fails += 1
             if last_valid:  # the (State*, double) overload: report the start as last valid
                 lv = last_valid[0]
                 lv.second = 0.0
@@ -475,6 +483,10 @@ class _Run:
         # the vertices inside the ellipse of paths shorter than the best cost, so each search
         # is charged iterations x that ellipse's share of the map.
         self.search = 0.0
+        # ... and once more for every failed state or motion check of a candidate path (each
+        # sends it back to A* over the whole roadmap): the sum of k over those failures.
+        self.fail_search = 0.0
+        self._fails_seen = ctx._counter.fails
         self._distance = float(distance)
         xmin, ymin, xmax, ymax = ctx.workspace.bounds
         self._area = max((xmax - xmin) * (ymax - ymin), 1e-9)
@@ -499,7 +511,7 @@ class _Run:
         if self.model is not None:
             k = self.iterations
             return self.model.seconds(self.ctx.work - PTC_WORK * k, k, self.growth,
-                                      self.search)
+                                      self.search, self.fail_search)
         if self.cfg.clock == "cpu":
             return time.process_time() - self._cpu0
         return time.monotonic() - self.t0
@@ -522,9 +534,21 @@ class _Run:
         k = self.iterations = self.iterations + 1
         if self._exponent:
             self.growth += k ** self._exponent
-        if self._search_every_iteration and self.t_first is not None and self.model:
-            self.search += k * self._ellipse_share(self.read_cost())
+        if self._search_every_iteration and self.model:
+            if self.t_first is not None:
+                self.search += k * self._ellipse_share(self.read_cost())
+            fails = self.ctx._counter.fails
+            if fails != self._fails_seen:
+                self.fail_search += k * (fails - self._fails_seen)
+                self._fails_seen = fails
         self.ctx.work += PTC_WORK
+
+    def counters(self) -> dict:
+        """The work clock's inputs so far (what ``WorkModel.seconds`` is given, and the failed
+        checks' search sum): what `scripts/fit_work_model.py` fits CPU time to."""
+        k = self.iterations
+        return {"states": self.ctx.work - PTC_WORK * k, "iterations": k,
+                "growth": self.growth, "search": self.search, "fail_search": self.fail_search}
 
     def _ellipse_share(self, cost: float) -> float:
         """Share of the map inside the ellipse of paths no longer than ``cost`` (foci start

@@ -1,0 +1,118 @@
+"""Fit a planner's work clock to its CPU time: long runs on fixed problems, the work counters and
+the process CPU time read at every profile step, and non-negative least squares of CPU seconds
+on the counters, in ratio space and with a level of its own per run: the clock must stay
+proportional to CPU time as a run goes on (at every budget), not be right on average.
+
+    .venv/bin/python scripts/fit_work_model.py --planner LazyPRMstar [--time 8] [--problems 8]
+        [--terms iterations growth search fail_search] > fit.json
+
+Prints JSON: the coefficients per term (CPU seconds per unit, ``WorkModel``'s fields), and per
+run the CPU / fitted-clock ratio at 1, 2 and 5 s of CPU and at the end (what `metareason bench
+clock` then measures on other seeds). Run it on an otherwise idle machine: CPU time read under
+load runs high.
+"""
+import argparse
+import json
+import sys
+import time
+
+import numpy as np
+
+from metareason_ros.core.data import distributions
+from metareason_ros.core.planning.planner import (PlannerSpec, PlanningContext, RunConfig,
+                                                  work_model)
+
+# the distributions and seeds of the fit; `metareason bench clock` measures on its own problems
+PROBLEMS = (("two_passages", 101), ("forest", 101), ("maze", 101), ("bugtrap", 101),
+            ("rooms", 101), ("two_passages", 102), ("forest", 102), ("maze", 102))
+TERMS = ("states", "iterations", "growth", "search", "fail_search")
+
+
+def trace(ctx, pr, planner: str, seconds: float, model: str, seed: int) -> list:
+    """(CPU s, counters) at each of 100 steps of a ``seconds``-long work-clock run."""
+    rows = []
+
+    def on_sample(step, t, cost):
+        run = ctx.run_in_progress
+        rows.append({"cpu": time.process_time() - c0, **run.counters()})
+
+    cfg = RunConfig(running_time=seconds, steps=100, seed=seed, clock="work",
+                    work_model=model, phase1_time=seconds)
+    c0 = time.process_time()
+    ctx.plan(pr.start, pr.goal, PlannerSpec(planner), cfg, on_sample=on_sample)
+    return rows
+
+
+def fit(runs: list, terms: tuple, rounds: int = 20) -> np.ndarray:
+    """Coefficients c >= 0 with CPU ~ a_run * (counters . c): each run may have its own level
+    a_run (a map that costs more per unit of work everywhere), the shape must be shared, since
+    the clock's duty is to stay proportional to CPU time as a run goes on. Alternates NNLS for c
+    (in ratio space) with the closed-form a_run; c is scaled so that the median a_run is 1."""
+    from scipy.optimize import nnls
+
+    Xs, ys = [], []
+    for run in runs:
+        rows = [r for r in run["rows"] if r["cpu"] > 0.05]  # the first steps: set-up noise
+        if rows:
+            Xs.append(np.array([[r[t] for t in terms] for r in rows], float))
+            ys.append(np.array([r["cpu"] for r in rows], float))
+    a = np.ones(len(Xs))
+    for _ in range(rounds):
+        A = np.vstack([ai * X / y[:, None] for ai, X, y in zip(a, Xs, ys)])
+        c, _ = nnls(A, np.ones(len(A)))
+        for j, (X, y) in enumerate(zip(Xs, ys)):
+            z = X @ c / y
+            a[j] = z.sum() / max((z * z).sum(), 1e-300)
+    return c * float(np.median(a))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--planner", default="LazyPRMstar")
+    ap.add_argument("--time", type=float, default=8.0, help="work-clock seconds per run")
+    ap.add_argument("--problems", type=int, default=len(PROBLEMS))
+    ap.add_argument("--model", default="v2", help="the work model whose exponent and clock "
+                    "the runs use (the counters do not depend on it but for growth's exponent)")
+    ap.add_argument("--terms", nargs="+", default=list(TERMS), choices=TERMS)
+    ap.add_argument("--seed", type=int, default=7)
+    args = ap.parse_args()
+    runs = []
+    for env, seed in PROBLEMS[:args.problems]:
+        pr = distributions.sample(env, seed)
+        ctx = PlanningContext(pr.workspace)
+        rows = trace(ctx, pr, args.planner, args.time, args.model, args.seed)
+        runs.append({"problem": f"{env}:{seed}", "rows": rows})
+        print(f"{env}:{seed}: {len(rows)} steps, {rows[-1]['cpu'] if rows else 0:.1f} CPU-s",
+              file=sys.stderr)
+    terms = tuple(args.terms)
+    coef = fit(runs, terms)
+    old = work_model(args.planner, args.model)
+    per_run = []
+    for run in runs:
+        rows = run["rows"]
+        if not rows:
+            continue
+        clock = np.array([sum(c * r[t] for c, t in zip(coef, terms)) for r in rows])
+        cpu = np.array([r["cpu"] for r in rows])
+        old_clock = np.array([old.seconds(r["states"], r["iterations"], r["growth"],
+                                          r["search"], r["fail_search"]) for r in rows])
+        at = {}
+        for s in (1.0, 2.0, 5.0):
+            i = int(np.searchsorted(cpu, s))
+            if i < len(cpu):
+                at[f"{s:g}"] = {"fitted": round(float(cpu[i] / clock[i]), 3),
+                                args.model: round(float(cpu[i] / old_clock[i]), 3)}
+        at["end"] = {"cpu_s": round(float(cpu[-1]), 2),
+                     "fitted": round(float(cpu[-1] / clock[-1]), 3),
+                     args.model: round(float(cpu[-1] / old_clock[-1]), 3)}
+        per_run.append({"problem": run["problem"], "ratio_at_cpu_s": at})
+    out = {"planner": args.planner, "time": args.time, "terms": list(terms),
+           "coefficients": {t: float(c) for t, c in zip(terms, coef)},
+           "model": args.model, "seed": args.seed, "runs": per_run,
+           "date": time.strftime("%Y-%m-%d")}
+    json.dump(out, sys.stdout, indent=1)
+    print()
+
+
+if __name__ == "__main__":
+    main()
