@@ -2,6 +2,7 @@
 and the mean-G table below it, from the JSON that `metareason reproduce` writes.
 
     .venv/bin/python scripts/readme_table3.py [reports/table3.json]
+    .venv/bin/python scripts/readme_table3.py --table2 [reports/table3.json]   # Table IIb
 """
 import json
 import math
@@ -49,5 +50,22 @@ def main(path: str) -> None:
               f"{s['mean_G_fixed_time_clear_cells']:.3f} ({s['clear_cells']}) | {below} |")
 
 
+def table2(path: str, planner: str = "RRTstar") -> None:
+    """Table IIb: held-out loss and estimation time per feature set, the paper's beside them;
+    then the slowest estimate of any planner."""
+    t2 = json.load(open(path, encoding="utf-8"))["table2"]
+    print("| planner | features | ours: loss | ours: estimate s | paper: loss | paper: time s |")
+    print("|---|---|---|---|---|---|")
+    for r in t2[planner]:
+        loss, secs = paper.TABLE_2_MODEL.get(r["features"], ("-", "-"))
+        secs = "-" if secs is None else secs
+        print(f"| {planner} | {r['features']} | {r['nll_mean']:.3f} | {r['estimate_s']:.3f} | "
+              f"{loss} | {secs} |")
+    slowest = max((r["estimate_s"], p, r["features"]) for p, rows in t2.items() for r in rows)
+    print(f"\nslowest estimate: {slowest[0]:.3f} s ({slowest[1]}, {slowest[2]})")
+
+
 if __name__ == "__main__":
-    main(sys.argv[1] if len(sys.argv) > 1 else "reports/table3.json")
+    args = [a for a in sys.argv[1:] if a != "--table2"]
+    path = args[0] if args else "reports/table3.json"
+    table2(path) if "--table2" in sys.argv[1:] else main(path)
