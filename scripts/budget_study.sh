@@ -18,7 +18,7 @@ for ((n = 25; n <= TARGET; n += 25)); do
   for env in two_passages forest; do
     "$MR" generate --env "$env" --planner RRTstar,PRMstar,LazyPRMstar --workspaces "$n" \
       --runs-per-workspace 4 --running-time 5 --steps 200 --seed 5 \
-      --reference-planners BITstar --reference-time 2 --work-model v2 \
+      --reference-planners BITstar --reference-time 2 --work-model v3 \
       --out "$OUT/$env" --no-progress "${RAY_ARGS[@]}"
   done
 done

@@ -4,10 +4,10 @@ on the counters, in ratio space and with a level of its own per run: the clock m
 proportional to CPU time as a run goes on (at every budget), not be right on average.
 
     .venv/bin/python scripts/fit_work_model.py --planner LazyPRMstar [--time 8] [--problems 8]
-        [--terms iterations growth search fail_search] > fit.json
+        [--terms live_search removals] > fit.json
 
 Prints JSON: the coefficients per term (CPU seconds per unit, ``WorkModel``'s fields), and per
-run the CPU / fitted-clock ratio at 1, 2 and 5 s of CPU and at the end (what `metareason bench
+run the CPU / clock ratio (fitted and --model's) when the clock reads 1, 2 and 5 s and at the end (what `metareason bench
 clock` then measures on other seeds). Run it on an otherwise idle machine: CPU time read under
 load runs high.
 """
@@ -19,13 +19,13 @@ import time
 import numpy as np
 
 from metareason_ros.core.data import distributions
-from metareason_ros.core.planning.planner import (PlannerSpec, PlanningContext, RunConfig,
-                                                  work_model)
+from metareason_ros.core.planning.planner import (WORK_MODEL, PlannerSpec, PlanningContext,
+                                                  RunConfig, work_model)
 
 # the distributions and seeds of the fit; `metareason bench clock` measures on its own problems
 PROBLEMS = (("two_passages", 101), ("forest", 101), ("maze", 101), ("bugtrap", 101),
             ("rooms", 101), ("two_passages", 102), ("forest", 102), ("maze", 102))
-TERMS = ("states", "iterations", "growth", "search", "fail_search")
+TERMS = ("states", "iterations", "growth", "search", "live_search", "removals")
 
 
 def trace(ctx, pr, planner: str, seconds: float, model: str, seed: int) -> list:
@@ -71,7 +71,7 @@ def main() -> None:
     ap.add_argument("--planner", default="LazyPRMstar")
     ap.add_argument("--time", type=float, default=8.0, help="work-clock seconds per run")
     ap.add_argument("--problems", type=int, default=len(PROBLEMS))
-    ap.add_argument("--model", default="v2", help="the work model whose exponent and clock "
+    ap.add_argument("--model", default=WORK_MODEL, help="the work model whose exponent and clock "
                     "the runs use (the counters do not depend on it but for growth's exponent)")
     ap.add_argument("--terms", nargs="+", default=list(TERMS), choices=TERMS)
     ap.add_argument("--seed", type=int, default=7)
@@ -94,18 +94,22 @@ def main() -> None:
             continue
         clock = np.array([sum(c * r[t] for c, t in zip(coef, terms)) for r in rows])
         cpu = np.array([r["cpu"] for r in rows])
-        old_clock = np.array([old.seconds(r["states"], r["iterations"], r["growth"],
-                                          r["search"], r["fail_search"]) for r in rows])
-        at = {}
-        for s in (1.0, 2.0, 5.0):
-            i = int(np.searchsorted(cpu, s))
-            if i < len(cpu):
-                at[f"{s:g}"] = {"fitted": round(float(cpu[i] / clock[i]), 3),
-                                args.model: round(float(cpu[i] / old_clock[i]), 3)}
-        at["end"] = {"cpu_s": round(float(cpu[-1]), 2),
-                     "fitted": round(float(cpu[-1] / clock[-1]), 3),
-                     args.model: round(float(cpu[-1] / old_clock[-1]), 3)}
-        per_run.append({"problem": run["problem"], "ratio_at_cpu_s": at})
+        old_clock = np.array([old.seconds(**{t: r[t] for t in TERMS}) for r in rows])
+        at = {}  # CPU / clock when each clock reaches 1, 2 and 5 s, and at the end
+        for name, clk in (("fitted", clock), (args.model, old_clock)):
+            for sec in (1.0, 2.0, 5.0):
+                i = int(np.searchsorted(clk, sec))
+                if i < len(clk):
+                    at.setdefault(f"{sec:g}", {})[name] = round(float(cpu[i] / clk[i]), 3)
+            at.setdefault("end", {"cpu_s": round(float(cpu[-1]), 2)})[name] = \
+                round(float(cpu[-1] / clk[-1]), 3)
+        per_run.append({"problem": run["problem"], "ratio_at_clock_s": at})
+    for name in ("fitted", args.model):  # the bench's figure: the 5 s ratio over the 1 s one
+        q = [r["ratio_at_clock_s"]["5"][name] / r["ratio_at_clock_s"]["1"][name] for r in per_run
+             if name in r["ratio_at_clock_s"].get("5", {}) and name in r["ratio_at_clock_s"]["1"]]
+        if q:
+            print(f"{name}: 5 s / 1 s ratio median {np.median(q):.3f}, range "
+                  f"{min(q):.3f}-{max(q):.3f} over {len(q)} runs", file=sys.stderr)
     out = {"planner": args.planner, "time": args.time, "terms": list(terms),
            "coefficients": {t: float(c) for t, c in zip(terms, coef)},
            "model": args.model, "seed": args.seed, "runs": per_run,

@@ -100,10 +100,11 @@ def test_work_clock_is_reproducible(two_passage_problem, two_passage_context):
     assert np.array_equal(a.path, b.path)
 
 
+@pytest.mark.parametrize("model", ["v2", "v3"])
 def test_the_lazy_prm_star_clock_is_its_counters_through_the_work_model(
-        two_passage_problem, two_passage_context, model="v2"):
+        two_passage_problem, two_passage_context, model):
     """The work clock read at each step is WorkModel.seconds of the run's counters; the counters
-    only grow, and Lazy PRM* fails checks of candidate paths (each a new A*) on this map."""
+    only grow, and Lazy PRM* removes vertices that fail their checks on this map."""
     from metareason_ros.core.planning.planner import work_model
 
     pr, ctx = two_passage_problem, two_passage_context
@@ -120,10 +121,10 @@ def test_the_lazy_prm_star_clock_is_its_counters_through_the_work_model(
     rel = np.array([t for t, _ in seen])
     # the profile's times are clock readings relative to the first solution's
     assert np.allclose(np.diff(clocks), np.diff(rel), atol=1e-9)
-    for key in ("states", "iterations", "growth", "search", "fail_search"):
+    for key in ("states", "iterations", "growth", "search", "live_search", "removals"):
         v = np.array([c[key] for _, c in seen])
         assert (np.diff(v) >= 0).all(), key
-    assert seen[-1][1]["fail_search"] > 0
+    assert seen[-1][1]["removals"] > 0 and seen[-1][1]["live_search"] > 0
 
 
 def test_the_rrt_star_range_defaults_to_a_fifth_of_the_map(two_passage_problem,

@@ -18,13 +18,17 @@ def add_parser(bsub) -> None:
     p = bsub.add_parser(
         "clock", help="work clock vs CPU time per planner and budget",
         description="CPU seconds per work-clock second, per planner and budget, for the "
-                    "work models of --models (v2, the current one, by default; v1 for older data); "
+                    "work models of --models (the current one by default; v1 and v2 for older "
+                    "data); "
                     "same problems and seeds at every budget.")
     p.add_argument("--planners", nargs="+", default=["RRTstar", "PRMstar", "LazyPRMstar"])
     p.add_argument("--budgets", nargs="+", type=float, default=[1.0, 2.0, 5.0])
     p.add_argument("--problems", type=int, default=4, help=f"how many of {len(PROBLEMS)} "
                    "fixed (distribution, seed) problems (default 4)")
-    p.add_argument("--models", nargs="+", default=["v2"], help="work models (v1, v2)")
+    from ..core.planning.planner import WORK_MODEL, WORK_MODELS
+
+    p.add_argument("--models", nargs="+", default=[WORK_MODEL], choices=sorted(WORK_MODELS),
+                   help=f"work models (default {WORK_MODEL})")
     p.add_argument("--json", action="store_true", help="print JSON only (the default output)")
     p.add_argument("--out", default=None, help="also write the JSON to this file")
     p.set_defaults(func=run)

@@ -48,9 +48,12 @@ def add_parser(sub) -> None:
     p.add_argument("--no-events", action="store_true",
                    help="keep only the T + 1 samples per run, not its improvement events "
                         "(which derive the profiles of every shorter budget from one run)")
-    p.add_argument("--work-model", choices=("v1", "v2"), default="v2",
-                   help="work clock model: v2 (default) stays proportional to CPU time at "
-                        "every budget; v1 only to grow datasets recorded on it")
+    from ..core.planning.planner import WORK_MODEL, WORK_MODELS
+
+    p.add_argument("--work-model", choices=sorted(WORK_MODELS), default=WORK_MODEL,
+                   help=f"work clock model: {WORK_MODEL} (default) stays proportional to CPU "
+                        "time at every budget; the older ones only to grow datasets recorded "
+                        "on them")
     add_footprint_arg(p, FOOTPRINT_HELP + ", sized for the built-in distributions; another "
                          "footprint needs --env map:PATH.yaml. Give the nodes the same one "
                          "(their `footprint` parameter)")

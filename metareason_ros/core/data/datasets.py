@@ -88,7 +88,7 @@ class GenerateSpec:
     footprint: list | None = None
     # The work clock's model (planning.WORK_MODELS); datasets made before v2 read as "v1" (left
     # out of the spec's dict, so their fingerprint and resume are unchanged).
-    work_model: str = "v2"
+    work_model: str = "v3"
     # Keep every run's improvement events (times and costs of each new best cost), so that
     # profiles of any budget R' <= running_time and any T derive from the same runs
     # (ProfileDataset.at_budget). Left out of the spec's dict when False (older datasets).

@@ -66,14 +66,22 @@ class WorkModel:
     """Simulated seconds of planner work: ``per_state`` x checked states + ``per_iteration`` x
     iterations + ``per_growth`` x the sum over iterations k of k ** ``exponent`` +
     ``per_search`` x the roadmap-search sum (Lazy PRM*: iterations x the share of the map in
-    the ellipse of paths shorter than the best cost, summed over iterations).
+    the ellipse of paths shorter than the best cost, summed over iterations) + ``per_live_search``
+    x the live-roadmap search sum + ``per_removal`` x the vertex-removal sum (both Lazy PRM*, v3).
 
     The growth and search terms make the clock proportional to CPU time as the budget grows:
     an iteration costs more as the tree or roadmap grows (nearest-neighbour queries, rewiring,
-    Lazy PRM*'s A* over the roadmap every iteration), which a count of checked states does not
-    see. Coefficients are CPU seconds fitted (non-negative least squares) to 8-10 s runs on
-    eight workspaces of the five study distributions on this project's 2-core machine;
-    `metareason bench clock` measures the result.
+    Lazy PRM*'s A* over the roadmap), which a count of checked states does not see. v3 charges
+    Lazy PRM* for what its code does: every search renumbers and initialises the whole live
+    roadmap (n vertices: sampled minus removed) and expands the part of it inside the ellipse of
+    shorter paths (a share that saturates, since A* with a straight-line heuristic expands far
+    fewer vertices than the ellipse holds on cluttered maps), so each iteration after the first
+    solution adds n x min(1, share / ``SEARCH_SATURATION``); every vertex that fails its check is
+    removed and each of its ~ln n neighbours relabels its component by a breadth-first pass over
+    the roadmap's ~n ln n edges, so each removal adds n ln(n)^2. Coefficients are CPU seconds
+    fitted (non-negative least squares, `scripts/fit_work_model.py`) to long runs on eight
+    workspaces of the five study distributions on this project's 2-core machine;
+    `metareason bench clock` measures the result on other problems.
     """
 
     per_state: float
@@ -81,23 +89,29 @@ class WorkModel:
     per_growth: float = 0.0
     exponent: float = 0.0
     per_search: float = 0.0
-    per_fail: float = 0.0  # x the sum of k over failed checks (Lazy PRM*'s re-searches; v3)
+    per_live_search: float = 0.0
+    per_removal: float = 0.0
 
-    def seconds(self, states: float, iterations: float, growth: float,
-                search: float = 0.0, fail_search: float = 0.0) -> float:
+    def seconds(self, states: float, iterations: float, growth: float, search: float = 0.0,
+                live_search: float = 0.0, removals: float = 0.0) -> float:
         return self.per_state * states + self.per_iteration * iterations + \
-            self.per_growth * growth + self.per_search * search + self.per_fail * fail_search
+            self.per_growth * growth + self.per_search * search + \
+            self.per_live_search * live_search + self.per_removal * removals
 
 
-WORK_MODEL = "v2"  # the work clock of new runs (RunConfig.work_model)
+SEARCH_SATURATION = 0.1  # the ellipse share above which Lazy PRM*'s A* costs no more (v3)
+WORK_MODEL = "v3"  # the work clock of new runs (RunConfig.work_model)
 _V2 = {"RRTstar": WorkModel(2.01e-07, 0.0, 2.77e-05, 0.25),
        "PRMstar": WorkModel(5.06e-08, 5.06e-05, 1.89e-05, 0.25),
        "LazyPRMstar": WorkModel(0.0, 8.15e-06, 3.54e-08, 1.0, 1.83e-07)}
 _V2["InformedRRTstar"] = _V2["SORRTstar"] = _V2["RRTstar"]
 for _name in ("BITstar", "ABITstar", "AITstar", "EITstar"):  # not fitted: v1's rate, no growth
     _V2[_name] = WorkModel(1.0 / WORK_RATES[_name], PTC_WORK / WORK_RATES[_name])
+# v3: Lazy PRM* charged per live-roadmap search and vertex removal (`scripts/fit_work_model.py
+# --planner LazyPRMstar --time 4 --terms live_search removals`, 2026-12-21); the rest as v2
+_V3 = dict(_V2, LazyPRMstar=WorkModel(0.0, 0.0, per_live_search=3.01e-07, per_removal=6.58e-08))
 WORK_MODELS = {"v1": {n: WorkModel(1.0 / r, PTC_WORK / r) for n, r in WORK_RATES.items()},
-               "v2": _V2}
+               "v2": _V2, "v3": _V3}
 
 
 def work_model(planner: str, version: str = WORK_MODEL, rate: float | None = None) -> WorkModel:
@@ -150,7 +164,7 @@ class RunConfig:
     # process's CPU time (long reference runs that other load must not shorten)
     clock: str = "wall"
     work_rate: float | None = None  # units per simulated second (a v1 clock); None: work_model
-    work_model: str = WORK_MODEL  # "v2" (CPU-proportional at every budget) or "v1" (old data)
+    work_model: str = WORK_MODEL  # "v3" (CPU-proportional at every budget); "v2", "v1": old data
     record_profile: bool = True  # False only to measure what recording costs
     # Also keep every improvement (PlanResult.events): the profile of any shorter budget and
     # any T is then derived from this one run (profile.profile_from_events).
@@ -243,11 +257,11 @@ class _WorkCounter:
     reference cycle Python's collector cannot see, and every context (its C-space map, ~30 MB)
     would stay in memory for the life of the process."""
 
-    __slots__ = ("n", "fails")
+    __slots__ = ("n", "state_fails")
 
     def __init__(self):
         self.n = 0
-        self.fails = 0  # failed state and motion checks (each sends Lazy PRM* back to A*)
+        self.state_fails = 0  # failed state checks (each removes a Lazy PRM* vertex)
 
 
 class PlanningContext:
@@ -312,14 +326,14 @@ class PlanningContext:
             u = (x - ox) * inv
             v = (y - oy) * inv
             if u < 0.0 or v < 0.0 or u >= w or v >= h:
-                counter.fails += 1
+                counter.state_fails += 1
                 return False
             yaw = s.getYaw()
             c = cube[(int((yaw + pi) * per_rad) % n) * hw + int(v) * w + int(u)]
             if c == 0:
                 return True
             if c == 2 or not exact(occ, fp, ox, oy, inv, margin, x, y, yaw):
-                counter.fails += 1
+                counter.state_fails += 1
                 return False
             return True
 
@@ -443,7 +457,6 @@ def _make_motion_validator(ctx: PlanningContext):
             counter.n += r if r > 0 else -r
             if r > 0:
                 return True
-            counter.fails += 1
             if last_valid:  # the (State*, double) overload: report the start as last valid
                 lv = last_valid[0]
                 lv.second = 0.0
@@ -483,10 +496,11 @@ class _Run:
         # the vertices inside the ellipse of paths shorter than the best cost, so each search
         # is charged iterations x that ellipse's share of the map.
         self.search = 0.0
-        # ... and once more for every failed state or motion check of a candidate path (each
-        # sends it back to A* over the whole roadmap): the sum of k over those failures.
-        self.fail_search = 0.0
-        self._fails_seen = ctx._counter.fails
+        # v3 (see WorkModel): the live roadmap (sampled minus removed vertices) searched each
+        # iteration after the first solution, and the relabelling each removed vertex costs.
+        self.live_search = 0.0
+        self.removals = 0.0
+        self._removed0 = self._removed_seen = ctx._counter.state_fails
         self._distance = float(distance)
         xmin, ymin, xmax, ymax = ctx.workspace.bounds
         self._area = max((xmax - xmin) * (ymax - ymin), 1e-9)
@@ -511,7 +525,7 @@ class _Run:
         if self.model is not None:
             k = self.iterations
             return self.model.seconds(self.ctx.work - PTC_WORK * k, k, self.growth,
-                                      self.search, self.fail_search)
+                                      self.search, self.live_search, self.removals)
         if self.cfg.clock == "cpu":
             return time.process_time() - self._cpu0
         return time.monotonic() - self.t0
@@ -535,20 +549,25 @@ class _Run:
         if self._exponent:
             self.growth += k ** self._exponent
         if self._search_every_iteration and self.model:
+            removed = self.ctx._counter.state_fails
+            n = max(k - (removed - self._removed0), 2)
             if self.t_first is not None:
-                self.search += k * self._ellipse_share(self.read_cost())
-            fails = self.ctx._counter.fails
-            if fails != self._fails_seen:
-                self.fail_search += k * (fails - self._fails_seen)
-                self._fails_seen = fails
+                share = self._ellipse_share(self.read_cost())
+                self.search += k * share
+                self.live_search += n * min(1.0, share / SEARCH_SATURATION)
+            if removed != self._removed_seen:
+                log_n = math.log(n)
+                self.removals += (removed - self._removed_seen) * n * log_n * log_n
+                self._removed_seen = removed
         self.ctx.work += PTC_WORK
 
     def counters(self) -> dict:
-        """The work clock's inputs so far (what ``WorkModel.seconds`` is given, and the failed
-        checks' search sum): what `scripts/fit_work_model.py` fits CPU time to."""
+        """The work clock's inputs so far (what ``WorkModel.seconds`` is given): what
+        `scripts/fit_work_model.py` fits CPU time to."""
         k = self.iterations
         return {"states": self.ctx.work - PTC_WORK * k, "iterations": k,
-                "growth": self.growth, "search": self.search, "fail_search": self.fail_search}
+                "growth": self.growth, "search": self.search,
+                "live_search": self.live_search, "removals": self.removals}
 
     def _ellipse_share(self, cost: float) -> float:
         """Share of the map inside the ellipse of paths no longer than ``cost`` (foci start
