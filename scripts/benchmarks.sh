@@ -13,3 +13,6 @@ mkdir -p reports
 .venv/bin/metareason bench policies --json --out reports/bench_policies.json
 .venv/bin/metareason bench generate --json --out reports/bench_generate.json
 .venv/bin/metareason bench planner "${q[@]}" --json --out reports/bench_planner.json
+if [ "${1:-}" != quick ]; then  # about 13 minutes on 2 cores
+  .venv/bin/metareason bench clock --problems 4 --repeats 3 --out reports/bench_clock.json
+fi

@@ -197,3 +197,25 @@ def test_process_that_imported_the_core_exits_cleanly():
                           timeout=120)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.strip() == "solved"
+
+
+def test_bench_clock_reruns_each_seeded_run_and_keeps_its_least_cpu_time(tmp_path):
+    """The same seeded work-clock run repeats the same work (same clock reading), so the bench
+    may keep the least of its CPU times: the figure least touched by a noisy host."""
+    import json
+
+    from metareason_ros.core.planning.planner import WORK_MODEL
+
+    out = tmp_path / "clock.json"
+    proc = subprocess.run([sys.executable, "-m", "metareason_ros.cli.main", "bench", "clock",
+                           "--planners", "LazyPRMstar", "--budgets", "0.2", "0.4",
+                           "--problems", "1", "--repeats", "2", "--out", str(out)],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    d = json.loads(out.read_text())
+    assert d["repeats"] == 2 and len(d["runs"]) == 2
+    for run in d["runs"]:
+        assert len(run["cpu_s_all"]) == 2 and run["cpu_s"] == min(run["cpu_s_all"]) > 0
+        assert run["ratio"] == pytest.approx(run["cpu_s"] / run["clock_s"], rel=1e-3)
+    per = d["summary"][WORK_MODEL]["LazyPRMstar"]
+    assert per["0.2"]["vs_0.2s_median"] == 1.0 and per["0.4"]["vs_0.2s_median"] > 0

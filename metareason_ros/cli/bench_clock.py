@@ -3,7 +3,9 @@
 For each planner and budget R, runs on the work clock (same workspaces and seeds at every R) and
 reports CPU seconds / work-clock seconds per run: its median per (planner, R, work model) and,
 per run, its ratio to the same problem's 1 s value (the budget-proportionality that datasets on
-the work clock need: within 1 +/- 0.15 at every budget is the target).
+the work clock need: within 1 +/- 0.15 at every budget is the target). A seeded work-clock run
+repeats the same work exactly, so ``--repeats`` reruns it and keeps the least CPU time: on a
+shared virtual machine the same run's CPU time varies up to twofold from minute to minute.
 """
 from __future__ import annotations
 
@@ -29,6 +31,8 @@ def add_parser(bsub) -> None:
 
     p.add_argument("--models", nargs="+", default=[WORK_MODEL], choices=sorted(WORK_MODELS),
                    help=f"work models (default {WORK_MODEL})")
+    p.add_argument("--repeats", type=int, default=3, help="runs of each (problem, planner, "
+                   "budget), interleaved; the least CPU time counts (default 3)")
     p.add_argument("--json", action="store_true", help="print JSON only (the default output)")
     p.add_argument("--out", default=None, help="also write the JSON to this file")
     p.set_defaults(func=run)
@@ -43,6 +47,9 @@ def run(args) -> int:
     if not 1 <= args.problems <= len(PROBLEMS):
         print(f"--problems: give 1..{len(PROBLEMS)}")
         return 2
+    if args.repeats < 1:
+        print("--repeats: give 1 or more")
+        return 2
     import os
 
     t0 = time.monotonic()
@@ -51,18 +58,25 @@ def run(args) -> int:
     for env, seed in PROBLEMS[:args.problems]:
         pr = distributions.sample(env, seed)
         ctx = PlanningContext(pr.workspace)
-        for model in args.models:
-            for name in args.planners:
-                for budget in args.budgets:
-                    cfg = RunConfig(running_time=budget, steps=50, seed=3, clock="work",
-                                    work_model=model)
-                    c0 = time.process_time()
-                    res = ctx.plan(pr.start, pr.goal, PlannerSpec(name), cfg)
-                    cpu = time.process_time() - c0
-                    rows.append({"problem": f"{env}:{seed}", "model": model, "planner": name,
-                                 "budget": budget, "cpu_s": round(cpu, 3),
-                                 "clock_s": round(res.clock_seconds, 3),
-                                 "ratio": round(cpu / res.clock_seconds, 4)})
+        mine = {}
+        for _ in range(args.repeats):
+            for model in args.models:
+                for name in args.planners:
+                    for budget in args.budgets:
+                        cfg = RunConfig(running_time=budget, steps=50, seed=3, clock="work",
+                                        work_model=model)
+                        c0 = time.process_time()
+                        res = ctx.plan(pr.start, pr.goal, PlannerSpec(name), cfg)
+                        cpu = time.process_time() - c0
+                        row = mine.setdefault((model, name, budget), {
+                            "problem": f"{env}:{seed}", "model": model, "planner": name,
+                            "budget": budget, "cpu_s_all": [],
+                            "clock_s": round(res.clock_seconds, 3)})
+                        row["cpu_s_all"].append(round(cpu, 3))
+        for row in mine.values():
+            row["cpu_s"] = min(row["cpu_s_all"])
+            row["ratio"] = round(row["cpu_s"] / row["clock_s"], 4)
+            rows.append(row)
     summary = {}
     for model in args.models:
         for name in args.planners:
@@ -79,7 +93,8 @@ def run(args) -> int:
                     f"vs_{args.budgets[0]:g}s_min": round(min(rel), 3),
                     f"vs_{args.budgets[0]:g}s_max": round(max(rel), 3)}
             summary.setdefault(model, {})[name] = per_budget
-    out = {"bench": "clock", **machine_info(), "summary": summary, "runs": rows,
+    out = {"bench": "clock", **machine_info(), "repeats": args.repeats, "summary": summary,
+           "runs": rows,
            "load_average_1min": {"start": round(load_start, 2),
                                  "end": round(os.getloadavg()[0], 2)},
            "bench_seconds": round(time.monotonic() - t0, 1)}
