@@ -180,3 +180,44 @@ def test_footprint_geodesic_and_the_cnn_floor_on_the_sample_map():
     net, pred = cnn.predict_net(ws, start, goal), cnn.predict(ws, start, goal)
     assert pred == max(net, cnn.floor.predict(ws, start, goal))
     assert abs(pred - optimum) <= 0.05 * optimum, (net, pred, optimum)
+
+
+def test_footprint_routes_are_kept_on_disk_for_the_next_command(tmp_path, monkeypatch):
+    """A second command (here: an empty memo) reads the routes a first one marched from the
+    store, marches only what is new, skips a line cut short, and another robot has a file of
+    its own; METAREASON_CACHE_DIR=off keeps nothing."""
+    from metareason_ros.core.normalise.normalisers import FootprintGeodesic, RouteStore
+    from metareason_ros.core.world.robot import Robot
+
+    monkeypatch.setenv("METAREASON_CACHE_DIR", str(tmp_path))
+    monkeypatch.setattr(RouteStore, "_loaded", set())
+    problems = []
+    for k in range(3):
+        occ = np.zeros((40, 40), bool)
+        occ[:, 20] = True
+        occ[5 + 10 * k:12 + 10 * k, 20] = False
+        problems.append((Workspace(occ, 1.0), (4.0, 20.0, 0.0), (36.0, 20.0, 0.0)))
+    closed = np.zeros((40, 40), bool)
+    closed[:, 20] = True  # no route: stored as such
+    problems.append((Workspace(closed, 1.0), (4.0, 20.0, 0.0), (36.0, 20.0, 0.0)))
+    FootprintGeodesic.forget()
+    first = FootprintGeodesic(Robot.circle(1.0))
+    assert first.fill(problems, workers=1) == 4
+    lengths = [first.length(*p) for p in problems]
+    assert math.isinf(lengths[-1]) and all(math.isfinite(v) for v in lengths[:-1])
+    (path,) = (tmp_path / "footprint_routes").iterdir()
+    assert len(path.read_text().splitlines()) == 4
+    with open(path, "a") as f:
+        f.write('{"settings": [[1.0, 2.0')  # a write cut short
+
+    FootprintGeodesic.forget()  # the next command: nothing in memory
+    monkeypatch.setattr(RouteStore, "_loaded", set())
+    again = FootprintGeodesic(Robot.circle(1.0))
+    assert again.fill(problems, workers=1) == 0
+    assert [again.length(*p) for p in problems] == lengths and again._cache is None
+    assert FootprintGeodesic(Robot.circle(1.5)).fill(problems[:1], workers=1) == 1
+    assert len(list((tmp_path / "footprint_routes").iterdir())) == 2
+
+    monkeypatch.setenv("METAREASON_CACHE_DIR", "off")
+    FootprintGeodesic.forget()
+    assert FootprintGeodesic(Robot.circle(1.0)).fill(problems, workers=1) == 4

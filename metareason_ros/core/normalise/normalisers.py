@@ -205,14 +205,18 @@ class FootprintGeodesic(Normaliser):
         return d if math.isfinite(d) else StraightLine().predict(workspace, start, goal)
 
     def fill(self, problems, workers: int | None = None) -> int:
-        """March the (workspace, start, goal) ``problems`` not yet in the memo on a pool of
-        ``workers`` processes (default: all cores), so that a dataset's thousand C-space maps
-        are built side by side; returns how many were marched."""
+        """March the (workspace, start, goal) ``problems`` not yet in the memo or the on-disk
+        route store (`RouteStore`) on a pool of ``workers`` processes (default: all cores), so
+        that a dataset's thousand C-space maps are built side by side, and add them to the
+        store; returns how many were marched."""
         import os
 
         from ..data.datasets import pool_map
 
         memo = FootprintGeodesic._lengths
+        store = RouteStore.for_settings(self._settings)
+        if store is not None:
+            store.load_into(memo)
         todo, seen = [], set()
         for ws, start, goal in problems:
             key = self._key(ws, start, goal)
@@ -220,18 +224,103 @@ class FootprintGeodesic(Normaliser):
                 seen.add(key)
                 todo.append((self._settings, ws, tuple(start), tuple(goal)))
         workers = max(1, min(workers or os.cpu_count() or 1, len(todo)))
+        marched = []
         if len(todo) < 4 or workers == 1:  # not worth the processes
             for _, ws, start, goal in todo:
-                self.length(ws, start, goal)
-            return len(todo)
-        if len(memo) + len(todo) > self.MEMO_SIZE:
-            memo.clear()
-        pool_map(_march_one, todo, workers, lambda kv: memo.__setitem__(*kv))
+                marched.append((self._key(ws, start, goal), self.length(ws, start, goal)))
+        else:
+            if len(memo) + len(todo) > self.MEMO_SIZE:
+                memo.clear()
+
+            def keep(kv):
+                memo.__setitem__(*kv)
+                marched.append(kv)
+
+            pool_map(_march_one, todo, workers, keep)
+        if store is not None:
+            store.add(marched)
         return len(todo)
 
     def _key(self, workspace, start, goal) -> tuple:
         return (self._settings, workspace.fingerprint(), tuple(map(float, start[:2])),
                 tuple(map(float, goal[:2])))
+
+
+class RouteStore:
+    """Footprint-route lengths kept on disk between commands, one JSON-lines file per route
+    setting (robot, block size, C-space map's yaw bins and margin, ``VERSION``) under
+    ``$METAREASON_CACHE_DIR`` (default ``~/.cache/metareason``; ``off`` keeps nothing). Each
+    line is one problem keyed by its map's content fingerprint, start and goal, so a changed map
+    is a new entry, never a stale one; a line that does not parse (a write cut short) is skipped.
+    It spares every train and evaluate command the march of a dataset's routes (about 45 min for
+    the 1,800 training workspaces on 2 cores). Only the offline tools' ``fill`` reads and writes
+    it; a node's requests never touch the disk."""
+
+    VERSION = 1  # change when the passable mask or the march changes what a route's length is
+    _loaded: set = set()  # paths read into this process's memo
+
+    def __init__(self, path: str):
+        self.path = path
+
+    @classmethod
+    def for_settings(cls, settings: tuple) -> "RouteStore | None":
+        import hashlib
+        import json
+        import os
+
+        root = os.environ.get("METAREASON_CACHE_DIR") or os.path.join(
+            os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "metareason")
+        if root == "off":
+            return None
+        tag = hashlib.sha1(json.dumps([cls.VERSION, list(settings[0]), *settings[1:]])
+                           .encode()).hexdigest()[:16]
+        return cls(os.path.join(root, "footprint_routes", f"{tag}.jsonl"))
+
+    def load_into(self, memo: dict) -> int:
+        """Read the store's routes into ``memo`` once per process; returns how many."""
+        import json
+
+        if self.path in RouteStore._loaded:
+            return 0
+        RouteStore._loaded.add(self.path)
+        n = 0
+        try:
+            with open(self.path, encoding="utf-8") as f:
+                lines = f.readlines()
+        except OSError:
+            return 0
+        for line in lines:
+            try:
+                row = json.loads(line)
+                settings = row["settings"]
+                key = ((tuple(settings[0]), *settings[1:]), row["map"], tuple(row["start"]),
+                       tuple(row["goal"]))
+                d = math.inf if row["length"] is None else float(row["length"])
+            except (ValueError, KeyError, TypeError, IndexError):
+                continue
+            memo[key] = d
+            n += 1
+        return n
+
+    def add(self, routes) -> None:
+        """Append (memo key, length) pairs in one write; a line cut short by a concurrent
+        writer or a kill is skipped on reading. A store that cannot be written is left alone."""
+        import json
+        import os
+
+        lines = []
+        for (settings, fp, start, goal), d in routes:
+            lines.append(json.dumps({"settings": [list(settings[0]), *settings[1:]], "map": fp,
+                                     "start": list(start), "goal": list(goal),
+                                     "length": d if math.isfinite(d) else None}) + "\n")
+        if not lines:
+            return
+        try:
+            os.makedirs(os.path.dirname(self.path), exist_ok=True)
+            with open(self.path, "a", encoding="utf-8") as f:
+                f.write("".join(lines))
+        except OSError:
+            pass
 
 
 def fill_routes(normaliser, problems) -> None:
