@@ -4,7 +4,10 @@ on the counters, in ratio space and with a level of its own per run: the clock m
 proportional to CPU time as a run goes on (at every budget), not be right on average.
 
     .venv/bin/python scripts/fit_work_model.py --planner LazyPRMstar [--time 8] [--problems 8]
-        [--terms live_search removals] > fit.json
+        [--terms live_search removals] [--trace-on EARLIER_FIT.json] > fit.json
+
+A clock whose events depend on the clock itself (PRM*'s slices end every 5 ms of it) is fitted
+in rounds: ``--trace-on`` runs the traces on the clock of an earlier fit's coefficients.
 
 Prints JSON: the coefficients per term (CPU seconds per unit, ``WorkModel``'s fields), and per
 run the CPU / clock ratio (fitted and --model's) when the clock reads 1, 2 and 5 s and at the end (what `metareason bench
@@ -25,7 +28,7 @@ from metareason_ros.core.planning.planner import (WORK_MODEL, PlannerSpec, Plann
 # the distributions and seeds of the fit; `metareason bench clock` measures on its own problems
 PROBLEMS = (("two_passages", 101), ("forest", 101), ("maze", 101), ("bugtrap", 101),
             ("rooms", 101), ("two_passages", 102), ("forest", 102), ("maze", 102))
-TERMS = ("states", "iterations", "growth", "search", "live_search", "removals")
+TERMS = ("states", "iterations", "growth", "search", "live_search", "removals", "slice_search")
 
 
 def trace(ctx, pr, planner: str, seconds: float, model: str, seed: int) -> list:
@@ -66,6 +69,24 @@ def fit(runs: list, terms: tuple, rounds: int = 20) -> np.ndarray:
     return c * float(np.median(a))
 
 
+def _register_fit(planner: str, base: str, path: str) -> str:
+    """Register the clock of an earlier fit (this process only) and return its name."""
+    import dataclasses
+
+    from metareason_ros.core.planning.planner import WORK_MODELS
+
+    with open(path) as f:
+        coef = json.load(f)["coefficients"]
+    field = {"states": "per_state", "iterations": "per_iteration", "growth": "per_growth",
+             "search": "per_search", "live_search": "per_live_search",
+             "removals": "per_removal", "slice_search": "per_slice_search"}
+    old = work_model(planner, base)
+    zero = {f: 0.0 for f in field.values()}
+    model = dataclasses.replace(old, **{**zero, **{field[t]: c for t, c in coef.items()}})
+    WORK_MODELS["earlier-fit"] = dict(WORK_MODELS[base], **{planner: model})
+    return "earlier-fit"
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--planner", default="LazyPRMstar")
@@ -75,7 +96,12 @@ def main() -> None:
                     "the runs use (the counters do not depend on it but for growth's exponent)")
     ap.add_argument("--terms", nargs="+", default=list(TERMS), choices=TERMS)
     ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--trace-on", default=None, metavar="FIT_JSON",
+                    help="run the traces on the clock of this earlier fit's coefficients "
+                         "(the planner's; the exponent and other planners from --model)")
     args = ap.parse_args()
+    if args.trace_on:
+        args.model = _register_fit(args.planner, args.model, args.trace_on)
     runs = []
     for env, seed in PROBLEMS[:args.problems]:
         pr = distributions.sample(env, seed)

@@ -100,11 +100,13 @@ def test_work_clock_is_reproducible(two_passage_problem, two_passage_context):
     assert np.array_equal(a.path, b.path)
 
 
-@pytest.mark.parametrize("model", ["v2", "v3"])
-def test_the_lazy_prm_star_clock_is_its_counters_through_the_work_model(
-        two_passage_problem, two_passage_context, model):
+@pytest.mark.parametrize("planner,model", [("LazyPRMstar", "v2"), ("LazyPRMstar", "v3"),
+                                           ("PRMstar", "v3")])
+def test_the_roadmap_clocks_are_their_counters_through_the_work_model(
+        two_passage_problem, two_passage_context, planner, model):
     """The work clock read at each step is WorkModel.seconds of the run's counters; the counters
-    only grow, and Lazy PRM* removes vertices that fail their checks on this map."""
+    only grow; Lazy PRM* removes vertices that fail their checks on this map, and every PRM*
+    slice is charged its roadmap's search."""
     from metareason_ros.core.planning.planner import work_model
 
     pr, ctx = two_passage_problem, two_passage_context
@@ -114,17 +116,21 @@ def test_the_lazy_prm_star_clock_is_its_counters_through_the_work_model(
         seen.append((t, ctx.run_in_progress.counters()))
 
     cfg = RunConfig(running_time=0.5, steps=25, seed=3, clock="work", work_model=model)
-    ctx.plan(pr.start, pr.goal, PlannerSpec("LazyPRMstar"), cfg, on_sample=on_sample)
+    ctx.plan(pr.start, pr.goal, PlannerSpec(planner), cfg, on_sample=on_sample)
     assert ctx.run_in_progress is None and len(seen) >= 20
-    m = work_model("LazyPRMstar", model)
+    m = work_model(planner, model)
     clocks = np.array([m.seconds(**c) for _, c in seen])
     rel = np.array([t for t, _ in seen])
     # the profile's times are clock readings relative to the first solution's
     assert np.allclose(np.diff(clocks), np.diff(rel), atol=1e-9)
-    for key in ("states", "iterations", "growth", "search", "live_search", "removals"):
+    for key in seen[-1][1]:
         v = np.array([c[key] for _, c in seen])
         assert (np.diff(v) >= 0).all(), key
-    assert seen[-1][1]["removals"] > 0 and seen[-1][1]["live_search"] > 0
+    last = seen[-1][1]
+    if planner == "LazyPRMstar":
+        assert last["removals"] > 0 and last["live_search"] > 0 and last["slice_search"] == 0
+    else:
+        assert last["slice_search"] > 0 and last["removals"] == last["live_search"] == 0
 
 
 def test_the_rrt_star_range_defaults_to_a_fifth_of_the_map(two_passage_problem,

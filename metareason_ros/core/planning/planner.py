@@ -91,12 +91,15 @@ class WorkModel:
     per_search: float = 0.0
     per_live_search: float = 0.0
     per_removal: float = 0.0
+    per_slice_search: float = 0.0
 
     def seconds(self, states: float, iterations: float, growth: float, search: float = 0.0,
-                live_search: float = 0.0, removals: float = 0.0) -> float:
+                live_search: float = 0.0, removals: float = 0.0,
+                slice_search: float = 0.0) -> float:
         return self.per_state * states + self.per_iteration * iterations + \
             self.per_growth * growth + self.per_search * search + \
-            self.per_live_search * live_search + self.per_removal * removals
+            self.per_live_search * live_search + self.per_removal * removals + \
+            self.per_slice_search * slice_search
 
 
 SEARCH_SATURATION = 0.1  # the ellipse share above which Lazy PRM*'s A* costs no more (v3)
@@ -107,9 +110,14 @@ _V2 = {"RRTstar": WorkModel(2.01e-07, 0.0, 2.77e-05, 0.25),
 _V2["InformedRRTstar"] = _V2["SORRTstar"] = _V2["RRTstar"]
 for _name in ("BITstar", "ABITstar", "AITstar", "EITstar"):  # not fitted: v1's rate, no growth
     _V2[_name] = WorkModel(1.0 / WORK_RATES[_name], PTC_WORK / WORK_RATES[_name])
-# v3: Lazy PRM* charged per live-roadmap search and vertex removal (`scripts/fit_work_model.py
-# --planner LazyPRMstar --time 4 --terms live_search removals`, 2026-12-21); the rest as v2
-_V3 = dict(_V2, LazyPRMstar=WorkModel(0.0, 0.0, per_live_search=3.01e-07, per_removal=6.58e-08))
+# v3 (2026-12-21): Lazy PRM* charged per live-roadmap search and vertex removal
+# (`scripts/fit_work_model.py --planner LazyPRMstar --time 4 --terms live_search removals`), PRM*
+# per slice search too, in two rounds since its slices end on its own clock (`--planner PRMstar
+# --model v2 --time 4 --terms states iterations growth slice_search`, then the same with
+# `--time 5 --trace-on` that fit: reports/work_model_fit_PRMstar*.json); RRT* as v2 (a refit
+# that day was no better: reports/work_model_fit_RRTstar.json)
+_V3 = dict(_V2, LazyPRMstar=WorkModel(0.0, 0.0, per_live_search=3.01e-07, per_removal=6.58e-08),
+           PRMstar=WorkModel(4.31e-08, 7.08e-05, 4.77e-05, 0.25, per_slice_search=6.47e-07))
 WORK_MODELS = {"v1": {n: WorkModel(1.0 / r, PTC_WORK / r) for n, r in WORK_RATES.items()},
                "v2": _V2, "v3": _V3}
 
@@ -257,10 +265,11 @@ class _WorkCounter:
     reference cycle Python's collector cannot see, and every context (its C-space map, ~30 MB)
     would stay in memory for the life of the process."""
 
-    __slots__ = ("n", "state_fails")
+    __slots__ = ("n", "state_checks", "state_fails")
 
     def __init__(self):
         self.n = 0
+        self.state_checks = 0  # calls of the validity checker (PRM*'s passing ones: milestones)
         self.state_fails = 0  # failed state checks (each removes a Lazy PRM* vertex)
 
 
@@ -321,6 +330,7 @@ class PlanningContext:
 
         def is_valid(s):
             counter.n += 1
+            counter.state_checks += 1
             x = s.getX()
             y = s.getY()
             u = (x - ox) * inv
@@ -501,6 +511,10 @@ class _Run:
         self.live_search = 0.0
         self.removals = 0.0
         self._removed0 = self._removed_seen = ctx._counter.state_fails
+        # PRM* (v3): each slice's solve() ends with a search of the roadmap, so every slice is
+        # charged its milestones (passing state checks so far).
+        self.slice_search = 0.0
+        self._valid0 = ctx._counter.state_checks - ctx._counter.state_fails
         self._distance = float(distance)
         xmin, ymin, xmax, ymax = ctx.workspace.bounds
         self._area = max((xmax - xmin) * (ymax - ymin), 1e-9)
@@ -525,7 +539,8 @@ class _Run:
         if self.model is not None:
             k = self.iterations
             return self.model.seconds(self.ctx.work - PTC_WORK * k, k, self.growth,
-                                      self.search, self.live_search, self.removals)
+                                      self.search, self.live_search, self.removals,
+                                      self.slice_search)
         if self.cfg.clock == "cpu":
             return time.process_time() - self._cpu0
         return time.monotonic() - self.t0
@@ -567,7 +582,8 @@ class _Run:
         k = self.iterations
         return {"states": self.ctx.work - PTC_WORK * k, "iterations": k,
                 "growth": self.growth, "search": self.search,
-                "live_search": self.live_search, "removals": self.removals}
+                "live_search": self.live_search, "removals": self.removals,
+                "slice_search": self.slice_search}
 
     def _ellipse_share(self, cost: float) -> float:
         """Share of the map inside the ellipse of paths no longer than ``cost`` (foci start
@@ -655,6 +671,9 @@ class _Run:
             slice_ptc = ob.PlannerTerminationCondition(ob.PlannerTerminationConditionFn(
                 lambda: self._slice_done(target)))
             self._solve(slice_ptc)
+            if self.model is not None:
+                c = self.ctx._counter
+                self.slice_search += max(c.state_checks - c.state_fails - self._valid0, 1)
             if self.stop.is_set():
                 break
             now = self.now()
