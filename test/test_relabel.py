@@ -155,6 +155,8 @@ def test_a_terminated_relabel_records_what_it_wrote_and_resumes(tmp_path):
 
 
 def test_rerun_replaces_one_planner_only_once_complete(old_dataset, tmp_path):
+    from metareason_ros.core.planning.planner import WORK_MODEL
+
     before = load_dataset(old_dataset)
     partial = rerun(old_dataset, "PRMstar", workers=1, progress=False, limit=1)
     assert partial == {"workspaces": 2, "done": 1, "added": 1}
@@ -163,16 +165,16 @@ def test_rerun_replaces_one_planner_only_once_complete(old_dataset, tmp_path):
     assert rerun(old_dataset, "PRMstar", workers=1, progress=False)["added"] == 1
     m = json.load(open(os.path.join(old_dataset, "manifest.json")))
     assert m["reruns"]["PRMstar"]["status"] == "complete"
-    assert m["reruns"]["PRMstar"]["work_model"] == "v2"
+    assert m["reruns"]["PRMstar"]["work_model"] == WORK_MODEL  # a new rerun: today's clock
     after = load_dataset(old_dataset)
     key = list(zip(after.workspace_id.tolist(), after.planner.tolist(), after.run_seed.tolist()))
     assert sorted(key) == sorted(zip(before.workspace_id.tolist(), before.planner.tolist(),
                                      before.run_seed.tolist())), "same runs, none twice"
     rrt = after.planner == "RRTstar"
     assert np.array_equal(after.costs[rrt], before.costs[before.planner == "RRTstar"])
-    # the rerun is what a fresh dataset of the same spec on the v2 clock records
+    # the rerun is what a fresh dataset of the same spec on the current clock records
     fresh_dir = str(tmp_path / "fresh")
-    generate(dataclasses.replace(_old_spec(), work_model="v2"), fresh_dir, workers=1,
+    generate(dataclasses.replace(_old_spec(), work_model=WORK_MODEL), fresh_dir, workers=1,
              progress=False)
     fresh = load_dataset(fresh_dir)
     prm = after.planner == "PRMstar"
