@@ -114,10 +114,16 @@ for _name in ("BITstar", "ABITstar", "AITstar", "EITstar"):  # not fitted: v1's 
 # (`scripts/fit_work_model.py --planner LazyPRMstar --time 4 --terms live_search removals`), PRM*
 # per slice search too, in two rounds since its slices end on its own clock (`--planner PRMstar
 # --model v2 --time 4 --terms states iterations growth slice_search`, then the same with
-# `--time 5 --trace-on` that fit: reports/work_model_fit_PRMstar*.json); RRT* as v2 (a refit
-# that day was no better: reports/work_model_fit_RRTstar.json)
+# `--time 5 --trace-on` that fit: reports/work_model_fit_PRMstar*.json); RRT* v2's shape (a refit
+# that day was no better: reports/work_model_fit_RRTstar.json) at that day's level: v2's RRT*
+# read 2.86 CPU seconds per clock second in that morning's `metareason bench clock --problems 4
+# --repeats 3` (median over 1, 2 and 5 s), so its coefficients are 2.86 times v2's (the host
+# drifts: `--models v2 --planners RRTstar` 40 minutes later read 2.30,
+# reports/bench_clock_rrt_v2.json)
+_RRT_V3 = WorkModel(5.75e-07, 0.0, 7.92e-05, 0.25)
 _V3 = dict(_V2, LazyPRMstar=WorkModel(0.0, 0.0, per_live_search=3.01e-07, per_removal=6.58e-08),
-           PRMstar=WorkModel(4.31e-08, 7.08e-05, 4.77e-05, 0.25, per_slice_search=6.47e-07))
+           PRMstar=WorkModel(4.31e-08, 7.08e-05, 4.77e-05, 0.25, per_slice_search=6.47e-07),
+           RRTstar=_RRT_V3, InformedRRTstar=_RRT_V3, SORRTstar=_RRT_V3)
 WORK_MODELS = {"v1": {n: WorkModel(1.0 / r, PTC_WORK / r) for n, r in WORK_RATES.items()},
                "v2": _V2, "v3": _V3}
 
