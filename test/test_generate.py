@@ -247,6 +247,22 @@ def test_unwritable_output_and_spec_mismatch(tmp_path, local_dataset):
         generate(other, local_dataset, workers=1, progress=False)
 
 
+def test_a_second_writer_of_one_dataset_is_refused_until_the_first_ends(local_dataset):
+    """Two generate commands on one directory would both run the units neither has finished
+    (duplicates): the second is refused, naming the first's pid, and goes on once it ends."""
+    from metareason_ros.core.data.datasets import DatasetWriter
+
+    first = DatasetWriter(local_dataset, _spec())
+    first.prepare()
+    try:
+        with pytest.raises(DatasetError, match=f"another command is writing.*pid {os.getpid()}"):
+            generate(_spec(), local_dataset, workers=1, progress=False)
+    finally:
+        first.close()
+    assert generate(_spec(), local_dataset, workers=1, progress=False).runs == 0
+    _assert_complete(load_dataset(local_dataset))
+
+
 def test_a_dataset_grows_but_never_shrinks(tmp_path, local_dataset):
     import dataclasses
     import shutil

@@ -354,12 +354,40 @@ def _write_atomic(table, path: str) -> None:
 
 class DatasetWriter:
     """Writes whole units in shards: the workspaces shard first, then the runs shard of the same
-    name; a unit counts as done once its runs shard exists."""
+    name; a unit counts as done once its runs shard exists. One writer per directory: ``prepare``
+    takes an exclusive lock (``.writer.lock``, released by ``close`` or the process's end), since
+    two generate commands on one directory would both run the units neither has finished."""
 
     def __init__(self, out: str, spec: GenerateSpec):
         self.out, self.spec = out, spec
         self.runs_dir = os.path.join(out, "runs")
         self.ws_dir = os.path.join(out, "workspaces")
+        self._lock = None
+
+    def _take_lock(self) -> None:
+        import fcntl
+
+        f = open(os.path.join(self.out, ".writer.lock"), "a+")
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.seek(0)
+            holder = f.read().strip() or "unknown"
+            f.close()
+            raise DatasetError(f"--out {self.out!r}: another command is writing this dataset "
+                               f"(pid {holder}); wait for it to end or stop it, then run this "
+                               "one again (it resumes)") from None
+        f.seek(0)
+        f.truncate()
+        f.write(str(os.getpid()))
+        f.flush()
+        self._lock = f
+
+    def close(self) -> None:
+        """Release the directory's lock (the process's end does too)."""
+        if self._lock is not None:
+            self._lock.close()
+            self._lock = None
 
     def prepare(self) -> set:
         """Create the layout (or check it matches the spec) and return the done unit ids."""
@@ -373,6 +401,7 @@ class DatasetWriter:
         except OSError as exc:
             raise DatasetError(f"--out {self.out!r}: cannot write there ({exc.strerror}); "
                                "choose a writable directory") from exc
+        self._take_lock()
         manifest_path = os.path.join(self.out, "manifest.json")
         if os.path.exists(manifest_path):
             old = read_manifest(self.out)
@@ -501,7 +530,14 @@ def generate(spec: GenerateSpec, out: str, workers: int | None = None, ray: str 
     spec.validate()
     distributions.sample(spec.env, derive_seed(spec.seed, 0), robot=spec.robot())  # fail early
     writer = DatasetWriter(out, spec)
-    done = writer.prepare()
+    try:
+        return _generate(spec, out, writer, writer.prepare(), workers, ray, progress,
+                         flush_every)
+    finally:
+        writer.close()
+
+
+def _generate(spec, out, writer, done, workers, ray, progress, flush_every) -> GenerateSummary:
     # the compute that built the dataset, one entry per invocation that added workspaces: a
     # resumed or grown dataset keeps its record, and a rerun with nothing to do changes nothing
     record = _compute_record(out)
