@@ -67,7 +67,8 @@ class WorkModel:
     iterations + ``per_growth`` x the sum over iterations k of k ** ``exponent`` +
     ``per_search`` x the roadmap-search sum (Lazy PRM*: iterations x the share of the map in
     the ellipse of paths shorter than the best cost, summed over iterations) + ``per_live_search``
-    x the live-roadmap search sum + ``per_removal`` x the vertex-removal sum (both Lazy PRM*, v3).
+    x the live-roadmap search sum + ``per_removal`` x the vertex-removal sum (both Lazy PRM*, v3)
+    + ``per_slice_search`` x the slice-search sum (PRM*, v3: each slice's milestones).
 
     The growth and search terms make the clock proportional to CPU time as the budget grows:
     an iteration costs more as the tree or roadmap grows (nearest-neighbour queries, rewiring,
