@@ -39,8 +39,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from . import distributions
-from ..planning.planner import (ANYTIME_PLANNERS, PlannerSpec, PlanningContext, PlanningError,
-                                RunConfig)
+from ..planning.planner import (ANYTIME_PLANNERS, WORK_MODEL, PlannerSpec, PlanningContext,
+                                PlanningError, RunConfig)
 from ..world.robot import FootprintError, Robot, robot_of, same_robot
 
 FORMAT_VERSION = 1
@@ -88,7 +88,7 @@ class GenerateSpec:
     footprint: list | None = None
     # The work clock's model (planning.WORK_MODELS); datasets made before v2 read as "v1" (left
     # out of the spec's dict, so their fingerprint and resume are unchanged).
-    work_model: str = "v3"
+    work_model: str = WORK_MODEL
     # Keep every run's improvement events (times and costs of each new best cost), so that
     # profiles of any budget R' <= running_time and any T derive from the same runs
     # (ProfileDataset.at_budget). Left out of the spec's dict when False (older datasets).
