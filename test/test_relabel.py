@@ -41,6 +41,27 @@ def test_old_specs_keep_their_fingerprint():
     assert d["work_model"] == "v2" and d["events"] and d["reference"]["lattice"]
 
 
+def test_a_relabel_or_rerun_waits_for_the_datasets_other_writer(old_dataset):
+    """generate, optimum and rerun all write a dataset's manifest: while one holds the
+    directory, the others are refused (naming its pid) before touching anything."""
+    from metareason_ros.core.data.datasets import DatasetError, take_writer_lock
+
+    manifest = open(os.path.join(old_dataset, "manifest.json")).read()
+    lock = take_writer_lock(old_dataset)
+    try:
+        for call in (lambda: relabel(old_dataset, workers=1, progress=False),
+                     lambda: rerun(old_dataset, "PRMstar", workers=1, progress=False)):
+            with pytest.raises(DatasetError, match=f"another command.*pid {os.getpid()}"):
+                call()
+    finally:
+        lock.close()
+    assert open(os.path.join(old_dataset, "manifest.json")).read() == manifest
+    assert not os.path.exists(os.path.join(old_dataset, "optima"))
+    assert not os.path.exists(os.path.join(old_dataset, "reruns"))
+    with pytest.raises(DatasetError, match="no such dataset directory"):
+        relabel(os.path.join(old_dataset, "missing"), workers=1, progress=False)
+
+
 def test_relabel_stores_the_least_optimum_and_resumes(old_dataset):
     before = load_dataset(old_dataset)
     got = relabel(old_dataset, workers=1, progress=False, limit=1)

@@ -352,6 +352,32 @@ def _write_atomic(table, path: str) -> None:
     os.replace(tmp, path)
 
 
+def take_writer_lock(path: str, field: str = "dataset"):
+    """An exclusive lock on dataset directory ``path`` (``.writer.lock``, holding the pid), for
+    every command that writes there (generate, optimum, rerun): two at once would run the same
+    units twice or lose one's manifest update. Returns the open lock file (closing it, or the
+    process's end, releases the lock); raises DatasetError naming the holder's pid."""
+    import fcntl
+
+    if not os.path.isdir(path):
+        raise DatasetError(f"{field} {path!r}: no such dataset directory")
+    f = open(os.path.join(path, ".writer.lock"), "a+")
+    try:
+        fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        f.seek(0)
+        holder = f.read().strip() or "unknown"
+        f.close()
+        raise DatasetError(f"{field} {path!r}: another command is writing this dataset "
+                           f"(pid {holder}); wait for it to end or stop it, then run this "
+                           "one again (it resumes)") from None
+    f.seek(0)
+    f.truncate()
+    f.write(str(os.getpid()))
+    f.flush()
+    return f
+
+
 class DatasetWriter:
     """Writes whole units in shards: the workspaces shard first, then the runs shard of the same
     name; a unit counts as done once its runs shard exists. One writer per directory: ``prepare``
@@ -365,23 +391,7 @@ class DatasetWriter:
         self._lock = None
 
     def _take_lock(self) -> None:
-        import fcntl
-
-        f = open(os.path.join(self.out, ".writer.lock"), "a+")
-        try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            f.seek(0)
-            holder = f.read().strip() or "unknown"
-            f.close()
-            raise DatasetError(f"--out {self.out!r}: another command is writing this dataset "
-                               f"(pid {holder}); wait for it to end or stop it, then run this "
-                               "one again (it resumes)") from None
-        f.seek(0)
-        f.truncate()
-        f.write(str(os.getpid()))
-        f.flush()
-        self._lock = f
+        self._lock = take_writer_lock(self.out, "--out")
 
     def close(self) -> None:
         """Release the directory's lock (the process's end does too)."""

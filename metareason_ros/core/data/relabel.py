@@ -97,6 +97,20 @@ def rerun_unit(spec_dict: dict, planner: str, row: dict) -> dict:
 
 
 # ----------------------------------------------------------------------------- drivers
+def _one_writer(fn):
+    """Run ``fn(path, ...)`` holding dataset ``path``'s writer lock (datasets.take_writer_lock):
+    a relabel, a rerun and a generate on one directory would otherwise race on its manifest."""
+    @functools.wraps(fn)
+    def locked(path: str, *args, **kwargs):
+        lock = D.take_writer_lock(path, "--data")
+        try:
+            return fn(path, *args, **kwargs)
+        finally:
+            lock.close()
+    return locked
+
+
+@_one_writer
 def relabel(path: str, workers: int | None = None, progress: bool = True,
             limit: int | None = None, redo_older: bool = False) -> dict:
     """Compute the missing lattice optima of dataset ``path`` (resumable); returns counts.
@@ -159,6 +173,7 @@ def _record_optima(path: str, manifest: dict, rows: dict, stats: dict) -> dict:
     return optima
 
 
+@_one_writer
 def rerun(path: str, planner: str, workers: int | None = None, progress: bool = True,
           limit: int | None = None, work_model: str | None = None) -> dict:
     """Run ``planner`` again on every workspace of dataset ``path`` (resumable) with the current
