@@ -107,3 +107,39 @@ def test_model_based_chooses_its_feature_set_on_validation(split):
     _, given = train_method("model_based", train, WS, seed=0, features="t")
     assert list(given["validation"]["features_tried"]) == ["t"]
     assert given["params"]["features"] == "t"
+
+
+@pytest.mark.parametrize("min_epochs, chosen", [(0, 0), (10, 1)])
+def test_early_stopping_waits_min_epochs_for_a_net_that_starts_collapsed(split, min_epochs,
+                                                                         chosen):
+    """A classifier that first stops every profile at one step does not improve for a few
+    epochs before it learns; patience alone then keeps the collapsed weights (the RNN's
+    failure), ``min_epochs`` keeps training until the learned ones."""
+    from metareason_ros.core.evaluation.protocol import policy_utility
+    from metareason_ros.core.evaluation.training import _early_stopped
+    from metareason_ros.core.policies.simple import FixedTimePolicy
+
+    train, _ = split
+    w = 0.8
+
+    def make_policy(net):
+        return FixedTimePolicy([w], np.array([net["step"]]), train.steps)
+
+    u = [policy_utility(make_policy({"step": s}), train, w) for s in range(train.steps + 1)]
+    collapsed, good = int(np.argmin(u)), int(np.argmax(u))
+    assert u[good] > u[collapsed]
+    epoch = {"n": 0}
+
+    def run_epoch():
+        epoch["n"] += 1
+        return 0.0
+
+    def export():  # epochs 1-5 collapsed on the worst constant step, then the best one
+        return {"step": collapsed if epoch["n"] <= 5 else good}
+
+    best, best_u, ran = _early_stopped(run_epoch, export, make_policy, train, w, epochs=20,
+                                       patience=4, calibrate=False, progress=False, desc="",
+                                       min_epochs=min_epochs)
+    assert ran == (5 if min_epochs == 0 else 10)
+    assert best["step"] == (collapsed if chosen == 0 else good)
+    assert best_u == pytest.approx(u[best["step"]])

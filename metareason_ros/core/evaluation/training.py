@@ -98,6 +98,12 @@ def train_method(method: str, data: ProfileSet, ws=DEFAULT_WS, seed: int = 0,
         policy.name = method
     info["validation"].setdefault("utility", {str(w): policy_utility(policy, val, w)
                                               for w in ws})
+    if method in ("model_based", "mlp", "rnn") and len(val):
+        # the baseline a learned stop must beat, on the same validation profiles: a manifest
+        # whose utility is below it says that this policy lost to a constant stop step there
+        base = FixedTimePolicy.fit(fit, ws)
+        info["validation"]["fixed_time_utility"] = {str(w): policy_utility(base, val, w)
+                                                    for w in ws}
     if method in IN_SAMPLE_NOTES:  # say what the figure is: not a held-out score
         info["validation"]["note"] = IN_SAMPLE_NOTES[method]
     info["validation"].setdefault("profiles", len(val))
@@ -222,11 +228,13 @@ def _calibrate(make_policy, net, val: ProfileSet, w: float) -> float:
 
 def _early_stopped(run_epoch, export, make_policy, val: ProfileSet, w: float, epochs: int,
                    patience: int, calibrate: bool, progress: bool, desc: str,
-                   stored_threshold=float):
+                   stored_threshold=float, min_epochs: int = 0):
     """The classifiers' shared loop: ``run_epoch()`` (returns its last loss), then keep the
     exported weights with the best validation utility, stop after ``patience`` epochs without
-    improvement, and calibrate the stop threshold on validation (stored through
-    ``stored_threshold``). Returns (best weights, their validation utility, epochs run)."""
+    improvement (but not before ``min_epochs``: a net that starts by stopping every profile at
+    the same step does not improve for a few epochs before it learns), and calibrate the stop
+    threshold on validation (stored through ``stored_threshold``). Returns (best weights, their
+    validation utility, epochs run)."""
     best, best_u, bad = export(), -math.inf, 0
     bar = _progress(total=epochs, desc=desc, enabled=progress)
     for ep in range(epochs):
@@ -240,7 +248,7 @@ def _early_stopped(run_epoch, export, make_policy, val: ProfileSet, w: float, ep
         if progress:
             bar.update(1)
             bar.set_postfix(loss=float(loss), val_u=round(best_u, 4))
-        if bad >= patience:
+        if bad >= patience and ep + 1 >= min_epochs:
             break
     if progress:
         bar.close()
@@ -301,7 +309,8 @@ def train_mlp(fit: ProfileSet, val: ProfileSet, ws, seed=0, hidden=(128, 64, 32)
 
 # ----------------------------------------------------------------------------- RNN
 def train_rnn(fit: ProfileSet, val: ProfileSet, ws, seed=0, hidden=300, epochs=20, batch=64,
-              lr=3e-3, patience=4, clip=1.0, calibrate=True, progress=False, **_):
+              lr=3e-3, patience=4, clip=1.0, calibrate=True, progress=False, min_epochs=10,
+              **_):
     torch = _torch(seed)
     nn = torch.nn
     T = fit.steps
@@ -338,13 +347,15 @@ def train_rnn(fit: ProfileSet, val: ProfileSet, ws, seed=0, hidden=300, epochs=2
 
         best, best_u, n_ep = _early_stopped(
             run_epoch, export, lambda n, w=w: RNNPolicy([w], [n]), val, w, epochs, patience,
-            calibrate, progress, f"rnn w={w}", stored_threshold=lambda t: np.array([t]))
+            calibrate, progress, f"rnn w={w}", stored_threshold=lambda t: np.array([t]),
+            min_epochs=min_epochs)
         nets.append(best)
         val_u[str(w)] = best_u
         epochs_run[str(w)] = n_ep
     params = {"hidden": hidden, "thresholds": [float(n["thr"][0]) for n in nets],
               "lr": lr, "batch": batch, "epochs_max": epochs,
-              "epochs_run": epochs_run, "patience": patience, "input": "U(q_i, t_i)"}
+              "epochs_run": epochs_run, "patience": patience, "min_epochs": min_epochs,
+              "input": "U(q_i, t_i)"}
     return RNNPolicy(ws, nets, params), {"features": ["U"], "params": params,
                                          "validation": {"utility": val_u}}
 
