@@ -4,7 +4,7 @@
 #   bash scripts/budget_study.sh [WORKSPACES] [OUT_DIR]
 # Generation is resumable and grows in steps of 25 workspaces, two_passages and forest in turn,
 # so a stop at any point leaves both distributions with data; rerun the same command to go on.
-# Cost, measured here (2-core VM, 2026-12-21): 95 core-seconds per workspace (RRT*, PRM* and Lazy
+# Cost, measured here (2-core VM, 2026-12-21): 74-98 core-seconds per workspace (RRT*, PRM* and Lazy
 # PRM* x 4 runs of 5 s on the v3 work clock, one 2 s BIT* reference, the lattice optimum; the
 # manifest's history records each call's compute). RAY=ADDRESS
 # runs every generate call as Ray tasks.
