@@ -104,6 +104,19 @@ def test_cli_writes_reports_and_rejects_a_longer_budget(dataset, tmp_path, capsy
     assert list(out["budgets"]["0.4"]["RRTstar"]) == ["0.6", "0.2"]
     assert "## Budget 0.2 s" in md.read_text() and png.stat().st_size > 5_000
 
+    # the report and plot again from the JSON alone: the same report, nothing trained
+    md2, png2 = tmp_path / "again.md", tmp_path / "again.png"
+    assert main(["budget-study", "--from-json", str(js), "--out", str(md2), "--plot",
+                 str(png2), "--no-progress"]) == 0
+    assert md2.read_text() == md.read_text() and png2.stat().st_size > 5_000
+    assert "budget-study [" not in capsys.readouterr().err
+    (tmp_path / "other.json").write_text('{"budgets": {}}')
+    for argv, message in ((["--from-json", str(tmp_path / "other.json")], "not a budget-study"),
+                          (["--from-json", str(tmp_path / "none.json")], "cannot read"),
+                          (["--budgets", "0.2"], "--data and --json are required")):
+        assert main(["budget-study", *argv, "--no-progress"]) == 2
+        assert message in capsys.readouterr().err
+
     rc = main(["budget-study", "--data", dataset, "--budgets", "0.2", "0.8", "--json",
                str(tmp_path / "x.json"), "--no-progress"])
     err = capsys.readouterr().err

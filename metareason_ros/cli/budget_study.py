@@ -31,7 +31,7 @@ def add_parser(sub) -> None:
     p = sub.add_parser("budget-study", help="stopping policies at several running-time budgets",
                        description=DESCRIPTION,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--data", nargs="+", required=True, metavar="DIR",
+    p.add_argument("--data", nargs="+", default=None, metavar="DIR",
                    help="dataset directories recorded with improvement events")
     p.add_argument("--budgets", nargs="+", type=float, default=[1.0, 2.0, 5.0], metavar="S",
                    help="running-time budgets in seconds, each at most the recorded one "
@@ -45,7 +45,10 @@ def add_parser(sub) -> None:
                                           "(the baselines of G) (default: all: "
                                           + ", ".join(METHODS) + ")")
     p.add_argument("--seed", type=int, default=0, help="training seed (default: 0)")
-    p.add_argument("--json", required=True, metavar="OUT.json", help="write all numbers here")
+    p.add_argument("--json", default=None, metavar="OUT.json", help="write all numbers here")
+    p.add_argument("--from-json", default=None, metavar="STUDY.json",
+                   help="train and score nothing: write --out and --plot again from the JSON "
+                        "of an earlier run (then --data and --json are not needed)")
     p.add_argument("--plot", default=None, metavar="OUT.png",
                    help="mean G and planning time used against the budget")
     p.add_argument("--out", default=None, metavar="REPORT.md", help="write the report here")
@@ -57,21 +60,29 @@ def run(args) -> int:
     from ..core.evaluation.budget import budget_study, markdown, plot
     from .common import dump_json, finite
 
-    for d in args.data:
-        if not os.path.isdir(d):
-            raise ValueError(f"--data: {d} is not a directory")
+    if args.from_json is None:
+        if not args.data or not args.json:
+            raise ValueError("--data and --json are required (or --from-json STUDY.json to "
+                             "redraw the report and plot of an earlier run)")
+        for d in args.data:
+            if not os.path.isdir(d):
+                raise ValueError(f"--data: {d} is not a directory")
     for opt, path in (("--json", args.json), ("--plot", args.plot), ("--out", args.out)):
         parent = os.path.dirname(os.path.abspath(path)) if path else None
         if parent and not os.path.isdir(parent):
             raise ValueError(f"{opt}: the folder of {path} does not exist")
-    study = budget_study(args.data, budgets=args.budgets, ws=args.w, planners=args.planner,
-                         normaliser=args.normaliser, seed=args.seed, methods=args.methods,
-                         progress=not args.no_progress,
-                         normaliser_models=args.normaliser_models,
-                         argv=list(sys.argv))
-    study = json.loads(dump_json(finite(study)))
-    with open(args.json, "w", encoding="utf-8") as f:
-        f.write(json.dumps(study, indent=1) + "\n")
+    if args.from_json is not None:
+        study = _read_study(args.from_json)
+    else:
+        study = budget_study(args.data, budgets=args.budgets, ws=args.w, planners=args.planner,
+                             normaliser=args.normaliser, seed=args.seed, methods=args.methods,
+                             progress=not args.no_progress,
+                             normaliser_models=args.normaliser_models,
+                             argv=list(sys.argv))
+        study = json.loads(dump_json(finite(study)))
+    if args.json:
+        with open(args.json, "w", encoding="utf-8") as f:
+            f.write(json.dumps(study, indent=1) + "\n")
     report = markdown(study)
     if args.out:
         with open(args.out, "w", encoding="utf-8") as f:
@@ -80,6 +91,22 @@ def run(args) -> int:
         plot(study, args.plot)
     print(report)
     return 0
+
+
+def _read_study(path: str) -> dict:
+    try:
+        with open(path, encoding="utf-8") as f:
+            study = json.load(f)
+    except OSError as exc:
+        raise ValueError(f"--from-json: cannot read {path} ({exc.strerror})") from None
+    except ValueError as exc:
+        raise ValueError(f"--from-json: {path} is not JSON ({exc})") from None
+    missing = [k for k in ("budgets", "mean_G", "mean_G_best_fixed_time", "time_saved", "meta")
+               if not isinstance(study, dict) or k not in study]
+    if missing:
+        raise ValueError(f"--from-json: {path} is not a budget-study JSON (no "
+                         f"{', '.join(missing)}); give the --json file of a budget-study run")
+    return study
 
 
 __all__ = ["add_parser", "run"]

@@ -307,40 +307,44 @@ def _num(v) -> float:
 
 def plot(study: dict, path: str) -> str:
     """Two panels against the budget: mean G per method (solid: vs fixed time; dashed: vs best
-    fixed time), and the share of the budget each method plans."""
+    fixed time), and the mean planning time each method uses (log scale; the budget itself is
+    the full_budget line), one legend for both."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    import matplotlib.ticker
 
     keys = list(study["budgets"])
     x = np.array([float(k) for k in keys])
     names = _order(list(study["mean_G"][keys[0]]))
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4.2))
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12.5, 4.4))
+    shown = [n for n in names if n != "random"]
     lo = 0.0
-    for j, m in enumerate(n for n in names if n != "random"):
-        c = plt.cm.tab10(j % 10)
+    for j, m in enumerate(shown):
+        c = plt.cm.tab20((2 * j) % 20 + (j // 10) % 2)  # dark hues first, then light ones
         if m not in ("oracle", FULL_BUDGET):  # G of running to the end dwarfs the rest
             lo = min([lo] + [v for k in keys for v in (study["mean_G"][k].get(m),
                                                       study["mean_G_best_fixed_time"][k].get(m))
                              if v is not None and np.isfinite(v)])
-            a1.plot(x, [_num(study["mean_G"][k].get(m)) for k in keys], "o-", color=c, label=m)
+            a1.plot(x, [_num(study["mean_G"][k].get(m)) for k in keys], "o-", color=c)
             a1.plot(x, [_num(study["mean_G_best_fixed_time"][k].get(m)) for k in keys], "s--",
                     color=c, alpha=0.7)
-        a2.plot(x, [1.0 - _num(study["time_saved"][k].get(m)) for k in keys], "o-", color=c,
-                label=m)
+        a2.plot(x, [_num(study["mean_planning_time_s"][k].get(m)) for k in keys], "o-",
+                color=c, label=m)
     a1.axhline(0, color="k", lw=0.5)
     a1.axhline(1, color="k", lw=0.5, ls=":")
-    a1.set_ylim(max(lo, -3.0) - 0.1, 1.1)  # clipped at -3: G of noisy cells can be huge
+    a1.set_ylim(max(lo, -1.0) - 0.1, 1.1)  # clipped at -1: the learned stops lie near 0
     a1.set_xlabel("budget (s)")
-    a1.set_ylabel("mean G (solid: vs fixed time, dashed: vs best fixed time)")
-    a1.set_title("gap closed")
-    a1.legend(fontsize=7)
+    a1.set_ylabel("mean G (solid: vs fixed time,\ndashed: vs best fixed time; clipped at -1)")
+    a1.set_title("gap closed (oracle = 1, fixed time = 0)")
     a2.set_xlabel("budget (s)")
-    a2.set_ylabel("mean share of the budget planned")
-    a2.set_ylim(0, 1.05)
-    a2.set_title("planning time used")
-    a2.legend(fontsize=7)
+    a2.set_ylabel("mean planning time (s)")
+    a2.set_yscale("log")
+    for axis in (a2.yaxis.set_major_formatter, a2.yaxis.set_minor_formatter):
+        axis(matplotlib.ticker.FormatStrFormatter("%g"))
+    a2.set_title("planning time used (the budget: full_budget)")
+    a2.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.02, 0.5))
     for a in (a1, a2):
         a.set_xticks(x)
     fig.tight_layout()
