@@ -15,8 +15,13 @@ OUT="${2:-data/budget5}"
 RAY_ARGS=()
 if [ -n "${RAY:-}" ]; then RAY_ARGS=(--ray "$RAY"); fi
 MR=.venv/bin/metareason
+have() {  # workspaces a dataset directory already plans (0 before its first call)
+  .venv/bin/python -c 'import json, sys; print(json.load(open(sys.argv[1]))["spec"]["workspaces"])' \
+    "$OUT/$1/manifest.json" 2>/dev/null || echo 0
+}
 for ((n = 25; n <= TARGET; n += 25)); do
   for env in two_passages forest; do
+    if [ "$(have "$env")" -gt "$n" ]; then continue; fi  # done in an earlier call: datasets only grow
     "$MR" generate --env "$env" --planner RRTstar,PRMstar,LazyPRMstar --workspaces "$n" \
       --runs-per-workspace 4 --running-time 5 --steps 200 --seed 5 \
       --reference-planners BITstar --reference-time 2 --work-model v3 \
