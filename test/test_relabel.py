@@ -46,7 +46,12 @@ def test_a_relabel_or_rerun_waits_for_the_datasets_other_writer(old_dataset):
     directory, the others are refused (naming its pid) before touching anything."""
     from metareason_ros.core.data.datasets import DatasetError, take_writer_lock
 
-    manifest = open(os.path.join(old_dataset, "manifest.json")).read()
+    def files():
+        return sorted((os.path.relpath(os.path.join(d, f), old_dataset), os.path.getsize(
+            os.path.join(d, f))) for d, _, fs in os.walk(old_dataset) for f in fs
+            if f != ".writer.lock")
+
+    manifest, before = open(os.path.join(old_dataset, "manifest.json")).read(), files()
     lock = take_writer_lock(old_dataset)
     try:
         for call in (lambda: relabel(old_dataset, workers=1, progress=False),
@@ -56,8 +61,7 @@ def test_a_relabel_or_rerun_waits_for_the_datasets_other_writer(old_dataset):
     finally:
         lock.close()
     assert open(os.path.join(old_dataset, "manifest.json")).read() == manifest
-    assert not os.path.exists(os.path.join(old_dataset, "optima"))
-    assert not os.path.exists(os.path.join(old_dataset, "reruns"))
+    assert files() == before, "nothing written while the other writer held the dataset"
     with pytest.raises(DatasetError, match="no such dataset directory"):
         relabel(os.path.join(old_dataset, "missing"), workers=1, progress=False)
 
