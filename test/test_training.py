@@ -109,9 +109,8 @@ def test_model_based_chooses_its_feature_set_on_validation(split):
     assert given["params"]["features"] == "t"
 
 
-@pytest.mark.parametrize("min_epochs, chosen", [(0, 0), (10, 1)])
-def test_early_stopping_waits_min_epochs_for_a_net_that_starts_collapsed(split, min_epochs,
-                                                                         chosen):
+@pytest.mark.parametrize("min_epochs", [0, 10])
+def test_early_stopping_waits_min_epochs_for_a_net_that_starts_collapsed(split, min_epochs):
     """A classifier that first stops every profile at one step does not improve for a few
     epochs before it learns; patience alone then keeps the collapsed weights (the RNN's
     failure), ``min_epochs`` keeps training until the learned ones."""
@@ -141,5 +140,5 @@ def test_early_stopping_waits_min_epochs_for_a_net_that_starts_collapsed(split, 
                                        patience=4, calibrate=False, progress=False, desc="",
                                        min_epochs=min_epochs)
     assert ran == (5 if min_epochs == 0 else 10)
-    assert best["step"] == (collapsed if chosen == 0 else good)
+    assert best["step"] == (collapsed if min_epochs == 0 else good)
     assert best_u == pytest.approx(u[best["step"]])
