@@ -58,11 +58,35 @@ def test_structure_and_bounds(study):
         assert all(isinstance(v, int) for v in study["below_fixed_time"][b].values())
         assert study["time_saved"][b]["full_budget"] == pytest.approx(0.0)
         assert all(0.0 <= v <= 1.0 for v in study["time_saved"][b].values())
+        shape = study["profile_shape"][b]["RRTstar"]
+        assert shape["profiles"] == 12  # every complete run, training and held-out
+        assert 0.0 <= shape["dominant_jump_fraction"] <= shape["rising_fraction"] <= 1.0
     meta = study["meta"]
     assert meta["budgets"] == ["0.2", "0.4"] and meta["seed"] == 0
     assert meta["datasets"][0]["fingerprint"] and meta["datasets"][0]["runs_per_planner"] == {
         "RRTstar": 12}
     json.dumps(study)  # JSON-ready (NaN aside, which the CLI maps to null)
+
+
+def test_profile_shape_tells_one_dominant_jump_from_many_small_rises():
+    from metareason_ros.core.evaluation.budget import profile_shape
+
+    T = 10
+    jump = np.r_[np.zeros(4), np.full(T - 3, 0.625)]  # one rise of 0.625 at step 4, then flat
+    small = np.arange(T + 1) / 16  # ten equal rises of 1/16: the same whole rise
+    flat = np.full(T + 1, 0.5)
+    s = profile_shape(np.stack([jump, small, flat]))
+    assert s["profiles"] == 3 and s["rising_fraction"] == pytest.approx(2 / 3)
+    assert s["mean_improvements"] == pytest.approx((1 + 10 + 0) / 3)
+    assert s["mean_total_rise"] == pytest.approx(1.25 / 3)
+    assert s["mean_largest_rise_share"] == pytest.approx((1.0 + 0.1) / 2)
+    assert s["dominant_jump_fraction"] == pytest.approx(1 / 3)  # the jump only
+    assert s["largest_rise_t_mean"] == pytest.approx((0.4 + 0.1) / 2)  # argmax: the first rise
+    # the whole rise in one step, but under the jump size: not a jump
+    assert profile_shape(np.stack([jump * 0.1]))["dominant_jump_fraction"] == 0.0
+    assert profile_shape(np.stack([flat]))["mean_largest_rise_share"] is None
+    with pytest.raises(ValueError, match="profile_shape"):
+        profile_shape(np.zeros((0, 3)))
 
 
 def test_recorded_budget_is_the_identity_and_matches_load_many(dataset):
@@ -103,6 +127,7 @@ def test_cli_writes_reports_and_rejects_a_longer_budget(dataset, tmp_path, capsy
     assert list(out["budgets"]) == ["0.2", "0.4"]
     assert list(out["budgets"]["0.4"]["RRTstar"]) == ["0.6", "0.2"]
     assert "## Budget 0.2 s" in md.read_text() and png.stat().st_size > 5_000
+    assert "| RRTstar | 12 |" in md.read_text()  # the profile-shape table
 
     # the report and plot again from the JSON alone: the same report, nothing trained
     md2, png2 = tmp_path / "again.md", tmp_path / "again.png"

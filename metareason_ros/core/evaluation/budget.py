@@ -129,6 +129,34 @@ def _cell(rows: dict, test, steps: int, budget: float) -> dict:
             "test_workspaces": int(len(np.unique(test.workspace_id)))}
 
 
+def profile_shape(q, jump: float = 0.1, dominant: float = 0.5) -> dict:
+    """How a set of profiles improves after the first solution, which is what a learned stop
+    can feed on: the paper's high G comes from profiles that make one big jump (a homotopy
+    switch) and then plateau, while many small rises at unpredictable steps leave little
+    between fixed time and the oracle. ``q``: (N, T + 1) normalised quality. A profile has
+    *one dominant jump* when its largest one-step rise is at least ``jump`` of quality and at
+    least ``dominant`` of its whole rise q_T - q_0. Shares are over the profiles that rise."""
+    q = np.asarray(q, dtype=float)
+    if q.ndim != 2 or q.shape[0] == 0 or q.shape[1] < 2:
+        raise ValueError(f"profile_shape: need (N >= 1, T + 1 >= 2) qualities, got {q.shape}")
+    steps = q.shape[1] - 1
+    rises = np.clip(np.diff(q, axis=1), 0.0, None)
+    total = q[:, -1] - q[:, 0]
+    largest = rises.max(axis=1)
+    rose = total > 0
+    share = largest[rose] / total[rose]
+    at = (rises.argmax(axis=1)[rose] + 1) / steps  # when the largest rise comes, as t = i / T
+    return {"profiles": int(q.shape[0]), "rising_fraction": float(rose.mean()),
+            "mean_improvements": float((rises > 0).sum(axis=1).mean()),
+            "mean_total_rise": float(total.mean()),
+            "mean_largest_rise_share": float(share.mean()) if rose.any() else None,
+            "dominant_jump_fraction": float(((largest >= jump) & (largest >= dominant * total)
+                                             & rose).mean()),
+            "largest_rise_t_mean": float(at.mean()) if rose.any() else None,
+            "largest_rise_t_sd": float(at.std()) if rose.any() else None,
+            "definition": {"jump": jump, "dominant": dominant}}
+
+
 def budget_study(dataset_dirs, budgets=DEFAULT_BUDGETS, ws=DEFAULT_WS, planners=None,
                  normaliser: str = "ground_truth", seed: int = 0, methods=None,
                  progress: bool = True, normaliser_models: str | None = None,
@@ -169,7 +197,7 @@ def budget_study(dataset_dirs, budgets=DEFAULT_BUDGETS, ws=DEFAULT_WS, planners=
     bar = _Progress(len(budgets) * len(planners), progress)
     out_budgets, mean_G, mean_Gb, below, below_cells, saved, used_s, splits, train_seconds = \
         {}, {}, {}, {}, {}, {}, {}, {}, {}
-    mean_Gc = {}
+    mean_Gc, shapes = {}, {}
     try:
         for b in budgets:
             key = budget_key(b)
@@ -179,6 +207,8 @@ def budget_study(dataset_dirs, budgets=DEFAULT_BUDGETS, ws=DEFAULT_WS, planners=
                 t0 = time.monotonic()
                 data = profile_set(ds, pred, planner)
                 data.spec = {**spec, "budget": b}
+                if len(data):  # every complete profile of the planner, training and held-out
+                    shapes.setdefault(key, {})[planner] = profile_shape(data.q_true)
                 train = data.subset(~data.held_out)
                 test = data.subset(data.held_out)
                 if len(train) == 0:
@@ -243,7 +273,7 @@ def budget_study(dataset_dirs, budgets=DEFAULT_BUDGETS, ws=DEFAULT_WS, planners=
         "budgets": out_budgets, "mean_G": mean_G, "mean_G_best_fixed_time": mean_Gb,
         "mean_G_clear_cells": mean_Gc,
         "below_fixed_time": below, "below_fixed_time_cells": below_cells,
-        "time_saved": saved, "mean_planning_time_s": used_s,
+        "time_saved": saved, "mean_planning_time_s": used_s, "profile_shape": shapes,
         "meta": {"datasets": meta_data, "budgets": [budget_key(b) for b in budgets],
                  "ws": [str(w) for w in ws], "planners": planners, "methods": methods,
                  "normaliser": normaliser or "ground_truth", "seed": seed,
@@ -294,6 +324,22 @@ def markdown(study: dict) -> str:
                          f"{f(study['mean_planning_time_s'][key][m], '{:.2f}')} |")
         q = [c["mean_q_end"] for pc in cells.values() for c in pc.values()]
         lines += ["", f"Mean normalised quality at the end of the budget: {np.mean(q):.3f}.", ""]
+        shape = (study.get("profile_shape") or {}).get(key)
+        if shape:
+            d = next(iter(shape.values()))["definition"]
+            lines += [f"Profile shape (every complete profile; one dominant jump: the largest "
+                      f"one-step rise >= {d['jump']:g} of q and >= {d['dominant']:g} of the "
+                      "whole rise):", "",
+                      "| planner | profiles | improvements per run | whole rise of q | "
+                      "largest rise's share | one dominant jump | largest rise at t (sd) |",
+                      "|---|---|---|---|---|---|---|"]
+            for planner, s in shape.items():
+                lines.append(f"| {planner} | {s['profiles']} | {s['mean_improvements']:.1f} | "
+                             f"{s['mean_total_rise']:.3f} | {f(s['mean_largest_rise_share'])} | "
+                             f"{100 * s['dominant_jump_fraction']:.1f}% | "
+                             f"{f(s['largest_rise_t_mean'], '{:.2f}')} "
+                             f"({f(s['largest_rise_t_sd'], '{:.2f}')}) |")
+            lines.append("")
     m = study["meta"]
     lines += [f"Data: {', '.join(d['dir'] for d in m['datasets'])}; w {', '.join(m['ws'])}; "
               f"seed {m['seed']}; {m['wall_s']:.0f} s on {m['machine']['machine']} "
@@ -353,5 +399,5 @@ def plot(study: dict, path: str) -> str:
     return path
 
 
-__all__ = ["budget_study", "budget_key", "check_budgets", "markdown", "plot",
+__all__ = ["budget_study", "budget_key", "check_budgets", "markdown", "plot", "profile_shape",
            "DEFAULT_BUDGETS", "FULL_BUDGET"]
