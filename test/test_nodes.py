@@ -984,6 +984,45 @@ def test_shipped_models_plan_inside_the_nodes(make_stack, bundled):
         assert not stops or min(stops) == end["stop_step"], (stops, end["stop_step"])
 
 
+def _episode_info(stack, eid) -> dict:
+    """The meta-reasoner's /diagnostics status of episode ``eid``, as a dict."""
+    ep = stack.mon.wait_for(lambda: [s for _, s in stack.mon.statuses(
+        "metareasoner_node: episode") if {kv.key: kv.value for kv in s.values}.get(
+        "episode_id") == str(eid)], WAIT)
+    assert ep, stack.logs()
+    return {kv.key: kv.value for kv in ep[-1].values}
+
+
+def test_an_episode_is_decided_by_the_models_of_its_budget(make_stack, sample, tmp_path):
+    """<model_dir>/budgets/<b>s holds the models for a b s budget: an episode that runs b s is
+    decided by them, one of another budget by the model_dir's own."""
+    from metareason_ros.core.policies.registry import save_policy
+    from metareason_ros.core.policies.simple import FixedTimePolicy
+
+    ws_, start, goal = sample
+    models = write_models(str(tmp_path / "models"))
+    later = {w: 2 * s for w, s in FIXED_TIME.items()}  # the 2 s set stops at other steps
+    ws = sorted(later)
+    save_policy(FixedTimePolicy(ws, [later[w] for w in ws]),
+                os.path.join(models, "budgets", "2s", "policies", "RRTstar", "fixed_time.npz"),
+                {"method": "fixed_time", "planner": "RRTstar", "w": ws})
+    stack = make_stack(mr_params={"model_dir": models}, planner_params={"running_time": 2.0})
+    path, _, t0 = _plan(stack, start, goal)
+    assert path.poses
+    end = _end(stack, t0)
+    assert end["stop_reason"] == "metareasoner" and end["decision_step"] == later[W], end
+    info = _episode_info(stack, end["episode_id"])
+    assert info["policy"] == "fixed_time"
+    assert f"the 2 s models ({os.path.join(models, 'budgets', '2s')})" in info["policy_note"]
+    # an episode of another budget: the model_dir's own set
+    assert stack.set_parameters("planner_node", {"running_time": RUNNING_TIME}) == \
+        [(True, "")]
+    path, _, t1 = _plan(stack, start, goal)
+    end = _end(stack, t1)
+    assert end["decision_step"] == FIXED_TIME[W], end
+    assert "2 s models" not in _episode_info(stack, end["episode_id"])["policy_note"]
+
+
 # ----------------------------- shutdown
 def test_nodes_shut_down_cleanly_on_sigterm(make_stack, sample):
     """SIGTERM (what `ros2 launch` and systemd send): mid-episode, the planner stops the plan,

@@ -200,9 +200,23 @@ def test_budget_note_says_when_an_episode_runs_another_budget_than_the_policy_le
     trained = dos.manifest["data"]["running_time"]
     assert trained == 1.0  # the shipped models learned 1 s profiles
     assert budget_note(dos, 1.0) == ""
-    note = budget_note(dos, 5.0)
-    assert "trained for a 1 s budget" in note and "runs 5 s" in note
-    assert "best fixed time" in note  # why no 5 s models ship
+    note = budget_note(dos, 3.0, default_model_dir())
+    assert "trained for a 1 s budget" in note and "runs 3 s" in note
+    assert "No dos model for 3 s" in note and "budgets/3s/policies" in note  # where one goes
     from metareason_ros.nodes.fallbacks import FractionPolicy
 
     assert budget_note(FractionPolicy(0.5), 5.0) == ""  # a built-in rule learned no budget
+
+
+def test_budget_model_dirs_are_found_by_their_running_time(tmp_path):
+    from metareason_ros.nodes.loading import budget_model_dir, budget_model_dirs
+
+    for name in ("5s", "2.5s", "budget7", "0s"):
+        (tmp_path / "budgets" / name).mkdir(parents=True)
+    (tmp_path / "budgets" / "9s").write_text("a file, not a model set")
+    found = budget_model_dirs(str(tmp_path))
+    assert found == {2.5: str(tmp_path / "budgets" / "2.5s"), 5.0: str(tmp_path / "budgets" / "5s")}
+    assert budget_model_dir(str(tmp_path), 5.03) == found[5.0]  # within 1%
+    assert budget_model_dir(str(tmp_path), 5.1) is None
+    assert budget_model_dir(str(tmp_path), 0.0) is None
+    assert budget_model_dirs(str(tmp_path / "nowhere")) == {}

@@ -12,6 +12,7 @@ to the first trained method that has a file (AUTO_POLICIES order), else the buil
 from __future__ import annotations
 
 import os
+import re
 import sys
 from dataclasses import dataclass
 
@@ -173,19 +174,57 @@ def prepare_normaliser(obj, workspace) -> None:
             pass
 
 
-def budget_note(policy, running_time: float) -> str:
+BUDGETS_DIR = "budgets"  # <model_dir>/budgets/<b>s/policies/...: models for a b s budget
+
+
+def budget_model_dirs(model_dir: str) -> dict:
+    """{budget in s: directory} of the model sets for other budgets under
+    ``<model_dir>/budgets/<b>s`` (each laid out like ``model_dir``: ``policies/<planner>/``)."""
+    root = os.path.join(model_dir, BUDGETS_DIR)
+    try:
+        names = sorted(os.listdir(root))
+    except OSError:
+        return {}
+    out = {}
+    for name in names:
+        m = re.fullmatch(r"(\d+(?:\.\d+)?)s", name)
+        if m and float(m.group(1)) > 0 and os.path.isdir(os.path.join(root, name)):
+            out[float(m.group(1))] = os.path.join(root, name)
+    return out
+
+
+def budget_model_dir(model_dir: str, running_time: float) -> str | None:
+    """The model set trained for ``running_time`` (within 1%), or None."""
+    if not (isinstance(running_time, (int, float)) and running_time > 0):
+        return None
+    for b, d in budget_model_dirs(model_dir).items():
+        if abs(running_time - b) <= 0.01 * b:
+            return d
+    return None
+
+
+def budget_note(policy, running_time: float, model_dir: str = "") -> str:
     """What to say when an episode's running time is not the budget ``policy`` was trained for
     (its manifest's ``data.running_time``); "" when it is, or when the file does not say.
 
     The policy still decides (its inputs are fractions of the budget), but it learned the
-    profiles of another budget, and the package ships models for one budget only: at 5 s no
-    learned stop beat the best fixed time (the budget study in docs/results.md)."""
+    profiles of another budget; the note names the budgets ``model_dir`` has models for and how
+    to train one for this budget."""
     data = (getattr(policy, "manifest", None) or {}).get("data") or {}
     trained = data.get("running_time") if isinstance(data, dict) else None
     if not (isinstance(trained, (int, float)) and trained > 0 and running_time > 0):
         return ""
     if abs(running_time - trained) <= 0.01 * trained:
         return ""
+    others = ", ".join(f"{b:g} s" for b in budget_model_dirs(model_dir)) if model_dir else ""
     return (f"trained for a {trained:g} s budget, this episode runs {running_time:g} s: it "
-            "decides on fractions of the budget; no models for other budgets ship (at 5 s no "
-            "learned stop beat the best fixed time: docs/results.md, the budget study)")
+            f"decides on fractions of the budget. No {policy_method(policy)} model for "
+            f"{running_time:g} s in {os.path.join(model_dir or '<model_dir>', BUDGETS_DIR)}"
+            f" ({'it has ' + others if others else 'none there'}); train one on data "
+            f"recorded at that budget into {BUDGETS_DIR}/{running_time:g}s/policies "
+            "(docs/results.md, the budget study)")
+
+
+def policy_method(policy) -> str:
+    """The method name a loaded policy's manifest records ("this policy's" when none)."""
+    return str((getattr(policy, "manifest", None) or {}).get("method") or "this policy's")

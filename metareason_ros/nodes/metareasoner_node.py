@@ -36,12 +36,12 @@ from ..core.planning.profile import quality, utility
 from . import conversions as conv
 from . import protocol as proto
 from ._runner import StartupError, destroy_all, run, start_lifecycle
-from .fallbacks import FractionPolicy
+from .fallbacks import BUILTIN_POLICIES, FractionPolicy
 from ..core.normalise.loading import names as normaliser_names
 from .map_input import (MAP_PARAMETERS, grid_workspace, image_workspace, map_qos,
                         robot_from_values, validate_map_values)
-from .loading import (AUTO_POLICIES, ModelLoadError, budget_note, default_model_dir,
-                      load_normaliser, load_policy, prepare_normaliser)
+from .loading import (AUTO_POLICIES, Loaded, ModelLoadError, budget_model_dir, budget_note,
+                      default_model_dir, load_normaliser, load_policy, prepare_normaliser)
 
 NODE_NAME = "metareasoner_node"
 # Parameters whose change reloads the policy / normaliser (checked at once, used next episode).
@@ -272,7 +272,35 @@ class MetareasonerNode(LifecycleNode):
                     loaded.note)
         self._diag_config()
 
-    def _policy_for(self, planner: str):
+    def _policy_for(self, planner: str, running_time: float = 0.0):
+        """The loaded policy for this episode's planner and budget: the model set for its
+        running time under ``<model_dir>/budgets/<b>s`` when there is one (and no
+        ``model_file`` pins the policy), else the model_dir's own; the start-up one if neither
+        loads."""
+        base = self._planner_policy(planner)
+        v = self._config
+        budget_dir = None if v["model_file"] or v["policy"] in BUILTIN_POLICIES else \
+            budget_model_dir(v["model_dir"], running_time)
+        if budget_dir is None:
+            return base
+        key = self._policy_key(v, planner) + (budget_dir,)
+        if key not in self._policy_cache:
+            try:
+                loaded = self._make_policy({**v, "model_dir": budget_dir}, planner)
+            except (ModelLoadError, ValueError) as exc:
+                self.get_logger().warning(f"models for {running_time:g} s ({budget_dir}): "
+                                          f"{exc}; using {base.name} from {v['model_dir']}")
+                loaded = base
+            if loaded.fallback:  # auto found no trained file there: the model_dir's own
+                loaded = base
+            elif loaded is not base:
+                note = f"the {running_time:g} s models ({budget_dir})"
+                loaded = Loaded(loaded.obj, loaded.name,
+                                f"{note}; {loaded.note}" if loaded.note else note)
+            self._policy_cache[key] = loaded
+        return self._policy_cache[key]
+
+    def _planner_policy(self, planner: str):
         """The loaded policy for this episode's planner (the start-up one if it cannot load)."""
         if not planner or planner == self._config["planner"]:
             return self._policy
@@ -366,7 +394,8 @@ class MetareasonerNode(LifecycleNode):
         self._apply_pending()
         cfg = self._config
         ep = _Ep(eid, info, w=float(cfg["w"]), levels=int(cfg["levels"]))
-        ep.policy_loaded = self._policy_for(info.get("planner", ""))
+        running_time = float(info.get("running_time_s") or 0.0)
+        ep.policy_loaded = self._policy_for(info.get("planner", ""), running_time)
         ep.policy = ep.policy_loaded.obj
         ep.policy_name = ep.policy_loaded.name
         start, goal = info.get("start"), info.get("goal")
@@ -391,7 +420,7 @@ class MetareasonerNode(LifecycleNode):
             self.get_logger().warning(f"episode {eid}: planner's map (stamp {stamp}) is not the "
                                       f"one this node holds (stamp {self._map_stamp})")
         self._current = ep
-        budget = budget_note(ep.policy, float(info.get("running_time_s") or 0.0))
+        budget = budget_note(ep.policy, running_time, cfg["model_dir"])
         if budget:
             self.get_logger().warning(f"episode {eid}: policy {ep.policy_name} {budget}")
         self.get_logger().info(
