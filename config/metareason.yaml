@@ -5,7 +5,7 @@
   ros__parameters:
     planner: RRTstar              # RRTstar InformedRRTstar SORRTstar PRMstar LazyPRMstar BITstar ABITstar AITstar EITstar
     planner_params: ""            # OMPL parameters, e.g. "range=100 goal_bias=0.05" (RRT* family default range = 0.2 x the map's larger side)
-    running_time: 1.0             # s of phase 2 (after the first solution; the shipped models learned from 1 s)
+    running_time: 1.0             # s of phase 2 (after the first solution; shipped models: 1 s, and 5 s in models/budgets/5s)
     steps: 200                    # decision steps T (T + 1 profile samples)
     phase1_time: 5.0              # s allowed to find a first solution
     goal_tolerance: 0.0           # OMPL SE(2) distance (m + 0.5 rad) before the last stretch to the exact goal; 0 = min(1, 2 map cells)

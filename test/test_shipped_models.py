@@ -98,6 +98,34 @@ def test_every_policy_loads_validates_and_decides(planner):
     assert any(stops[m, 0.2] < T for m in ("model_based", "mlp", "rnn", "dos")), stops
 
 
+def test_the_budget_sets_learned_their_budget_and_decide():
+    """models/budgets/<b>s: every policy there learned b s profiles (its manifest says so, as the
+    meta-reasoner's choice of set assumes), loads and decides on a recorded profile; the set
+    holds every planner's DOS, the method `auto` picks."""
+    from metareason_ros.nodes.loading import budget_model_dirs
+
+    sets = budget_model_dirs(MODELS)
+    assert sets, "no model set for another budget ships"
+    for budget, d in sets.items():
+        for planner in PLANNERS:
+            files = sorted(os.listdir(os.path.join(d, "policies", planner)))
+            assert "dos.npz" in files, (d, planner)
+            profile = next(p for p in RECORDED["profiles"] if p["planner"] == planner)
+            costs = np.asarray(profile["costs"])
+            for f in files:
+                man = read_manifest(os.path.join(d, "policies", planner, f))
+                assert man["planner"] == planner and man["data"]["running_time"] == budget, f
+                ctx = EpisodeContext(w=0.8, predicted_optimum=profile["optimum"],
+                                     first_cost=float(costs[0]), steps=len(costs) - 1,
+                                     levels=30, running_time=budget)
+                policy = load_policy_for(d, man["method"], planner, 0.8)
+                policy.reset(ctx)  # as the node does: reset, then one call per step
+                stop = next((i for i, c in enumerate(costs) if policy.decide(i, float(c))),
+                            len(costs) - 1)
+                batched = load_policy_for(d, man["method"], planner, 0.8)
+                assert stop == int(batched.stop_steps(costs[None], [ctx])[0]), (d, f)
+
+
 def test_cnn_normaliser_loads_and_predicts_sensibly():
     from metareason_ros.core.data import distributions
     from metareason_ros.core.normalise.normalisers import StraightLine

@@ -1,0 +1,22 @@
+#!/usr/bin/env bash
+# The models shipped for the 5 s budget (models/budgets/5s), from the budget study's dataset, and
+# their held-out evaluation beside the 1 s models' on the same 5 s profiles.
+#   bash scripts/budget_models.sh [DATA_DIR]
+# Trained as the 1 s set is (`metareason reproduce`: the CNN normaliser, seed 2021), for the methods
+# that fall below fixed time in no cell at 5 s in the budget study (docs/results.md). The
+# meta-reasoner decides an episode that runs 5 s with this set (docs/ros.md).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+DATA="${1:-data/budget5}"
+MR=.venv/bin/metareason
+SETS=("$DATA/two_passages" "$DATA/forest")
+"$MR" train --method all --methods dos model_based best_fixed_time fixed_time --data "${SETS[@]}" \
+  --normaliser cnn --models models --seed 2021 --out models/budgets/5s/policies --no-progress
+for m in models/budgets/5s models; do  # the 5 s set, then the 1 s set on the same 5 s profiles
+  tag=$([ "$m" = models ] && echo 1s || echo 5s)
+  "$MR" evaluate --data "${SETS[@]}" --models "$m" --normaliser cnn --normaliser-models models \
+    --no-table2 --json "reports/budget5_models_$tag.json" --out "reports/budget5_models_$tag.md"
+done
+.venv/bin/python scripts/compare_budget_sets.py reports/budget5_models_5s.json \
+  reports/budget5_models_1s.json --methods dos model_based --json reports/budget5_models.json \
+  | tee reports/budget5_models.md
