@@ -2,9 +2,10 @@
 # The models shipped for the 5 s budget (models/budgets/5s), from the budget study's dataset, and
 # their held-out evaluation beside the 1 s models' on the same 5 s profiles.
 #   bash scripts/budget_models.sh [DATA_DIR]
-# Trained as the 1 s set is (`metareason reproduce`: the CNN normaliser, seed 2021), for the methods
-# that fall below fixed time in no cell at 5 s in the budget study (docs/results.md). The
-# meta-reasoner decides an episode that runs 5 s with this set (docs/ros.md).
+# Trained as the 1 s set is (`metareason reproduce`: the CNN normaliser, seed 2021): DOS and the
+# model-based method, the learned stops below fixed time in no cell at any budget of the budget
+# study (docs/results.md), and the fixed-time baselines. The meta-reasoner decides an episode
+# that runs 5 s with this set (docs/ros.md).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 DATA="${1:-data/budget5}"
