@@ -94,15 +94,20 @@ def sample(bundled):
     return Workspace(occ, 2.0 * ws.resolution, ws.origin_x, ws.origin_y), start, goal
 
 
-def write_models(model_dir):
+def write_models(model_dir, steps=FIXED_TIME, under=""):
+    """A fixed-time policy stopping at ``steps[w]`` for RRT*, in ``model_dir/under``."""
     from metareason_ros.core.policies.registry import save_policy
     from metareason_ros.core.policies.simple import FixedTimePolicy
 
-    ws = sorted(FIXED_TIME)
-    save_policy(FixedTimePolicy(ws, [FIXED_TIME[w] for w in ws]),
-                os.path.join(model_dir, "policies", "RRTstar", "fixed_time.npz"),
+    ws = sorted(steps)
+    save_policy(FixedTimePolicy(ws, [steps[w] for w in ws]),
+                os.path.join(model_dir, under, "policies", "RRTstar", "fixed_time.npz"),
                 {"method": "fixed_time", "planner": "RRTstar", "w": ws})
     return model_dir
+
+
+# the steps of a 2 s model set (models/budgets/2s) that stops elsewhere than the base set
+FIXED_TIME_2S = {w: 2 * s for w, s in FIXED_TIME.items()}
 
 
 class Stack:
@@ -996,21 +1001,14 @@ def _episode_info(stack, eid) -> dict:
 def test_an_episode_is_decided_by_the_models_of_its_budget(make_stack, sample, tmp_path):
     """<model_dir>/budgets/<b>s holds the models for a b s budget: an episode that runs b s is
     decided by them, one of another budget by the model_dir's own."""
-    from metareason_ros.core.policies.registry import save_policy
-    from metareason_ros.core.policies.simple import FixedTimePolicy
-
-    ws_, start, goal = sample
+    _, start, goal = sample
     models = write_models(str(tmp_path / "models"))
-    later = {w: 2 * s for w, s in FIXED_TIME.items()}  # the 2 s set stops at other steps
-    ws = sorted(later)
-    save_policy(FixedTimePolicy(ws, [later[w] for w in ws]),
-                os.path.join(models, "budgets", "2s", "policies", "RRTstar", "fixed_time.npz"),
-                {"method": "fixed_time", "planner": "RRTstar", "w": ws})
+    write_models(models, FIXED_TIME_2S, os.path.join("budgets", "2s"))
     stack = make_stack(mr_params={"model_dir": models}, planner_params={"running_time": 2.0})
     path, _, t0 = _plan(stack, start, goal)
     assert path.poses
     end = _end(stack, t0)
-    assert end["stop_reason"] == "metareasoner" and end["decision_step"] == later[W], end
+    assert end["stop_reason"] == "metareasoner" and end["decision_step"] == FIXED_TIME_2S[W], end
     info = _episode_info(stack, end["episode_id"])
     assert info["policy"] == "fixed_time"
     assert f"the 2 s models ({os.path.join(models, 'budgets', '2s')})" in info["policy_note"]
@@ -1051,12 +1049,14 @@ def test_nodes_shut_down_cleanly_on_sigterm(make_stack, sample):
 # ----------------------------- the main job's command
 def test_metareason_demo_command(tmp_path):
     """`metareason demo`: both nodes as processes on a domain of its own, one plan, a summary
-    and a picture; the nodes end with exit code 0."""
+    and a picture; the nodes end with exit code 0. Its 2 s episode is decided by the model
+    set for 2 s, and the summary says so."""
     import json
     import subprocess
     import sys
 
     models = write_models(str(tmp_path / "models"))
+    write_models(models, FIXED_TIME_2S, os.path.join("budgets", "2s"))
     png = tmp_path / "demo.png"
     domain = new_domain()
     proc = subprocess.run(
@@ -1069,7 +1069,8 @@ def test_metareason_demo_command(tmp_path):
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     assert out["status"] == "solved" and out["node_exit_codes"] == [0, 0]
     assert out["policy"] == "fixed_time" and out["stop_reason"] == "metareasoner"
-    assert out["decision_step"] == FIXED_TIME[W] <= out["stop_step"] < STEPS
+    assert out["decision_step"] == FIXED_TIME_2S[W] <= out["stop_step"] < STEPS
+    assert "the 2 s models" in out["policy_note"], out["policy_note"]
     assert out["profile_steps"] == list(range(out["stop_step"] + 1))
     assert out["path_length_m"] > math.hypot(out["goal"][0] - out["start"][0],
                                              out["goal"][1] - out["start"][1])

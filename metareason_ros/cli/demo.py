@@ -211,7 +211,7 @@ def run(args) -> int:
         "running_time": args.running_time, "first_cost": first_cost, "final_cost": final_cost,
         "path_poses": len(path), "path_length_m": conv.path_length(path),
         "policy": mr_info.get("policy") or cfg_info.get("policy"),
-        "policy_note": cfg_info.get("policy_note", ""),
+        "policy_note": mr_info.get("policy_note") or cfg_info.get("policy_note", ""),
         "normaliser": cfg_info.get("normaliser"),
         "normaliser_method": mr_info.get("normaliser_method"),
         "normaliser_note": cfg_info.get("normaliser_note", ""),
