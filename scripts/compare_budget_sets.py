@@ -12,10 +12,7 @@ import json
 
 import numpy as np
 
-
-def _g(u, base, oracle):
-    gap = oracle - base
-    return (u - base) / gap if abs(gap) > 1e-12 else float("nan")
+from metareason_ros.core.evaluation.protocol import gap_closed
 
 
 def compare(five: dict, one: dict, methods) -> dict:
@@ -32,7 +29,7 @@ def compare(five: dict, one: dict, methods) -> dict:
                     if m in r:
                         u = r[m]["mean"]
                         cell[f"{m}_{tag}_U"] = u
-                        cell[f"{m}_{tag}_G"] = _g(u, base, oracle)
+                        cell[f"{m}_{tag}_G"] = gap_closed(u, base, oracle)
                         cell[f"{m}_{tag}_mean_stop_step"] = r[m]["mean_stop_step"]
                         rows[m][tag].append(cell[f"{m}_{tag}_G"])
             cells[f"{planner} w={w}"] = cell
