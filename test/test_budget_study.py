@@ -89,6 +89,30 @@ def test_profile_shape_tells_one_dominant_jump_from_many_small_rises():
         profile_shape(np.zeros((0, 3)))
 
 
+def _numbers(study):
+    """The study without what depends on the run (clock, date, argv, the worker count)."""
+    out = dict(study)
+    out["meta"] = {k: v for k, v in study["meta"].items()
+                   if k not in ("train_seconds", "date", "wall_s", "argv", "workers")}
+    return json.loads(json.dumps(out, default=str))
+
+
+def test_a_process_pool_gives_the_numbers_of_one_process(dataset, study):
+    """The stages on two processes (one torch thread each) score exactly what one process does,
+    a torch-trained method included."""
+    from metareason_ros.core.evaluation.budget import budget_study
+
+    kw = dict(budgets=BUDGETS, methods=METHODS + ["dos"], progress=False, seed=0,
+              method_opts={"dos": {"epochs": 2, "min_steps": 4, "eval_every": 2}})
+    one = budget_study([dataset], workers=1, **kw)
+    two = budget_study([dataset], workers=2, **kw)
+    assert two["meta"]["workers"] == 2 and one["meta"]["workers"] == 1
+    assert _numbers(one) == _numbers(two)
+    assert set(one["mean_G"]["0.4"]) >= {"dos", "model_based"}
+    for m in METHODS + ["oracle"]:  # adding a method changes no other method's numbers
+        assert one["mean_G"]["0.4"][m] == study["mean_G"]["0.4"][m], m
+
+
 def test_recorded_budget_is_the_identity_and_matches_load_many(dataset):
     """At the recorded budget the derived profiles are the dataset's own, and the sets the study
     trains and tests on are the ones `metareason train` / `evaluate` build (load_many)."""

@@ -45,6 +45,10 @@ def add_parser(sub) -> None:
                                           "(the baselines of G) (default: all: "
                                           + ", ".join(METHODS) + ")")
     p.add_argument("--seed", type=int, default=0, help="training seed (default: 0)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="run the (budget, planner) stages on N processes, one torch thread "
+                        "each (default: the CPU count, at most the number of stages; 1 runs "
+                        "them in this process)")
     p.add_argument("--json", default=None, metavar="OUT.json", help="write all numbers here")
     p.add_argument("--from-json", default=None, metavar="STUDY.json",
                    help="train and score nothing: write --out and --plot again from the JSON "
@@ -78,7 +82,7 @@ def run(args) -> int:
                              normaliser=args.normaliser, seed=args.seed, methods=args.methods,
                              progress=not args.no_progress,
                              normaliser_models=args.normaliser_models,
-                             argv=list(sys.argv))
+                             argv=list(sys.argv), workers=_workers(args.workers))
         study = json.loads(dump_json(finite(study)))
     if args.json:
         with open(args.json, "w", encoding="utf-8") as f:
@@ -91,6 +95,14 @@ def run(args) -> int:
         plot(study, args.plot)
     print(report)
     return 0
+
+
+def _workers(n) -> int:
+    if n is None:
+        return max(1, os.cpu_count() or 1)
+    if n < 1:
+        raise ValueError(f"--workers: {n} is not a number of processes; give 1 or more")
+    return n
 
 
 def _read_study(path: str) -> dict:

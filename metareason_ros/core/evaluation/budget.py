@@ -129,6 +129,33 @@ def _cell(rows: dict, test, steps: int, budget: float) -> dict:
             "test_workspaces": int(len(np.unique(test.workspace_id)))}
 
 
+def run_stage(task: dict):
+    """One (budget, planner) stage: train every method on ``task["train"]`` and score it on
+    ``task["test"]``. Top level and self-contained so a process pool can run it; returns
+    (index, evaluate's rows, training seconds per method, wall seconds)."""
+    from ..policies.simple import FixedTimePolicy, RandomStopPolicy
+
+    t0 = time.monotonic()
+    if task.get("threads"):
+        import torch
+
+        torch.set_num_threads(int(task["threads"]))
+    train, test, ws = task["train"], task["test"], task["ws"]
+    pols, train_s = {}, {}
+    for m in task["methods"]:
+        pol, info = train_method(m, train, ws, seed=task["seed"],
+                                 val_fraction=task["val_fraction"],
+                                 progress=bool(task.get("progress")),
+                                 **dict(task["method_opts"].get(m, {})))
+        pols[m] = pol
+        train_s[m] = info["seconds"]
+    # the full-budget baseline (stop at T, every w) and random stopping, as evaluate
+    pols[FULL_BUDGET] = FixedTimePolicy([0.5], [train.steps], train.steps)
+    pols["random"] = RandomStopPolicy(0)
+    res = evaluate(pols, test, ws)
+    return task["index"], res, train_s, time.monotonic() - t0
+
+
 def profile_shape(q, jump: float = 0.1, dominant: float = 0.5) -> dict:
     """How a set of profiles improves after the first solution, which is what a learned stop
     can feed on: the paper's high G comes from profiles that make one big jump (a homotopy
@@ -160,12 +187,14 @@ def profile_shape(q, jump: float = 0.1, dominant: float = 0.5) -> dict:
 def budget_study(dataset_dirs, budgets=DEFAULT_BUDGETS, ws=DEFAULT_WS, planners=None,
                  normaliser: str = "ground_truth", seed: int = 0, methods=None,
                  progress: bool = True, normaliser_models: str | None = None,
-                 val_fraction: float = 0.2, argv=None, method_opts: dict | None = None) -> dict:
+                 val_fraction: float = 0.2, argv=None, method_opts: dict | None = None,
+                 workers: int = 1) -> dict:
     """Train and evaluate every method at every budget (see the module docstring); a JSON-ready
-    dict (NaN may remain: pass it through ``cli.common.finite`` before writing)."""
+    dict (NaN may remain: pass it through ``cli.common.finite`` before writing). ``workers`` > 1
+    runs the (budget, planner) stages on a process pool, one torch thread each: the networks are
+    small, so two processes use two cores better than one process with two threads."""
     from ..policies.data import planners_in, predicted_optima, profile_set
     from ..policies.registry import METHODS
-    from ..policies.simple import FixedTimePolicy, RandomStopPolicy
     from ..data.datasets import ProfileDataset
     from ..modelfiles import manifest_path
 
@@ -193,71 +222,88 @@ def budget_study(dataset_dirs, budgets=DEFAULT_BUDGETS, ws=DEFAULT_WS, planners=
             "fingerprints": [d.spec.get("fingerprint") for d in parts],
             "normaliser": normaliser or "ground_truth"}
     derived = {budget_key(b): _derive(parts, dataset_dirs, b) for b in budgets}  # errors first
+    workers = max(1, int(workers or 1))
+    splits, shapes = {}, {}
 
-    bar = _Progress(len(budgets) * len(planners), progress)
-    out_budgets, mean_G, mean_Gb, below, below_cells, saved, used_s, splits, train_seconds = \
-        {}, {}, {}, {}, {}, {}, {}, {}, {}
-    mean_Gc, shapes = {}, {}
+    stages, tasks = [], []  # (budget key, planner, train, test) in report order
+    for b in budgets:
+        key = budget_key(b)
+        for planner in planners:
+            data = profile_set(derived[key], pred, planner)
+            data.spec = {**spec, "budget": b}
+            if len(data):  # every complete profile of the planner, training and held-out
+                shapes.setdefault(key, {})[planner] = profile_shape(data.q_true)
+            train = data.subset(~data.held_out)
+            test = data.subset(data.held_out)
+            if len(train) == 0:
+                raise ValueError(f"--data: no complete {planner} runs outside the held-out "
+                                 "workspaces")
+            if len(test) == 0:
+                print(f"budget-study: {planner}: no held-out profiles in the data; skipped",
+                      file=sys.stderr)
+                continue
+            splits[planner] = {"training_profiles": len(train),
+                               "training_workspaces": int(len(np.unique(train.workspace_id))),
+                               "test_profiles": len(test),
+                               "test_workspaces": int(len(np.unique(test.workspace_id)))}
+            stages.append((key, planner, len(train), len(test)))
+            tasks.append({"index": len(tasks), "train": train, "test": test,
+                          "methods": methods, "ws": ws, "seed": seed,
+                          "val_fraction": val_fraction, "method_opts": method_opts or {},
+                          "threads": 1 if workers > 1 else None})
+    if not tasks:
+        raise ValueError("nothing to evaluate: no held-out profiles for any planner")
+
+    bar = _Progress(len(tasks), progress)
+    done = {}
+
+    def accept(out):
+        i, res, train_s, secs = out
+        done[i] = (res, train_s)
+        key, planner, n_train, n_test = stages[i]
+        bar.stage(f"budget {key} s, {planner}: {len(next(iter(res.values())))} methods, {n_train} train / "
+                  f"{n_test} test profiles, {secs:.1f} s")
+
     try:
-        for b in budgets:
-            key = budget_key(b)
-            ds = derived[key]
-            results, cells = {}, {}
-            for planner in planners:
-                t0 = time.monotonic()
-                data = profile_set(ds, pred, planner)
-                data.spec = {**spec, "budget": b}
-                if len(data):  # every complete profile of the planner, training and held-out
-                    shapes.setdefault(key, {})[planner] = profile_shape(data.q_true)
-                train = data.subset(~data.held_out)
-                test = data.subset(data.held_out)
-                if len(train) == 0:
-                    raise ValueError(f"--data: no complete {planner} runs outside the held-out "
-                                     "workspaces")
-                if len(test) == 0:
-                    print(f"budget-study: {planner}: no held-out profiles in the data; skipped",
-                          file=sys.stderr)
-                    bar.stage(f"budget {key} s, {planner}: skipped")
-                    continue
-                splits[planner] = {"training_profiles": len(train),
-                                   "training_workspaces": int(len(np.unique(train.workspace_id))),
-                                   "test_profiles": len(test),
-                                   "test_workspaces": int(len(np.unique(test.workspace_id)))}
-                pols, train_s = {}, {}
-                for m in methods:
-                    pol, info = train_method(m, train, ws, seed=seed, val_fraction=val_fraction,
-                                             progress=bar.tty,
-                                             **dict((method_opts or {}).get(m, {})))
-                    pols[m] = pol
-                    train_s[m] = info["seconds"]
-                # the full-budget baseline (stop at T, every w) and random stopping, as evaluate
-                pols[FULL_BUDGET] = FixedTimePolicy([0.5], [train.steps], train.steps)
-                pols["random"] = RandomStopPolicy(0)
-                res = evaluate(pols, test, ws)
-                results[planner] = res
-                cells[planner] = {w: _cell(rows, test, test.steps, b) for w, rows in res.items()}
-                train_seconds.setdefault(key, {})[planner] = train_s
-                bar.stage(f"budget {key} s, {planner}: {len(pols)} methods, {len(train)} train / "
-                          f"{len(test)} test profiles, {time.monotonic() - t0:.1f} s")
-            if not results:
-                raise ValueError("nothing to evaluate: no held-out profiles for any planner")
-            out_budgets[key] = cells
-            names = list(next(iter(next(iter(results.values())).values())))
-            summ = {m: summarise(results, m) for m in names}
-            mean_G[key] = {m: s["mean_G_fixed_time"] for m, s in summ.items()}
-            mean_Gb[key] = {m: s["mean_G_best_fixed_time"] for m, s in summ.items()}
-            mean_Gc[key] = {m: {"mean_G": s["mean_G_fixed_time_clear_cells"],
-                                "cells": s["clear_cells"]} for m, s in summ.items()}
-            below[key] = {m: len(s["cells_below_fixed_time"]) for m, s in summ.items()}
-            below_cells[key] = {m: s["cells_below_fixed_time"] for m, s in summ.items()}
-            per = {m: [c["methods"][m] for pc in cells.values() for c in pc.values()
-                       if m in c["methods"]] for m in names}
-            saved[key] = {m: float(np.mean([r["time_saved_fraction"] for r in v]))
-                          for m, v in per.items()}
-            used_s[key] = {m: float(np.mean([r["mean_planning_time_s"] for r in v]))
-                           for m, v in per.items()}
+        if workers > 1 and len(tasks) > 1:
+            from ..data.datasets import pool_map
+
+            pool_map(run_stage, tasks, min(workers, len(tasks)), accept)
+        else:
+            for t in tasks:
+                accept(run_stage({**t, "progress": bar.tty}))
     finally:
         bar.close()
+
+    out_budgets, mean_G, mean_Gb, below, below_cells, saved, used_s, train_seconds = \
+        {}, {}, {}, {}, {}, {}, {}, {}
+    mean_Gc = {}
+    for key in dict.fromkeys(s[0] for s in stages):
+        b = float(key)
+        results, cells = {}, {}
+        for i, (k, planner, _, _) in enumerate(stages):
+            if k != key:
+                continue
+            res, train_s = done[i]
+            test = tasks[i]["test"]
+            results[planner] = res
+            cells[planner] = {w: _cell(rows, test, test.steps, b) for w, rows in res.items()}
+            train_seconds.setdefault(key, {})[planner] = train_s
+        out_budgets[key] = cells
+        names = list(next(iter(next(iter(results.values())).values())))
+        summ = {m: summarise(results, m) for m in names}
+        mean_G[key] = {m: s["mean_G_fixed_time"] for m, s in summ.items()}
+        mean_Gb[key] = {m: s["mean_G_best_fixed_time"] for m, s in summ.items()}
+        mean_Gc[key] = {m: {"mean_G": s["mean_G_fixed_time_clear_cells"],
+                            "cells": s["clear_cells"]} for m, s in summ.items()}
+        below[key] = {m: len(s["cells_below_fixed_time"]) for m, s in summ.items()}
+        below_cells[key] = {m: s["cells_below_fixed_time"] for m, s in summ.items()}
+        per = {m: [c["methods"][m] for pc in cells.values() for c in pc.values()
+                   if m in c["methods"]] for m in names}
+        saved[key] = {m: float(np.mean([r["time_saved_fraction"] for r in v]))
+                      for m, v in per.items()}
+        used_s[key] = {m: float(np.mean([r["mean_planning_time_s"] for r in v]))
+                       for m, v in per.items()}
 
     meta_data = []
     for p, ds in zip(dataset_dirs, parts):
@@ -278,7 +324,7 @@ def budget_study(dataset_dirs, budgets=DEFAULT_BUDGETS, ws=DEFAULT_WS, planners=
                  "ws": [str(w) for w in ws], "planners": planners, "methods": methods,
                  "normaliser": normaliser or "ground_truth", "seed": seed,
                  "val_fraction": val_fraction, "splits": splits,
-                 "train_seconds": train_seconds,
+                 "train_seconds": train_seconds, "workers": workers,
                  "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
                  "machine": {"machine": platform.machine(), "cpus": os.cpu_count()},
                  "argv": list(argv) if argv is not None else None,
