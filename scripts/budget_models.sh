@@ -1,18 +1,27 @@
 #!/usr/bin/env bash
 # The models shipped for the 5 s budget (models/budgets/5s), from the budget study's dataset, and
 # their held-out evaluation beside the 1 s models' on the same 5 s profiles.
-#   bash scripts/budget_models.sh [DATA_DIR]
+#   bash scripts/budget_models.sh [DATA_DIR] [--evaluate-only]
+# --evaluate-only scores the shipped sets on DATA_DIR's held-out profiles without training (the
+# held-out workspaces are never trained on, so a grown dataset's are a superset).
 # Trained as the 1 s set is (`metareason reproduce`: the CNN normaliser, seed 2021): DOS and the
-# model-based method, the learned stops below fixed time in no cell at any budget of the budget
-# study (docs/results.md), and the fixed-time baselines. The meta-reasoner decides an episode
+# model-based method, below fixed time in no cell at any budget of the budget study
+# (docs/results.md), and the fixed-time baselines. The meta-reasoner decides an episode
 # that runs 5 s with this set (docs/ros.md).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 DATA="${1:-data/budget5}"
+TRAIN=1
+if [ "${2:-}" = "--evaluate-only" ]; then TRAIN=0; elif [ -n "${2:-}" ]; then
+  echo "usage: bash scripts/budget_models.sh [DATA_DIR] [--evaluate-only]" >&2; exit 2
+fi
 MR=.venv/bin/metareason
 SETS=("$DATA/two_passages" "$DATA/forest")
-"$MR" train --method all --methods dos model_based best_fixed_time fixed_time --data "${SETS[@]}" \
-  --normaliser cnn --models models --seed 2021 --out models/budgets/5s/policies --no-progress
+if [ "$TRAIN" = 1 ]; then
+  "$MR" train --method all --methods dos model_based best_fixed_time fixed_time \
+    --data "${SETS[@]}" --normaliser cnn --models models --seed 2021 \
+    --out models/budgets/5s/policies --no-progress
+fi
 for m in models/budgets/5s models; do  # the 5 s set, then the 1 s set on the same 5 s profiles
   tag=$([ "$m" = models ] && echo 1s || echo 5s)
   "$MR" evaluate --data "${SETS[@]}" --models "$m" --normaliser cnn --normaliser-models models \
