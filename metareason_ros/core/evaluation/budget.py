@@ -225,7 +225,7 @@ def budget_study(dataset_dirs, budgets=DEFAULT_BUDGETS, ws=DEFAULT_WS, planners=
     workers = max(1, int(workers or 1))
     splits, shapes = {}, {}
 
-    stages, tasks = [], []  # (budget key, planner, train, test) in report order
+    tasks = []  # one per (budget, planner) stage, in report order
     for b in budgets:
         key = budget_key(b)
         for planner in planners:
@@ -246,8 +246,8 @@ def budget_study(dataset_dirs, budgets=DEFAULT_BUDGETS, ws=DEFAULT_WS, planners=
                                "training_workspaces": int(len(np.unique(train.workspace_id))),
                                "test_profiles": len(test),
                                "test_workspaces": int(len(np.unique(test.workspace_id)))}
-            stages.append((key, planner, len(train), len(test)))
-            tasks.append({"index": len(tasks), "train": train, "test": test,
+            tasks.append({"index": len(tasks), "key": key, "planner": planner,
+                          "train": train, "test": test,
                           "methods": methods, "ws": ws, "seed": seed,
                           "val_fraction": val_fraction, "method_opts": method_opts or {},
                           "threads": 1 if workers > 1 else None})
@@ -260,9 +260,10 @@ def budget_study(dataset_dirs, budgets=DEFAULT_BUDGETS, ws=DEFAULT_WS, planners=
     def accept(out):
         i, res, train_s, secs = out
         done[i] = (res, train_s)
-        key, planner, n_train, n_test = stages[i]
-        bar.stage(f"budget {key} s, {planner}: {len(next(iter(res.values())))} methods, {n_train} train / "
-                  f"{n_test} test profiles, {secs:.1f} s")
+        t = tasks[i]
+        bar.stage(f"budget {t['key']} s, {t['planner']}: {len(next(iter(res.values())))} "
+                  f"methods, {len(t['train'])} train / {len(t['test'])} test profiles, "
+                  f"{secs:.1f} s")
 
     try:
         if workers > 1 and len(tasks) > 1:
@@ -278,14 +279,12 @@ def budget_study(dataset_dirs, budgets=DEFAULT_BUDGETS, ws=DEFAULT_WS, planners=
     out_budgets, mean_G, mean_Gb, below, below_cells, saved, used_s, train_seconds = \
         {}, {}, {}, {}, {}, {}, {}, {}
     mean_Gc = {}
-    for key in dict.fromkeys(s[0] for s in stages):
+    for key in dict.fromkeys(t["key"] for t in tasks):
         b = float(key)
         results, cells = {}, {}
-        for i, (k, planner, _, _) in enumerate(stages):
-            if k != key:
-                continue
-            res, train_s = done[i]
-            test = tasks[i]["test"]
+        for t in (t for t in tasks if t["key"] == key):
+            res, train_s = done[t["index"]]
+            planner, test = t["planner"], t["test"]
             results[planner] = res
             cells[planner] = {w: _cell(rows, test, test.steps, b) for w, rows in res.items()}
             train_seconds.setdefault(key, {})[planner] = train_s
