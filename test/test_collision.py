@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from metareason_ros.core.world.collision import (BLOCKED, FREE, CSpaceMap, exact_collides,
-                                                 squares_touch_polygon)
+                                                 squares_touch_polygon, touched_cells)
 from metareason_ros.core.data.distributions import two_passages
 from metareason_ros.core.world.robot import Robot
 from metareason_ros.core.world.workspace import Workspace
@@ -78,6 +78,25 @@ def test_exact_check_known_cases():
     assert exact_collides(ws2, robot, 55.0, 50.5, 0.0)  # robot edge at x = 60 touches
     assert not exact_collides(ws2, robot, 54.9, 50.5, 0.0)
     assert exact_collides(ws2, robot, 60.5, 50.5, 0.3)  # obstacle wholly inside the footprint
+
+
+def test_exact_check_is_the_answer_of_its_touched_cells():
+    """exact_collides tests only the outside or occupied cells of the footprint's box: the same
+    answer as asking whether any cell touched_cells returns is outside or occupied."""
+    robot = Robot.l_shape()
+    for name in sorted(MAPS):
+        ws = MAPS[name]()
+        rng = np.random.default_rng(zlib.crc32(name.encode()) + 1)
+        xmin, ymin, xmax, ymax = ws.bounds
+        n = 150  # half of them near or beyond the map's edge
+        x = np.r_[rng.uniform(xmin, xmax, n), rng.uniform(xmin - 40, xmin + 40, n)]
+        y = np.r_[rng.uniform(ymin, ymax, n), rng.uniform(ymin - 40, ymax + 40, n)]
+        yaw = rng.uniform(-math.pi, math.pi, 2 * n)
+        for pose in zip(x, y, yaw):
+            cols, rows = touched_cells(ws, robot, *pose)
+            out = (cols < 0) | (rows < 0) | (cols >= ws.width) | (rows >= ws.height)
+            expected = bool(out.any()) or bool(ws.occupied[rows[~out], cols[~out]].any())
+            assert exact_collides(ws, robot, *pose) == expected, (name, pose)
 
 
 def test_square_polygon_test_matches_sampling():

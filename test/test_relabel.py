@@ -158,25 +158,25 @@ def test_a_terminated_relabel_records_what_it_wrote_and_resumes(tmp_path):
     from _procs import has_parquet, signal_when
     from metareason_ros.core.optimum.lattice import METHOD
 
-    out = str(tmp_path / "six")
-    generate(dataclasses.replace(_old_spec(), workspaces=6), out, workers=1, progress=False)
+    out = str(tmp_path / "three")
+    generate(dataclasses.replace(_old_spec(), workspaces=3), out, workers=1, progress=False)
     cmd = [sys.executable, "-m", "metareason_ros.cli.main", "optimum", "--data", out,
            "--workers", "1", "--no-progress"]
     code, err = signal_when(cmd, lambda: has_parquet(os.path.join(out, "optima")), 300,
                             signal.SIGTERM)
     assert code == 143 and b"terminated" in err, err[-2000:]
     done = len(read_optima(out))
-    assert 1 <= done < 6
+    assert 1 <= done < 3
     m = json.load(open(os.path.join(out, "manifest.json")))["optimum"]
     assert m["status"] == "running" and m["workspaces"] == done
     assert m["searched"] == {METHOD: done}
     assert [(h["workspaces_added"], h.get("interrupted"), h["method"]) for h in m["history"]] \
         == [(done, True, METHOD)]
-    assert relabel(out, workers=1, progress=False) == {"workspaces": 6, "done": 6,
-                                                       "added": 6 - done}
+    assert relabel(out, workers=1, progress=False) == {"workspaces": 3, "done": 3,
+                                                       "added": 3 - done}
     m = json.load(open(os.path.join(out, "manifest.json")))["optimum"]
     assert m["status"] == "complete" and [h["workspaces_added"] for h in m["history"]] == \
-        [done, 6 - done]
+        [done, 3 - done]
 
 
 def test_rerun_replaces_one_planner_only_once_complete(old_dataset, tmp_path):

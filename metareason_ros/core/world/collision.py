@@ -61,12 +61,28 @@ def touched_cells(ws: Workspace, robot: Robot, x: float, y: float, yaw: float):
 
 
 def exact_collides(ws: Workspace, robot: Robot, x: float, y: float, yaw: float) -> bool:
-    """Reference check: True if the footprint touches an occupied cell or leaves the map."""
-    cols, rows = touched_cells(ws, robot, x, y, yaw)
-    outside = (cols < 0) | (rows < 0) | (cols >= ws.width) | (rows >= ws.height)
-    if outside.any():
-        return True
-    return bool(ws.occupied[rows, cols].any())
+    """Reference check: True if the footprint touches an occupied cell or leaves the map.
+
+    The answer of ``touched_cells`` (does any touched cell lie outside or occupied?), with the
+    polygon test run on only those cells of the footprint's box that are outside or occupied:
+    the test is per cell, so the answer is the same, and most cells of a box are free."""
+    poly = robot.transformed(x, y, yaw)
+    u = (poly[:, 0] - ws.origin_x) / ws.resolution
+    v = (poly[:, 1] - ws.origin_y) / ws.resolution
+    c0, c1 = math.floor(u.min()) - 1, math.floor(u.max()) + 1  # as touched_cells: one of slack
+    r0, r1 = math.floor(v.min()) - 1, math.floor(v.max()) + 1
+    ci0, ci1 = max(c0, 0), min(c1, ws.width - 1)
+    ri0, ri1 = max(r0, 0), min(r1, ws.height - 1)
+    rr, cc = np.nonzero(ws.occupied[ri0:ri1 + 1, ci0:ci1 + 1]) if ci0 <= ci1 and ri0 <= ri1 \
+        else (np.zeros(0, int), np.zeros(0, int))
+    rr, cc = rr + ri0, cc + ci0
+    if (c0, r0, c1, r1) != (ci0, ri0, ci1, ri1):  # the box leaves the map: its outside cells
+        oc, orow = np.meshgrid(np.arange(c0, c1 + 1), np.arange(r0, r1 + 1))
+        out = (oc < 0) | (orow < 0) | (oc >= ws.width) | (orow >= ws.height)
+        cc, rr = np.concatenate((cc, oc[out])), np.concatenate((rr, orow[out]))
+    if len(cc) == 0:
+        return False
+    return bool(squares_touch_polygon(cc + 0.5, rr + 0.5, 0.5, np.column_stack((u, v))).any())
 
 
 def interpolate_se2(a, b, step_xy: float, step_yaw: float) -> np.ndarray:
