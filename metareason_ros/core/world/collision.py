@@ -46,15 +46,21 @@ def squares_touch_polygon(cx: np.ndarray, cy: np.ndarray, half: float,
     return inside | edge_hit.any(axis=1)
 
 
-def touched_cells(ws: Workspace, robot: Robot, x: float, y: float, yaw: float):
-    """All grid cells (cols, rows; possibly outside the grid) the footprint at a pose touches."""
+def _footprint_box(ws: Workspace, robot: Robot, x: float, y: float, yaw: float):
+    """The footprint at a pose in cell units (u, v) and the inclusive cell box (c0, r0, c1, r1)
+    any touched cell lies in: one cell of slack each side, as a square that only touches the
+    footprint's edge counts."""
     poly = robot.transformed(x, y, yaw)
     u = (poly[:, 0] - ws.origin_x) / ws.resolution
     v = (poly[:, 1] - ws.origin_y) / ws.resolution
-    # One cell of slack each side: a square that only touches the footprint's edge counts.
-    cols = np.arange(math.floor(u.min()) - 1, math.floor(u.max()) + 2)
-    rows = np.arange(math.floor(v.min()) - 1, math.floor(v.max()) + 2)
-    cc, rr = np.meshgrid(cols, rows)
+    return u, v, (math.floor(u.min()) - 1, math.floor(v.min()) - 1,
+                  math.floor(u.max()) + 1, math.floor(v.max()) + 1)
+
+
+def touched_cells(ws: Workspace, robot: Robot, x: float, y: float, yaw: float):
+    """All grid cells (cols, rows; possibly outside the grid) the footprint at a pose touches."""
+    u, v, (c0, r0, c1, r1) = _footprint_box(ws, robot, x, y, yaw)
+    cc, rr = np.meshgrid(np.arange(c0, c1 + 1), np.arange(r0, r1 + 1))
     cc, rr = cc.ravel(), rr.ravel()
     hit = squares_touch_polygon(cc + 0.5, rr + 0.5, 0.5, np.column_stack((u, v)))
     return cc[hit], rr[hit]
@@ -66,11 +72,7 @@ def exact_collides(ws: Workspace, robot: Robot, x: float, y: float, yaw: float) 
     The answer of ``touched_cells`` (does any touched cell lie outside or occupied?), with the
     polygon test run on only those cells of the footprint's box that are outside or occupied:
     the test is per cell, so the answer is the same, and most cells of a box are free."""
-    poly = robot.transformed(x, y, yaw)
-    u = (poly[:, 0] - ws.origin_x) / ws.resolution
-    v = (poly[:, 1] - ws.origin_y) / ws.resolution
-    c0, c1 = math.floor(u.min()) - 1, math.floor(u.max()) + 1  # as touched_cells: one of slack
-    r0, r1 = math.floor(v.min()) - 1, math.floor(v.max()) + 1
+    u, v, (c0, r0, c1, r1) = _footprint_box(ws, robot, x, y, yaw)
     ci0, ci1 = max(c0, 0), min(c1, ws.width - 1)
     ri0, ri1 = max(r0, 0), min(r1, ws.height - 1)
     rr, cc = np.nonzero(ws.occupied[ri0:ri1 + 1, ci0:ci1 + 1]) if ci0 <= ci1 and ri0 <= ri1 \
