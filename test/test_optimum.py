@@ -90,8 +90,7 @@ def test_vertex_moves_and_partial_shortcuts_straighten_a_bent_path():
 
     ctx = _ctx(_open_map())
     cs = ctx.cspace
-    args = (cs.cube, cs.occupied, cs.footprint, cs.origin_x, cs.origin_y, 1.0 / cs.resolution,
-            cs.margin, cs.radius, cs.motion_step)
+    args = cs.kernel_args()
     bent = np.array([[10.0, 30.0, 0.0], [20.0, 40.0, 0.8], [30.0, 45.0, -0.8],
                      [40.0, 40.0, 0.8], [50.0, 30.0, 0.0]])
     before = _search.se2_length(bent)

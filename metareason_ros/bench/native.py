@@ -207,8 +207,7 @@ def native_checker_mismatches(cspace, a, b, build_dir=None):
         log.warning("native check failed: %s: %s", type(exc).__name__, exc)
         return None
     cs = cspace
-    common = (cs.cube, cs.occupied, cs.footprint, cs.origin_x, cs.origin_y, 1.0 / cs.resolution,
-              cs.margin)
+    common = cs.kernel_args()[:7]
     k = kernels()
     want_state = np.array([k["state_free"](*common, *q) for q in b], dtype=int)
     want_motion = np.array([k["motion_free"](*common, cs.radius, cs.motion_step, *p, *q) > 0

@@ -12,7 +12,7 @@ import math
 import numba
 import numpy as np
 
-from ..world._kernels import exact_free, motion_free, wrap_delta
+from ..world._kernels import cmap_n_yaw, exact_free, motion_free, state_class, wrap_delta
 
 jit = numba.njit(cache=True, nogil=True)
 INF = math.inf
@@ -60,7 +60,7 @@ def relaxed_distance(passable, res, goal_x, goal_y, tol, ox, oy):
 
 
 @jit
-def _valid(valid, cube, occ, fp, ox, oy, inv_res, margin, res, n, w, hw, s):
+def _valid(valid, cmap, occ, fp, ox, oy, inv_res, margin, res, n, w, hw, s):
     v = valid[s]
     if v >= 0:
         return v == 1
@@ -68,7 +68,7 @@ def _valid(valid, cube, occ, fp, ox, oy, inv_res, margin, res, n, w, hw, s):
     rem = s - b * hw
     r = rem // w
     c = rem - r * w
-    k = cube[b, r, c]
+    k = state_class(cmap, b, r, c)
     if k == 0:
         ok = True
     elif k == 2:
@@ -82,7 +82,7 @@ def _valid(valid, cube, occ, fp, ox, oy, inv_res, margin, res, n, w, hw, s):
 
 
 @jit
-def lattice_search(cube, occ, fp, ox, oy, inv_res, margin, radius, step, h2d,
+def lattice_search(cmap, occ, fp, ox, oy, inv_res, margin, radius, step, h2d,
                    sx, sy, syaw, gx, gy, gyaw, tol, weight, max_expansions):
     """A* from the start pose to any lattice state within ``tol`` (SE(2) distance) of the goal;
     ``weight`` > 1 inflates the heuristic (weighted A*: at most that factor above the lattice's
@@ -93,7 +93,8 @@ def lattice_search(cube, occ, fp, ox, oy, inv_res, margin, radius, step, h2d,
     (b * h * w + r * w + c) from the first lattice state to the goal state, and how many states
     were expanded; cost is inf and states empty when the lattice holds no path.
     """
-    n, h, w = cube.shape
+    n = cmap_n_yaw(cmap)
+    h, w = occ.shape
     hw = h * w
     res = 1.0 / inv_res
     bin_w = 2.0 * math.pi / n
@@ -119,11 +120,11 @@ def lattice_search(cube, occ, fp, ox, oy, inv_res, margin, radius, step, h2d,
                 if r < 0 or c < 0 or r >= h or c >= w:
                     continue
                 s = b * hw + r * w + c
-                if not _valid(valid, cube, occ, fp, ox, oy, inv_res, margin, res, n, w, hw, s):
+                if not _valid(valid, cmap, occ, fp, ox, oy, inv_res, margin, res, n, w, hw, s):
                     continue
                 x = ox + (c + 0.5) * res
                 y = oy + (r + 0.5) * res
-                if motion_free(cube, occ, fp, ox, oy, inv_res, margin, radius, step,
+                if motion_free(cmap, occ, fp, ox, oy, inv_res, margin, radius, step,
                                sx, sy, syaw, x, y, yaw) <= 0:
                     continue
                 d = math.hypot(x - sx, y - sy) + YAW_WEIGHT * abs(wrap_delta(yaw - syaw))
@@ -148,7 +149,7 @@ def lattice_search(cube, occ, fp, ox, oy, inv_res, margin, radius, step, h2d,
         if math.hypot(x - gx, y - gy) + YAW_WEIGHT * abs(wrap_delta(yaw - gyaw)) <= tol:
             goal_state = s
             break
-        free_here = cube[b, r, c] == 0
+        free_here = state_class(cmap, b, r, c) == 0
         gs = g[s]
         for m in range(10):
             if m < 8:
@@ -173,17 +174,18 @@ def lattice_search(cube, occ, fp, ox, oy, inv_res, margin, radius, step, h2d,
             ng = gs + cost
             if ng >= g[t]:
                 continue
-            if not _valid(valid, cube, occ, fp, ox, oy, inv_res, margin, res, n, w, hw, t):
+            if not _valid(valid, cmap, occ, fp, ox, oy, inv_res, margin, res, n, w, hw, t):
                 continue
             # Within one bin a move between the centres of two FREE cells (and, for a diagonal
             # move, the two cells beside its corner), or a rotation between two FREE bins,
             # stays in FREE states: no check.
-            skip = free_here and cube[bb, rr, cc] == 0
+            skip = free_here and state_class(cmap, bb, rr, cc) == 0
             if skip and dr != 0 and dc != 0:
-                skip = cube[b, r + dr, c] == 0 and cube[b, r, c + dc] == 0
+                skip = (state_class(cmap, b, r + dr, c) == 0
+                        and state_class(cmap, b, r, c + dc) == 0)
             if not skip:
                 tyaw = -math.pi + (bb + 0.5) * bin_w
-                if motion_free(cube, occ, fp, ox, oy, inv_res, margin, radius, step,
+                if motion_free(cmap, occ, fp, ox, oy, inv_res, margin, radius, step,
                                x, y, yaw, ox + (cc + 0.5) * res, oy + (rr + 0.5) * res,
                                tyaw) <= 0:
                     continue
@@ -206,7 +208,7 @@ def lattice_search(cube, occ, fp, ox, oy, inv_res, margin, radius, step, h2d,
 
 
 @jit
-def string_pull(cube, occ, fp, ox, oy, inv_res, margin, radius, step, poses):
+def string_pull(cmap, occ, fp, ox, oy, inv_res, margin, radius, step, poses):
     """Greedy shortcut: from each kept pose, jump to the farthest later pose the planner's
     motion check allows (the path is feasible pose to pose, so a jump of one always is)."""
     n = poses.shape[0]
@@ -218,7 +220,7 @@ def string_pull(cube, occ, fp, ox, oy, inv_res, margin, radius, step, poses):
     while i < n - 1:
         j = n - 1
         while j > i + 1:
-            if motion_free(cube, occ, fp, ox, oy, inv_res, margin, radius, step,
+            if motion_free(cmap, occ, fp, ox, oy, inv_res, margin, radius, step,
                            poses[i, 0], poses[i, 1], poses[i, 2],
                            poses[j, 0], poses[j, 1], poses[j, 2]) > 0:
                 break
@@ -285,7 +287,7 @@ def _random_span(p):
 
 
 @jit
-def shortcut(cube, occ, fp, ox, oy, inv_res, margin, radius, step, poses, tries, seed):
+def shortcut(cmap, occ, fp, ox, oy, inv_res, margin, radius, step, poses, tries, seed):
     """Random shortcuts between two points anywhere along the path (not only its vertices),
     kept when the straight SE(2) motion is shorter and passes the planner's motion check.
     Seeded: the same path and seed give the same result."""
@@ -301,7 +303,7 @@ def shortcut(cube, occ, fp, ox, oy, inv_res, margin, radius, step, poses, tries,
         direct = math.hypot(x2 - x1, y2 - y1) + YAW_WEIGHT * abs(wrap_delta(t2 - t1))
         if direct >= (b - a) - 1e-9:
             continue
-        if motion_free(cube, occ, fp, ox, oy, inv_res, margin, radius, step,
+        if motion_free(cmap, occ, fp, ox, oy, inv_res, margin, radius, step,
                        x1, y1, t1, x2, y2, t2) <= 0:
             continue
         q = np.empty((i + 1 + 2 + (n - j - 1), 3))
@@ -314,7 +316,7 @@ def shortcut(cube, occ, fp, ox, oy, inv_res, margin, radius, step, poses, tries,
 
 
 @jit
-def partial_shortcut(cube, occ, fp, ox, oy, inv_res, margin, radius, step, poses, tries, seed):
+def partial_shortcut(cmap, occ, fp, ox, oy, inv_res, margin, radius, step, poses, tries, seed):
     """Shortcuts of one part of the pose at a time (as OMPL's partial shortcutting): between two
     points along the path, either x, y move on the straight line while each vertex between
     keeps its yaw (the robot still turns where it must, so the line can pass a corner the full
@@ -354,7 +356,7 @@ def partial_shortcut(cube, occ, fp, ox, oy, inv_res, margin, radius, step, poses
             continue
         ok = True
         for k in range(m + 1):
-            if motion_free(cube, occ, fp, ox, oy, inv_res, margin, radius, step,
+            if motion_free(cmap, occ, fp, ox, oy, inv_res, margin, radius, step,
                            q[k, 0], q[k, 1], q[k, 2], q[k + 1, 0], q[k + 1, 1],
                            q[k + 1, 2]) <= 0:
                 ok = False
@@ -370,7 +372,7 @@ def partial_shortcut(cube, occ, fp, ox, oy, inv_res, margin, radius, step, poses
 
 
 @jit
-def perturb(cube, occ, fp, ox, oy, inv_res, margin, radius, step, poses, tries, seed, sigma):
+def perturb(cmap, occ, fp, ox, oy, inv_res, margin, radius, step, poses, tries, seed, sigma):
     """Moves of single interior vertices (x, y and yaw by a Gaussian of ``sigma`` metres, and
     sigma / 2 radians), kept when the path gets shorter and both of the vertex's motions pass the
     planner's check: slides a bend along an obstacle to the corner that shortcuts between the
@@ -394,10 +396,10 @@ def perturb(cube, occ, fp, ox, oy, inv_res, margin, radius, step, poses, tries, 
             + YAW_WEIGHT * (abs(wrap_delta(yaw - a2)) + abs(wrap_delta(c2 - yaw)))
         if new >= old - 1e-9:
             continue
-        if motion_free(cube, occ, fp, ox, oy, inv_res, margin, radius, step,
+        if motion_free(cmap, occ, fp, ox, oy, inv_res, margin, radius, step,
                        a0, a1, a2, x, y, yaw) <= 0:
             continue
-        if motion_free(cube, occ, fp, ox, oy, inv_res, margin, radius, step,
+        if motion_free(cmap, occ, fp, ox, oy, inv_res, margin, radius, step,
                        x, y, yaw, c0, c1, c2) <= 0:
             continue
         p[k, 0], p[k, 1], p[k, 2] = x, y, yaw

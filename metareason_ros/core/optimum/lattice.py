@@ -71,12 +71,11 @@ def lattice_optimum(ctx: PlanningContext, start, goal, tolerance: float = 1.0, *
     passable = cs.passable().astype(np.uint8)
     h2d = _search.relaxed_distance(passable, cs.resolution, float(goal[0]), float(goal[1]),
                                     float(tolerance), cs.origin_x, cs.origin_y)
-    args = (cs.cube, cs.occupied, cs.footprint, cs.origin_x, cs.origin_y, inv, cs.margin,
-            cs.radius, cs.motion_step)
+    args = cs.kernel_args()
     sx, sy, syaw = (float(v) for v in start)
     gx, gy, gyaw = (float(v) for v in goal)
     syaw, gyaw = _wrap(syaw), _wrap(gyaw)
-    relaxed = float(h2d[int((sy - cs.origin_y) * inv) * cs.cube.shape[2]
+    relaxed = float(h2d[int((sy - cs.origin_y) * inv) * cs.occupied.shape[1]
                         + int((sx - cs.origin_x) * inv)])
     best, best_raw, best_path, expansions = math.inf, math.inf, None, 0
     for weight in weights:
@@ -120,7 +119,7 @@ def combine(result: OptimumResult, sampling_costs) -> OptimumResult:
 
 
 def _state_poses(cs, states: np.ndarray) -> np.ndarray:
-    n, h, w = cs.cube.shape
+    n, h, w = cs.shape
     b, rem = np.divmod(states, h * w)
     r, c = np.divmod(rem, w)
     return np.stack([cs.origin_x + (c + 0.5) * cs.resolution,
@@ -142,8 +141,7 @@ def _turning_points(poses: np.ndarray) -> np.ndarray:
 def _simplify(ctx: PlanningContext, poses: np.ndarray, seed: int) -> np.ndarray:
     """Shortcut rounds (compiled, seeded) until a round gains less than a millimetre."""
     cs = ctx.cspace
-    args = (cs.cube, cs.occupied, cs.footprint, cs.origin_x, cs.origin_y, 1.0 / cs.resolution,
-            cs.margin, cs.radius, cs.motion_step)
+    args = cs.kernel_args()
     best = _search.se2_length(poses)
     for r in range(SHORTCUT_ROUNDS):
         poses = _search.shortcut(*args, poses, SHORTCUT_TRIES, int(seed) * 1009 + r)

@@ -292,14 +292,17 @@ class PlanningContext:
         self._counter.n = value
 
     def __init__(self, workspace: Workspace, robot: Robot | None = None, *, n_yaw: int = 64,
-                 margin: float = 0.25):
+                 margin: float = 0.25, cspace: CSpaceMap | None = None):
+        """``cspace``: the workspace's C-space map when the caller has it already (an
+        incremental ``CSpaceMap.update``); else it is built here."""
         from ._ompl import ob
 
         self._counter = _WorkCounter()
         self.run_in_progress: _Run | None = None
         self.workspace = workspace
         self.robot = robot or Robot.l_shape()
-        self.cspace = CSpaceMap.build(workspace, self.robot, n_yaw=n_yaw, margin=margin)
+        self.cspace = cspace if cspace is not None else \
+            CSpaceMap.build(workspace, self.robot, n_yaw=n_yaw, margin=margin)
         k = kernels()
         self._state_free = k["state_free"]
         self._motion_free = k["motion_free"]
@@ -325,8 +328,7 @@ class PlanningContext:
     # ------------------------------------------------------------ checkers for OMPL
     def _make_validity_fn(self):
         cs = self.cspace
-        cube = cs.cube.tobytes()
-        n, h, w = cs.cube.shape
+        n, h, w = cs.shape
         hw = h * w
         ox, oy, inv = cs.origin_x, cs.origin_y, 1.0 / cs.resolution
         per_rad = n / (2 * math.pi)
@@ -334,6 +336,33 @@ class PlanningContext:
         exact = self._exact_free
         occ, fp, margin = cs.occupied, cs.footprint, cs.margin
         counter = self._counter  # not ctx itself: see _WorkCounter
+        if cs.mode == "band":
+            # One byte a cell decides most states; a band cell's class is the compiled check's.
+            cells = cs.cmap[1].tobytes()
+            state_free = self._state_free
+            cmap = cs.cmap
+
+            def is_valid_band(s):
+                counter.n += 1
+                counter.state_checks += 1
+                x = s.getX()
+                y = s.getY()
+                u = (x - ox) * inv
+                v = (y - oy) * inv
+                if u < 0.0 or v < 0.0 or u >= w or v >= h:
+                    counter.state_fails += 1
+                    return False
+                c = cells[int(v) * w + int(u)]
+                if c == 0:
+                    return True
+                if c == 2 or not state_free(cmap, occ, fp, ox, oy, inv, margin, x, y,
+                                            s.getYaw()):
+                    counter.state_fails += 1
+                    return False
+                return True
+
+            return is_valid_band
+        cube = cs.cube.tobytes()
 
         def is_valid(s):
             counter.n += 1
@@ -372,7 +401,7 @@ class PlanningContext:
             raise PlanningError(f"{tag}_OUTSIDE_MAP", f"{which} ({x:.2f}, {y:.2f}) is outside "
                                 f"the map [{xmin:.1f}, {xmax:.1f}] x [{ymin:.1f}, {ymax:.1f}]")
         cs = self.cspace
-        if not self._state_free(cs.cube, cs.occupied, cs.footprint, cs.origin_x, cs.origin_y,
+        if not self._state_free(cs.cmap, cs.occupied, cs.footprint, cs.origin_x, cs.origin_y,
                                 1.0 / cs.resolution, cs.margin, x, y, _wrap(yaw)):
             raise PlanningError(f"{tag}_OCCUPIED", f"the robot at {which} ({x:.2f}, {y:.2f}, "
                                 f"yaw {yaw:.2f}) overlaps an obstacle or the map's edge")
@@ -444,7 +473,7 @@ class PlanningContext:
                                float(tolerance), cs.origin_x, cs.origin_y)
         inv = 1.0 / cs.resolution
         col, row = int((start[0] - cs.origin_x) * inv), int((start[1] - cs.origin_y) * inv)
-        return bool(np.isfinite(h2d[row * cs.cube.shape[2] + col]))
+        return bool(np.isfinite(h2d[row * cs.occupied.shape[1] + col]))
 
     def _state(self, pose):
         from ._ompl import ob
@@ -461,8 +490,7 @@ def _make_motion_validator(ctx: PlanningContext):
     from ._ompl import ob
 
     cs = ctx.cspace
-    args = (cs.cube, cs.occupied, cs.footprint, cs.origin_x, cs.origin_y, 1.0 / cs.resolution,
-            cs.margin, cs.radius, cs.motion_step)
+    args = cs.kernel_args()
     motion = ctx._motion_free
     counter = ctx._counter
     si = weakref.ref(ctx.si)  # the validator is owned by si: a strong reference is a cycle

@@ -132,22 +132,84 @@ def _entry() -> None:
                  opts["n_yaw"], opts["margin"])
 
 
+class _Builder:
+    """The child's map builds, on a thread of their own: requests go on planning on the
+    structures in use while the next map is built (its numba kernels run without the GIL), and
+    the new context is swapped in between two requests. Each build starts from the last one
+    built (``CSpaceMap.update``: unchanged content is free, a changed one costs what changed).
+    Of several maps queued while one builds, only the newest is built; the others are
+    reported superseded."""
+
+    def __init__(self, robot, n_yaw, margin, send, serving: threading.Lock):
+        self.robot, self.n_yaw, self.margin = robot, n_yaw, margin
+        self.send, self.serving = send, serving
+        self.ctx = None  # the context requests use
+        self._last = None  # the last context built (the next update's base)
+        self._queued = None  # (generation, workspace)
+        self._cond = threading.Condition()
+        threading.Thread(target=self._loop, name="map-builder", daemon=True).start()
+
+    def submit(self, generation: int, ws: Workspace) -> None:
+        with self._cond:
+            if self._queued is not None:
+                self._report(self._queued[0], 0.0, "superseded", False)
+            self._queued = (generation, ws)
+            self._cond.notify()
+
+    def _report(self, generation, seconds, error, unchanged) -> None:
+        self.send(_pack({"call": -1, "built": generation, "seconds": seconds, "error": error,
+                         "unchanged": unchanged}))
+
+    def _loop(self) -> None:
+        from .planner import PlanningContext
+
+        while True:
+            with self._cond:
+                while self._queued is None:
+                    self._cond.wait()
+                generation, ws = self._queued
+                self._queued = None
+            t0 = time.monotonic()
+            try:
+                last = self._last
+                if last is None:
+                    ctx, unchanged = PlanningContext(ws, self.robot, n_yaw=self.n_yaw,
+                                                     margin=self.margin), False
+                else:
+                    cs = last.cspace.update(ws)
+                    unchanged = cs is last.cspace
+                    ctx = last if unchanged else PlanningContext(
+                        ws, self.robot, n_yaw=self.n_yaw, margin=self.margin, cspace=cs)
+            except Exception as exc:  # noqa: BLE001 - reported to the caller
+                self._report(generation, time.monotonic() - t0,
+                             f"{type(exc).__name__}: {exc}", False)
+                continue
+            self._last = ctx
+            with self.serving:  # between two requests
+                self.ctx = ctx
+            try:
+                self._report(generation, 0.0 if unchanged else time.monotonic() - t0, None,
+                             unchanged)
+            except (OSError, ValueError):
+                return
+
+
 def _worker_main(conn, shared_stop, footprint, n_yaw, margin) -> None:
     """Serve build / check / plan requests until the pipe closes or 'quit' arrives."""
     # The parent decides when this process ends: Ctrl-C in a terminal reaches the whole process
     # group, and the parent must still be able to stop the run and collect its answer.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    from .planner import PlanningContext
 
     robot = Robot(np.asarray(footprint, dtype=float))
-    ctx = None
     send_lock = threading.Lock()
+    serving = threading.Lock()
 
     def send(data: bytes) -> None:
         with send_lock:
             conn.send_bytes(data)
 
+    builder = _Builder(robot, n_yaw, margin, send, serving)
     try:
         while True:
             try:
@@ -159,36 +221,38 @@ def _worker_main(conn, shared_stop, footprint, n_yaw, margin) -> None:
                 break
             try:
                 if op == "build":
-                    t0 = time.monotonic()
                     ws = Workspace(arrays["occupied"].astype(bool), header["resolution"],
                                    header["origin_x"], header["origin_y"])
-                    ctx = PlanningContext(ws, robot, n_yaw=n_yaw, margin=margin)
-                    send(_pack({"call": call, "ok": True, "seconds": time.monotonic() - t0}))
-                    continue
-                if ctx is None:
-                    raise PlanningError("NO_MAP", "the planning worker has no map yet")
-                if op == "check":
-                    ctx.check_pose(header["pose"], header["which"])
+                    builder.submit(header["generation"], ws)
                     send(_pack({"call": call, "ok": True}))
-                elif op == "plan":
-                    token = header["token"]
-                    stop = _SharedStop(shared_stop, token)
+                    continue
+                with serving:
+                    ctx = builder.ctx
+                    if ctx is None:
+                        raise PlanningError("NO_MAP", "the planning worker has no map yet")
+                    if op == "check":
+                        ctx.check_pose(header["pose"], header["which"])
+                        send(_pack({"call": call, "ok": True}))
+                    elif op == "plan":
+                        token = header["token"]
+                        stop = _SharedStop(shared_stop, token)
 
-                    def on_first(cost, token=token):
-                        send(_K_FIRST + _FIRST.pack(token, float(cost)))
+                        def on_first(cost, token=token):
+                            send(_K_FIRST + _FIRST.pack(token, float(cost)))
 
-                    def on_sample(step, t, cost, token=token):
-                        send(_K_SAMPLE + _SAMPLE.pack(token, int(step), float(t), float(cost)))
-                        return False
+                        def on_sample(step, t, cost, token=token):
+                            send(_K_SAMPLE + _SAMPLE.pack(token, int(step), float(t),
+                                                          float(cost)))
+                            return False
 
-                    res = ctx.plan(header["start"], header["goal"],
-                                   PlannerSpec(header["planner"], header["params"]),
-                                   RunConfig(**header["config"]), stop=stop,
-                                   on_sample=on_sample, on_first_solution=on_first)
-                    rh, ra = _result_arrays(res)
-                    send(_pack({"call": call, "ok": True, **rh}, ra))
-                else:
-                    raise PlanningError("PLANNER_ERROR", f"unknown worker request {op!r}")
+                        res = ctx.plan(header["start"], header["goal"],
+                                       PlannerSpec(header["planner"], header["params"]),
+                                       RunConfig(**header["config"]), stop=stop,
+                                       on_sample=on_sample, on_first_solution=on_first)
+                        rh, ra = _result_arrays(res)
+                        send(_pack({"call": call, "ok": True, **rh}, ra))
+                    else:
+                        raise PlanningError("PLANNER_ERROR", f"unknown worker request {op!r}")
             except PlanningError as exc:
                 send(_pack({"call": call, "ok": False, "code": exc.code,
                             "message": exc.message}))
@@ -245,6 +309,8 @@ class PlanningWorker:
         self._next_call = 0
         self._next_token = 0
         self._run = None  # (token, on_sample, on_first) of the plan in flight
+        self._builds: dict = {}  # generation -> on_done of each build not yet reported
+        self._next_generation = 0
         self._dead_reason = ""
         self._reader = threading.Thread(target=self._read, name="planning-worker-reader",
                                         daemon=True)
@@ -261,11 +327,48 @@ class PlanningWorker:
 
     # -- requests
     def build(self, workspace: Workspace, timeout: float = 120.0) -> float:
-        """Build the collision structures for ``workspace``; returns the seconds it took."""
-        h, _ = self._request({"op": "build", "resolution": workspace.resolution,
-                              "origin_x": workspace.origin_x, "origin_y": workspace.origin_y},
-                             {"occupied": workspace.occupied.astype(np.uint8)}, timeout)
-        return float(h["seconds"])
+        """Build the collision structures for ``workspace`` and wait until the worker plans on
+        them; returns the seconds the build took (0 when the content had not changed)."""
+        done = threading.Event()
+        out = {}
+
+        def on_done(seconds, error):
+            out.update(seconds=seconds, error=error)
+            done.set()
+
+        self.build_async(workspace, on_done)
+        if not done.wait(timeout):
+            self._proc.kill()
+            self._mark_dead(f"the planning worker did not build the map within {timeout:g} s "
+                            "and was killed")
+            raise WorkerCrashed(self._dead_reason)
+        if out["error"] is not None:
+            if not self.alive:
+                raise WorkerCrashed(out["error"])
+            raise PlanningError("INVALID_MAP", out["error"])
+        return float(out["seconds"])
+
+    def build_async(self, workspace: Workspace, on_done) -> None:
+        """Start building ``workspace``'s collision structures and return at once.
+
+        The worker goes on planning on its current structures; once the new ones are built it
+        swaps them in between two requests and ``on_done(seconds, error)`` runs (on this
+        object's reader thread; error None on success). A map queued behind a build in
+        progress and replaced by a newer one before its turn gets error "superseded". A map
+        whose content equals the last one built costs nothing (its seconds are 0)."""
+        with self._calls_lock:
+            self._next_generation += 1
+            generation = self._next_generation
+            self._builds[generation] = on_done
+        try:
+            self._request({"op": "build", "generation": generation,
+                           "resolution": workspace.resolution,
+                           "origin_x": workspace.origin_x, "origin_y": workspace.origin_y},
+                          {"occupied": workspace.occupied.astype(np.uint8)}, 30.0)
+        except Exception:
+            with self._calls_lock:
+                self._builds.pop(generation, None)
+            raise
 
     def check_pose(self, pose, which: str, timeout: float = 10.0) -> None:
         """Raise PlanningError(<WHICH>_OUTSIDE_MAP / _OCCUPIED / _INVALID) for a bad pose."""
@@ -362,6 +465,9 @@ class PlanningWorker:
                 self._record(kind, buf)
                 continue
             header, arrays = _unpack(buf)
+            if "built" in header:
+                self._built(header)
+                continue
             with self._calls_lock:
                 call = self._calls.get(header.get("call"))
             if call is not None:
@@ -389,10 +495,26 @@ class PlanningWorker:
         except Exception:  # noqa: BLE001 - a caller's callback must not end the reader
             traceback.print_exc()
 
+    def _built(self, header: dict) -> None:
+        with self._calls_lock:
+            on_done = self._builds.pop(header["built"], None)
+        if on_done is not None:
+            try:
+                on_done(float(header["seconds"]), header["error"])
+            except Exception:  # noqa: BLE001 - a caller's callback must not end the reader
+                traceback.print_exc()
+
     def _mark_dead(self, reason: str) -> None:
         if not self._dead_reason:
             self._dead_reason = reason
         with self._calls_lock:
             calls = list(self._calls.values())
+            builds = list(self._builds.values())
+            self._builds.clear()
         for call in calls:
             call.done.set()
+        for on_done in builds:
+            try:
+                on_done(0.0, reason)
+            except Exception:  # noqa: BLE001
+                traceback.print_exc()

@@ -57,15 +57,58 @@ def exact_free(occ, fp, ox, oy, inv_res, margin, x, y, yaw):
     return True
 
 
+# The C-space map as the kernels see it, a tuple ``cmap`` (see collision.CSpaceMap):
+#   (cube, cells, pref, optr, ody, ox0, ox1, iptr, idy, ix0, ix1, R)
+# cube: uint8 (n_yaw, h, w) classes, or (n_yaw, 0, 0) in band mode, where instead
+# cells: uint8 (h, w), FREE or BLOCKED at every yaw, or BAND (classes computed per query);
+# pref: row prefix sums of the occupancy grid padded by R occupied cells on every side;
+# optr/iptr + (dy, x0, x1): the row runs of each yaw bin's outer and inner mask.
+BAND = 3
+
+
 @jit
-def state_free(cube, occ, fp, ox, oy, inv_res, margin, x, y, yaw):
-    n_yaw, h, w = cube.shape
+def cmap_n_yaw(cmap):
+    return cmap[3].shape[0] - 1
+
+
+@jit
+def _runs_hit(pref, rr, cc, ptr, dys, x0s, x1s, b):
+    for j in range(ptr[b], ptr[b + 1]):
+        r = rr + dys[j]
+        if np.int64(pref[r, cc + x1s[j] + 1]) - np.int64(pref[r, cc + x0s[j]]) > 0:
+            return True
+    return False
+
+
+@jit
+def state_class(cmap, b, row, col):
+    """FREE (0), UNCERTAIN (1) or BLOCKED (2) of yaw bin b at an in-map cell: the cube's entry,
+    or in band mode the same value from the masks' row runs (an occupied-cell count each)."""
+    cube = cmap[0]
+    if cube.shape[1] > 0:
+        return cube[b, row, col]
+    k = cmap[1][row, col]
+    if k != BAND:
+        return k
+    pref = cmap[2]
+    R = cmap[11]
+    if _runs_hit(pref, row + R, col + R, cmap[7], cmap[8], cmap[9], cmap[10], b):
+        return 2
+    if _runs_hit(pref, row + R, col + R, cmap[3], cmap[4], cmap[5], cmap[6], b):
+        return 1
+    return 0
+
+
+@jit
+def state_free(cmap, occ, fp, ox, oy, inv_res, margin, x, y, yaw):
+    n_yaw = cmap_n_yaw(cmap)
+    h, w = occ.shape
     u = (x - ox) * inv_res
     v = (y - oy) * inv_res
     if u < 0.0 or v < 0.0 or u >= w or v >= h:
         return False
     b = int(math.floor((yaw + math.pi) * (n_yaw / (2.0 * math.pi)))) % n_yaw
-    k = cube[b, int(v), int(u)]
+    k = state_class(cmap, b, int(v), int(u))
     if k == 0:
         return True
     if k == 2:
@@ -74,10 +117,10 @@ def state_free(cube, occ, fp, ox, oy, inv_res, margin, x, y, yaw):
 
 
 @jit
-def states_free(cube, occ, fp, ox, oy, inv_res, margin, xs, ys, yaws):
+def states_free(cmap, occ, fp, ox, oy, inv_res, margin, xs, ys, yaws):
     out = np.empty(xs.shape[0], dtype=np.bool_)
     for i in range(xs.shape[0]):
-        out[i] = state_free(cube, occ, fp, ox, oy, inv_res, margin, xs[i], ys[i], yaws[i])
+        out[i] = state_free(cmap, occ, fp, ox, oy, inv_res, margin, xs[i], ys[i], yaws[i])
     return out
 
 
@@ -97,7 +140,7 @@ def wrap_delta(dt):
 
 
 @jit
-def motion_free(cube, occ, fp, ox, oy, inv_res, margin, radius, step,
+def motion_free(cmap, occ, fp, ox, oy, inv_res, margin, radius, step,
                 x1, y1, t1, x2, y2, t2):
     """+n if the n checked states are all free, -k if the k-th checked one is not."""
     dx = x2 - x1
@@ -119,7 +162,7 @@ def motion_free(cube, occ, fp, ox, oy, inv_res, margin, radius, step,
             t -= 2.0 * math.pi
         elif t < -math.pi:
             t += 2.0 * math.pi
-        if not state_free(cube, occ, fp, ox, oy, inv_res, margin,
+        if not state_free(cmap, occ, fp, ox, oy, inv_res, margin,
                           x1 + f * dx, y1 + f * dy, t):
             return -checked
         if i == n:

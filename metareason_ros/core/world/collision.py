@@ -12,7 +12,9 @@ occupied cell's closed square, or leaves the map (everything outside the grid is
 """
 from __future__ import annotations
 
+import functools
 import math
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -103,28 +105,73 @@ def _wrap(a):
 
 
 FREE, UNCERTAIN, BLOCKED = 0, 1, 2
+# Maps of more states than this (cells x yaw bins) are built in band mode: a 64-bin cube of a
+# 1 M-cell map is 64 MB and takes seconds of FFTs; the band mode's structures are a few bytes a
+# cell and linear in the map.
+BAND_MODE_STATES = 64_000_000
+_TILE = 16  # cells: the unit of an incremental update's re-classification
+# numba's default (workqueue) threading layer must not run parallel kernels from two threads at
+# once (a worker builds the next map on one thread while it plans on another).
+_PARALLEL = threading.Lock()
 
 
 @dataclass(frozen=True)
 class CSpaceMap:
-    """A configuration-space map: ``cube[yaw_bin, row, col]`` is FREE, UNCERTAIN or BLOCKED.
+    """A configuration-space map: each (yaw bin, cell) is FREE, UNCERTAIN or BLOCKED.
 
     FREE: every pose in the (yaw bin, cell) is collision-free. BLOCKED: every pose collides.
     UNCERTAIN poses get the exact polygon check (compiled), so the checker is exact for every
     state while most states cost one lookup.
+
+    Two storage modes with the same classes (tested equal on every state):
+    ``cube``: the classes stored as a uint8 cube (n_yaw, h, w), built by batched FFT
+    correlation of the grid with each bin's masks; for maps up to BAND_MODE_STATES states.
+    ``band``: per cell one byte, FREE or BLOCKED at every yaw (decided by a union and an
+    intersection of the bins' masks) or BAND; a band cell's class per bin is computed when
+    asked from the bins' masks as row runs over a row prefix sum of the grid (one subtraction
+    a run). Linear in the map, a few bytes a cell, and updated incrementally (``update``).
+    ``cmap`` is the tuple the compiled kernels take (see ``_kernels``).
     """
 
-    cube: np.ndarray  # uint8 (n_yaw, height, width)
+    cmap: tuple
     occupied: np.ndarray  # uint8 (height, width), for the exact fallback
     footprint: np.ndarray  # (N, 2) metres
     resolution: float
     origin_x: float
     origin_y: float
     margin: float  # cells: the footprint is grown by this much for planning (see motion_step)
+    sub_angles: int = 4
 
     @property
     def n_yaw(self) -> int:
-        return int(self.cube.shape[0])
+        return int(self.cmap[3].shape[0] - 1)
+
+    @property
+    def mode(self) -> str:
+        return "cube" if self.cmap[0].shape[1] > 0 else "band"
+
+    @property
+    def shape(self) -> tuple:
+        """(n_yaw, height, width) of the state lattice."""
+        return (self.n_yaw, *self.occupied.shape)
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the structures the checkers read (classes, prefix sums, runs, grid)."""
+        return int(sum(a.nbytes for a in self.cmap[:11]) + self.occupied.nbytes)
+
+    @functools.cached_property
+    def cube(self) -> np.ndarray:
+        """The classes as a uint8 cube (n_yaw, h, w); materialised once in band mode (n_yaw
+        bytes a cell: for the lattice optimum and other whole-cube readers of small maps)."""
+        if self.mode == "cube":
+            return self.cmap[0]
+        from . import _band_kernels as bk
+
+        with _PARALLEL:
+            cube = bk.materialise(self.cmap, *self.occupied.shape)
+        cube.setflags(write=False)
+        return cube
 
     @property
     def motion_step(self) -> float:
@@ -139,7 +186,12 @@ class CSpaceMap:
         """Cells where some pose of some yaw bin is not BLOCKED: the projection of the free
         C-space onto the plane. Every pose of a collision-free path lies in one, so a shortest
         route over them is a relaxation of the planning problem (a lower bound of its length)."""
-        return self.cube.min(axis=0) < BLOCKED
+        if self.mode == "cube":
+            return self.cmap[0].min(axis=0) < BLOCKED
+        from . import _band_kernels as bk
+
+        with _PARALLEL:
+            return bk.passable_cells(self.cmap, *self.occupied.shape)
 
     @property
     def radius(self) -> float:
@@ -147,48 +199,104 @@ class CSpaceMap:
 
     @classmethod
     def build(cls, ws: Workspace, robot: Robot, n_yaw: int = 64, sub_angles: int = 4,
-              margin: float = 0.25) -> "CSpaceMap":
-        """Correlate the grid with every yaw bin's outer and inner masks (batched FFT)."""
-        outer, inner, radius = _cached_masks(robot, ws.resolution, n_yaw, sub_angles, margin)
-        h, w = ws.occupied.shape
-        pad = np.ones((h + 2 * radius, w + 2 * radius), dtype=np.float32)
-        pad[radius:radius + h, radius:radius + w] = ws.occupied
-        hit_outer = _correlate_any(pad, outer, h, w)
-        hit_inner = _correlate_any(pad, inner, h, w)
-        cube = np.where(hit_inner, BLOCKED, np.where(hit_outer, UNCERTAIN, FREE)).astype(np.uint8)
-        cube.setflags(write=False)
+              margin: float = 0.25, mode: str = "auto") -> "CSpaceMap":
+        """The map's classes for ``robot``; ``mode`` 'cube', 'band' or 'auto' (band beyond
+        BAND_MODE_STATES states)."""
+        if mode == "auto":
+            mode = "band" if ws.width * ws.height * n_yaw > BAND_MODE_STATES else "cube"
+        if mode not in ("cube", "band"):
+            raise ValueError(f"mode must be 'auto', 'cube' or 'band', got {mode!r}")
+        geo = _cached_masks(robot, ws.resolution, n_yaw, sub_angles, margin)
         occ = np.ascontiguousarray(ws.occupied, dtype=np.uint8)
-        return cls(cube, occ, np.ascontiguousarray(robot.footprint, dtype=float),
-                   ws.resolution, ws.origin_x, ws.origin_y, float(margin))
+        if mode == "cube":
+            h, w = occ.shape
+            radius = geo.radius
+            pad = np.ones((h + 2 * radius, w + 2 * radius), dtype=np.float32)
+            pad[radius:radius + h, radius:radius + w] = occ
+            hit_outer = _correlate_any(pad, geo.outer, h, w)
+            hit_inner = _correlate_any(pad, geo.inner, h, w)
+            cube = np.where(hit_inner, BLOCKED,
+                            np.where(hit_outer, UNCERTAIN, FREE)).astype(np.uint8)
+            del hit_outer, hit_inner, pad
+            cube.setflags(write=False)
+            cells, pref = np.zeros((0, 0), np.uint8), np.zeros((0, 0), np.uint16)
+        else:
+            cube = np.zeros((n_yaw, 0, 0), np.uint8)
+            pref = _row_prefix(occ, geo.radius)
+            cells = np.empty(occ.shape, dtype=np.uint8)
+            _classify(geo, pref, cells, None)
+        return cls((cube, cells, pref) + geo.runs + (geo.radius,), occ,
+                   np.ascontiguousarray(robot.footprint, dtype=float), ws.resolution,
+                   ws.origin_x, ws.origin_y, float(margin), int(sub_angles))
+
+    def update(self, ws: Workspace) -> "CSpaceMap":
+        """The map of ``ws``, a changed version of this map's grid: ``self`` when nothing
+        changed; in band mode only the prefix rows of changed rows and the cells within the
+        masks' reach of a changed cell (whole tiles of 16 x 16) are recomputed, the rest is
+        copied. A map of another resolution or origin is built afresh (in this map's mode
+        when of the same size)."""
+        occ = np.ascontiguousarray(ws.occupied, dtype=np.uint8)
+        robot = Robot(self.footprint)
+        same_frame = (occ.shape == self.occupied.shape and ws.resolution == self.resolution
+                      and ws.origin_x == self.origin_x and ws.origin_y == self.origin_y)
+        if not same_frame:  # the same storage for a map of the same size
+            mode = self.mode if occ.shape == self.occupied.shape else "auto"
+            return CSpaceMap.build(ws, robot, self.n_yaw, self.sub_angles, self.margin, mode)
+        changed = occ != self.occupied
+        if not changed.any():
+            return self
+        if self.mode == "cube":
+            return CSpaceMap.build(ws, robot, self.n_yaw, self.sub_angles, self.margin,
+                                   mode="cube")
+        from . import _band_kernels as bk
+
+        geo = _cached_masks(robot, self.resolution, self.n_yaw, self.sub_angles, self.margin)
+        R = geo.radius
+        rows = np.flatnonzero(changed.any(axis=1)) + R
+        pref = self.cmap[2].copy()
+        with _PARALLEL:
+            bk.fill_row_prefix(occ, R, pref, rows.astype(np.int64))
+        cells = self.cmap[1].copy()
+        _classify(geo, pref, cells, _changed_rects(changed, R))
+        return CSpaceMap((self.cmap[0], cells, pref) + self.cmap[3:], occ, self.footprint,
+                         self.resolution, self.origin_x, self.origin_y, self.margin,
+                         self.sub_angles)
 
     def free_states(self, x, y, yaw) -> np.ndarray:
         """Vectorised exact state check through the fast path: True where collision-free."""
         x, y, yaw = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float),
                                         np.asarray(yaw, float))
-        out = _kernels()["states_free"](self.cube, self.occupied, self.footprint, self.origin_x,
+        out = _kernels()["states_free"](self.cmap, self.occupied, self.footprint, self.origin_x,
                                         self.origin_y, 1.0 / self.resolution, self.margin,
                                         x.ravel(), y.ravel(), yaw.ravel())
         return out.reshape(x.shape)
 
     def lookup(self, x, y, yaw) -> np.ndarray:
-        """The cube's class (FREE / UNCERTAIN / BLOCKED) per state; BLOCKED off the map."""
+        """The class (FREE / UNCERTAIN / BLOCKED) per state; BLOCKED off the map."""
+        from . import _band_kernels as bk
+
         x = np.asarray(x, dtype=float)
         y = np.asarray(y, dtype=float)
         col = np.floor((x - self.origin_x) / self.resolution).astype(np.int64)
         row = np.floor((y - self.origin_y) / self.resolution).astype(np.int64)
-        n, h, w = self.cube.shape
+        n = self.n_yaw
         b = (np.floor((np.asarray(yaw) + np.pi) * (n / (2 * np.pi))).astype(np.int64)) % n
         col, row, b = np.broadcast_arrays(col, row, b)
-        inside = (col >= 0) & (row >= 0) & (col < w) & (row < h)
-        out = np.full(col.shape, BLOCKED, dtype=np.uint8)
-        out[inside] = self.cube[b[inside], row[inside], col[inside]]
-        return out
+        out = bk.classes_at(self.cmap, *self.occupied.shape, np.ascontiguousarray(b.ravel()),
+                            np.ascontiguousarray(row.ravel()), np.ascontiguousarray(col.ravel()))
+        return out.reshape(col.shape)
 
     def motion_free(self, a, b) -> bool:
         """The planner's motion check between two poses (grown footprint, bounded steps)."""
-        return _kernels()["motion_free"](self.cube, self.occupied, self.footprint, self.origin_x,
+        return _kernels()["motion_free"](self.cmap, self.occupied, self.footprint, self.origin_x,
                                          self.origin_y, 1.0 / self.resolution, self.margin,
                                          self.radius, self.motion_step, *a, *b) > 0
+
+    def kernel_args(self) -> tuple:
+        """(cmap, occupied, footprint, origin_x, origin_y, 1 / resolution, margin, radius,
+        motion_step): the leading arguments of the compiled motion and search kernels."""
+        return (self.cmap, self.occupied, self.footprint, self.origin_x, self.origin_y,
+                1.0 / self.resolution, self.margin, self.radius, self.motion_step)
 
     def path_free(self, poses: np.ndarray, step: float | None = None) -> bool:
         """Exact check (true footprint) of a piecewise path; no footprint point moves more
@@ -198,6 +306,59 @@ class CSpaceMap:
         return bool(_kernels()["path_exact_free"](self.occupied, self.footprint, self.origin_x,
                                                    self.origin_y, 1.0 / self.resolution,
                                                    self.radius, poses, step))
+
+
+def _row_prefix(occ: np.ndarray, R: int) -> np.ndarray:
+    from . import _band_kernels as bk
+
+    h, w = occ.shape
+    dtype = np.uint16 if w + 2 * R < np.iinfo(np.uint16).max else np.int32
+    pref = np.empty((h + 2 * R, w + 2 * R + 1), dtype=dtype)
+    with _PARALLEL:
+        return bk.fill_row_prefix(occ, R, pref, np.arange(h + 2 * R, dtype=np.int64))
+
+
+def _classify(geo: "_Masks", pref: np.ndarray, cells: np.ndarray, rects) -> None:
+    """Cell classes everywhere (``rects`` None) or on the rectangles (r0, r1, c0, c1)."""
+    from . import _band_kernels as bk
+
+    runs = (pref, geo.radius, *geo.union_runs, *geo.inter_runs, cells)
+    with _PARALLEL:
+        if rects is None:
+            bk.classify_cells(*runs)
+        elif len(rects):
+            bk.classify_rects(*runs, np.asarray(rects, dtype=np.int64).reshape(-1, 4))
+
+
+def _changed_rects(changed: np.ndarray, R: int) -> list:
+    """Row-merged rectangles of the tiles within R cells of a changed cell."""
+    h, w = changed.shape
+    T = _TILE
+    th, tw = -(-h // T), -(-w // T)
+    pad = np.zeros((th * T, tw * T), dtype=bool)
+    pad[:h, :w] = changed
+    tiles = pad.reshape(th, T, tw, T).any(axis=(1, 3))
+    reach = -(-R // T)
+    grown = tiles.copy()
+    for d in range(1, reach + 1):  # grow by ``reach`` tiles in each direction
+        grown[d:, :] |= tiles[:-d, :]
+        grown[:-d, :] |= tiles[d:, :]
+    tiles = grown.copy()
+    for d in range(1, reach + 1):
+        grown[:, d:] |= tiles[:, :-d]
+        grown[:, :-d] |= tiles[:, d:]
+    rects = []
+    for i in range(th):
+        j = 0
+        while j < tw:
+            if grown[i, j]:
+                k = j
+                while k + 1 < tw and grown[i, k + 1]:
+                    k += 1
+                rects.append((i * T, min((i + 1) * T, h), j * T, min((k + 1) * T, w)))
+                j = k
+            j += 1
+    return rects
 
 
 def _correlate_any(pad: np.ndarray, masks: np.ndarray, h: int, w: int) -> np.ndarray:
@@ -222,13 +383,33 @@ def _correlate_any(pad: np.ndarray, masks: np.ndarray, h: int, w: int) -> np.nda
 _MASKS: dict = {}
 
 
-def _cached_masks(robot: Robot, resolution: float, n_yaw: int, sub_angles: int, margin: float):
+@dataclass(frozen=True)
+class _Masks:
+    """A robot's yaw-bin masks at one resolution, and their row runs for band mode."""
+
+    outer: np.ndarray  # bool (n_yaw, k, k), k = 2 radius + 1
+    inner: np.ndarray
+    radius: int
+    runs: tuple  # (optr, ody, ox0, ox1, iptr, idy, ix0, ix1)
+    union_runs: tuple  # (dy, x0, x1) of every bin's outer and inner offsets together
+    inter_runs: tuple  # (dy, x0, x1) of the offsets in every bin's inner mask
+
+
+def _cached_masks(robot: Robot, resolution: float, n_yaw: int, sub_angles: int,
+                  margin: float) -> _Masks:
     """Masks depend on the robot and resolution only: many maps (a dataset) share them."""
+    from . import _band_kernels as bk
+
     key = (robot.footprint.tobytes(), float(resolution), n_yaw, sub_angles, float(margin))
     if key not in _MASKS:
         if len(_MASKS) > 8:
             _MASKS.clear()
-        _MASKS[key] = yaw_bin_masks_compiled(robot, resolution, n_yaw, sub_angles, margin)
+        outer, inner, radius = yaw_bin_masks_compiled(robot, resolution, n_yaw, sub_angles,
+                                                      margin)
+        union = (outer | inner).any(axis=0)[None]
+        inter = inner.all(axis=0)[None]
+        _MASKS[key] = _Masks(outer, inner, radius, bk.mask_runs(outer) + bk.mask_runs(inner),
+                             bk.mask_runs(union)[1:], bk.mask_runs(inter)[1:])
     return _MASKS[key]
 
 
