@@ -3,6 +3,7 @@ ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST and its own ROS_DOMAIN_ID; this file set
 whole test run (a domain id derived from the process id) so nothing leaves the machine."""
 import atexit
 import os
+import re
 import shutil
 import tempfile
 
@@ -28,3 +29,92 @@ def two_passage_context(two_passage_problem):
     from metareason_ros.core.planning.planner import PlanningContext
 
     return PlanningContext(two_passage_problem.workspace)
+
+
+# ------------------------------------------------------------------ the `slow` marker
+# `-m "not slow"` is the edit-test loop: at most 40% of the tests, under 2 minutes on the 2-core
+# VM; CI runs every test. Slow are: whole modules that run real pipelines or processes (named
+# here, or any module whose source starts processes, so a new such file is caught too), and
+# the tests of otherwise quick modules that took more than 0.2 s, setup included
+# (`pytest -m "not slow" --durations=0`, 2026-12-24).
+SLOW_MODULES = frozenset({
+    "test_nodes", "test_nav2", "test_msgs", "test_reproduce", "test_walkthrough",
+    "test_budget_study", "test_budgets", "test_generate", "test_relabel", "test_planning",
+    "test_planning_worker", "test_profile_recording", "test_training", "test_cnn_normaliser",
+    "test_optimum", "test_packaging", "test_cli_errors",
+})
+STARTS_PROCESSES = re.compile(r"\b(subprocess|multiprocessing|Popen|ProcessPoolExecutor|"
+                              r"harness|_procs|colcon)\b")
+SLOW_TESTS = frozenset({
+    "test_collision.py::test_fast_checker_is_conservative_and_tight",
+    "test_collision.py::test_exact_check_is_the_answer_of_its_touched_cells",
+    "test_collision.py::test_motion_check_rejects_a_wall_crossing_and_paths_verify",
+    "test_normalisers.py::test_footprint_geodesic_fill_marches_each_new_problem_once_on_a_pool",
+    "test_normalisers.py::test_footprint_geodesic_and_the_cnn_floor_on_the_sample_map",
+    "test_normalisers.py::test_compiled_march_matches_scipy_edt_mask_and_is_exact_on_a_grid_line",
+    "test_shipped_models.py::test_cnn_normaliser_loads_and_predicts_sensibly",
+    "test_shipped_models.py::test_every_policy_loads_validates_and_decides",
+    "test_shipped_models.py::test_cnn_held_out_accuracy_is_what_its_manifest_says",
+    "test_shipped_models.py::test_the_budget_sets_learned_their_budget_and_decide",
+    "test_policies.py::test_value_iteration_batched_matches_single_and_brute_force",
+    "test_distributions.py::test_seed_fixes_the_problem_and_poses_are_free_and_connected",
+    "test_nodes_units.py::test_planner_parameter_validation",
+    "test_nodes_units.py::test_shipped_config_matches_the_nodes_parameters",
+    "test_modelfiles.py::test_every_method_round_trips",
+    "test_footprint.py::test_a_cnn_of_another_robot_is_refused_and_auto_falls_back",
+    "test_stopping_analysis.py::test_components_match_the_generating_variances",
+    "test_distributions.py::test_map_distribution_on_a_user_map",
+    "test_normalisers.py::test_coarsened_march_agrees_with_the_full_grid_on_a_large_map",
+    "test_normalisers.py::"
+    "test_footprint_geodesic_is_a_relaxation_that_closes_gaps_the_footprint_cannot_pass",
+    "test_policies.py::test_per_step_decisions_match_batched_stop_steps",
+})
+_SOURCE_CACHE: dict = {}
+
+
+def _starts_processes(path) -> bool:
+    if path not in _SOURCE_CACHE:
+        with open(path, encoding="utf-8") as f:
+            _SOURCE_CACHE[path] = bool(STARTS_PROCESSES.search(f.read()))
+    return _SOURCE_CACHE[path]
+
+
+def is_slow(item) -> bool:
+    """Whether a collected test belongs to the slow set (see above)."""
+    path = str(item.path)
+    module = os.path.splitext(os.path.basename(path))[0]
+    name = f"{os.path.basename(path)}::{item.originalname}"
+    return (module in SLOW_MODULES or name in SLOW_TESTS or _starts_processes(path)
+            or item.get_closest_marker("slow") is not None)
+
+
+def pytest_addoption(parser):
+    parser.addoption("--reverse", action="store_true",
+                     help="run the collected tests in reverse order (finds tests that pass only "
+                          "after another one ran)")
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if is_slow(item):
+            item.add_marker(pytest.mark.slow)
+    if config.getoption("--reverse"):
+        items.reverse()
+
+
+# ------------------------------------------------------------------ CI: no silent skips
+# Under CI=true the Nav2 drop-in tests must run: a skip there (metareason_msgs not built) fails
+# the run instead of hiding the missing build.
+CI_MUST_RUN = frozenset({"test_nav2.py"})
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    outcome = yield
+    report = outcome.get_result()
+    if (os.environ.get("CI", "").lower() == "true" and report.skipped
+            and os.path.basename(str(item.path)) in CI_MUST_RUN):
+        reason = report.longrepr[2] if isinstance(report.longrepr, tuple) else report.longrepr
+        report.outcome = "failed"
+        report.longrepr = (f"{item.nodeid} skipped under CI=true ({reason}); CI must run it: "
+                           "build metareason_msgs with `.venv/bin/python scripts/build_msgs.py`")
