@@ -161,6 +161,23 @@ def occupancy_grid_to_workspace(msg: OccupancyGrid, *, unknown_is_occupied: bool
         raise ConversionError(str(exc)) from exc
 
 
+# Nav2's costmap values as published on an OccupancyGrid (nav2_costmap_2d's cost translation).
+COSTMAP_LETHAL = 100
+COSTMAP_INSCRIBED = 99
+
+
+def costmap_to_workspace(msg: OccupancyGrid, *, allow_unknown: bool = True) -> Workspace:
+    """Nav2's global costmap (0 free, 1-98 inflation, 99 inscribed, 100 lethal, -1 unknown) ->
+    Workspace: the lethal cells are the obstacles; unknown cells are free with
+    ``allow_unknown`` (as Nav2's planners), else obstacles.
+
+    Why lethal only: the planner checks the robot's real footprint against the obstacles, so
+    the inflation band (the robot already drawn around them) must not count a second time.
+    """
+    return occupancy_grid_to_workspace(msg, unknown_is_occupied=not allow_unknown,
+                                       occupied_threshold=COSTMAP_LETHAL)
+
+
 def workspace_to_occupancy_grid(ws: Workspace, frame_id: str = "map", stamp=None) -> OccupancyGrid:
     """Workspace -> nav_msgs/OccupancyGrid (100 occupied, 0 free)."""
     msg = OccupancyGrid()

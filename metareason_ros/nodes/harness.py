@@ -53,10 +53,13 @@ def _param_text(v) -> str:
 
 
 def node_command(kind: str, params: dict | None = None, params_file: str | None = None,
-                 log_level: str | None = None, namespace: str | None = None) -> list[str]:
+                 log_level: str | None = None, namespace: str | None = None,
+                 remaps: dict | None = None) -> list[str]:
     cmd = [sys.executable, "-m", NODE_MODULES[kind], "--ros-args"]
     if namespace:
         cmd += ["-r", f"__ns:={namespace}"]
+    for old, new in (remaps or {}).items():
+        cmd += ["-r", f"{old}:={new}"]
     if params_file:
         cmd += ["--params-file", params_file]
     for k, v in (params or {}).items():
@@ -68,10 +71,12 @@ def node_command(kind: str, params: dict | None = None, params_file: str | None 
 
 def start_node(kind: str, domain_id: int, params: dict | None = None, *, log_path: str,
                params_file: str | None = None, log_level: str | None = None,
-               namespace: str | None = None):
-    """Popen a node with its output (stdout and stderr) in ``log_path``."""
+               namespace: str | None = None, remaps: dict | None = None):
+    """Popen a node with its output (stdout and stderr) in ``log_path``; ``remaps``: topic
+    remappings (old -> new name)."""
     log = open(log_path, "ab")
-    proc = subprocess.Popen(node_command(kind, params, params_file, log_level, namespace),
+    proc = subprocess.Popen(node_command(kind, params, params_file, log_level, namespace,
+                                         remaps),
                             env=ros_env(domain_id), stdout=log, stderr=subprocess.STDOUT,
                             stdin=subprocess.DEVNULL)
     proc.log_path = log_path
@@ -224,6 +229,63 @@ class Monitor:
         return self._stop_pub
 
     # ------------------------------------------------------------------ the action
+    def through_poses_client(self):
+        """An action client of metareason/compute_path_through_poses."""
+        from rclpy.action import ActionClient
+
+        from . import interfaces
+        from . import protocol as proto
+
+        if getattr(self, "_through_client", None) is None:
+            action_type, _ = interfaces.compute_path_through_poses()
+            if action_type is None:
+                raise RuntimeError("no ComputePathThroughPoses type: metareason_msgs is not "
+                                   "built")
+            self._through_type = action_type
+            self._through_client = ActionClient(self.node, action_type,
+                                                proto.ACTION_COMPUTE_THROUGH)
+        return self._through_client
+
+    def compute_path_through(self, start, goals, *, use_start: bool = True,
+                             planner_id: str = "", frame_id: str = "map",
+                             feedback: list | None = None, timeout: float = 60.0):
+        """One ComputePathThroughPoses round trip: (result, status); (None, None) if not
+        accepted in time."""
+        from . import conversions as conv
+
+        client = self.through_poses_client()
+        if not client.wait_for_server(timeout_sec=timeout):
+            return None, None
+        g = self._through_type.Goal()
+        g.start = conv.pose_stamped(*start, frame_id=frame_id)
+        g.goals = [conv.pose_stamped(*p, frame_id=frame_id) for p in goals]
+        g.use_start, g.planner_id = use_start, planner_id
+        cb = None if feedback is None else (lambda m: feedback.append(m.feedback))
+        handle = self._wait(client.send_goal_async(g, feedback_callback=cb), timeout)
+        if handle is None or not handle.accepted:
+            return None, None
+        return self.goal_result(handle, timeout)
+
+    def is_path_valid(self, poses, frame_id: str = "map", timeout: float = 30.0):
+        """metareason/is_path_valid on (x, y, yaw) poses: (is_valid, invalid indices), or None
+        if it did not answer in time."""
+        from . import conversions as conv
+        from . import interfaces
+        from . import protocol as proto
+
+        if getattr(self, "_valid_client", None) is None:
+            srv_type, _ = interfaces.is_path_valid()
+            if srv_type is None:
+                raise RuntimeError("no IsPathValid type: metareason_msgs is not built")
+            self._valid_type = srv_type
+            self._valid_client = self.node.create_client(srv_type, proto.SERVICE_IS_PATH_VALID)
+        if not self._valid_client.wait_for_service(timeout_sec=timeout):
+            return None
+        req = self._valid_type.Request()
+        req.path = conv.path_to_msg(poses, frame_id)
+        res = self._wait(self._valid_client.call_async(req), timeout)
+        return None if res is None else (bool(res.is_valid), list(res.invalid_pose_indices))
+
     def action_client(self):
         from rclpy.action import ActionClient
 
@@ -388,3 +450,56 @@ class Monitor:
 
 def finite(v) -> bool:
     return isinstance(v, (int, float)) and math.isfinite(v)
+
+
+class TfBroadcaster:
+    """A robot's TF as a stack publishes it, from ``node``: static transforms on /tf_static
+    (transient local) and one dynamic transform on /tf re-stamped at ``rate_hz`` (odometry)."""
+
+    def __init__(self, node, rate_hz: float = 20.0):
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from tf2_msgs.msg import TFMessage
+
+        self._node, self._TFMessage = node, TFMessage
+        self._static = node.create_publisher(TFMessage, "/tf_static", QoSProfile(
+            depth=100, reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.TRANSIENT_LOCAL))
+        self._dynamic = node.create_publisher(TFMessage, "/tf", QoSProfile(
+            depth=100, reliability=ReliabilityPolicy.RELIABLE,
+            durability=DurabilityPolicy.VOLATILE))
+        self._statics = []
+        self.moving = None  # (parent, child, (x, y, yaw)) re-published at the rate
+        self._period = 1.0 / rate_hz
+        self._running = True
+        self._thread = threading.Thread(target=self._loop, daemon=True)
+        self._thread.start()
+
+    def _transform(self, parent, child, pose):
+        from geometry_msgs.msg import TransformStamped
+
+        from . import conversions as conv
+
+        t = TransformStamped()
+        t.header.stamp = self._node.get_clock().now().to_msg()
+        t.header.frame_id, t.child_frame_id = parent, child
+        t.transform.translation.x, t.transform.translation.y = float(pose[0]), float(pose[1])
+        t.transform.rotation = conv.quaternion_from_yaw(pose[2])
+        return t
+
+    def static(self, parent: str, child: str, pose) -> None:
+        self._statics.append(self._transform(parent, child, pose))
+        self._static.publish(self._TFMessage(transforms=list(self._statics)))
+
+    def _loop(self) -> None:
+        while self._running:
+            moving = self.moving
+            if moving is not None:
+                try:
+                    self._dynamic.publish(self._TFMessage(transforms=[self._transform(*moving)]))
+                except Exception:  # noqa: BLE001 - node destroyed at the end
+                    return
+            time.sleep(self._period)
+
+    def close(self) -> None:
+        self._running = False
+        self._thread.join(timeout=2.0)

@@ -17,6 +17,7 @@ from . import conversions as conv
 from . import protocol as proto
 
 MAP_MODES = ("trinary", "scale", "raw")
+MAP_KINDS = ("occupancy", "costmap")
 
 
 def float_range(lo, hi):
@@ -45,19 +46,27 @@ ROBOT_PARAMETERS = {
 }
 MAP_PARAMETERS = {
     **ROBOT_PARAMETERS,
-    "occupied_threshold": (65, "OccupancyGrid cells with a value >= this (0..100) are obstacles "
-                           "(map_server publishes 100 for occupied; a costmap's lethal is 100, "
-                           "inscribed 99)", {"integer_range": int_range(1, 100)}),
+    "map_kind": ("occupancy", "what the values of an OccupancyGrid on map mean: occupancy "
+                 "(map_server: >= occupied_threshold is an obstacle, -1 per "
+                 "unknown_is_occupied) or costmap (Nav2's global costmap: 100 lethal is an "
+                 "obstacle, 1-99 inflation and inscribed are free, -1 per allow_unknown)",
+                 {"read_only": True, "additional_constraints": "occupancy or costmap"}),
+    "occupied_threshold": (65, "map_kind occupancy: OccupancyGrid cells with a value >= this "
+                           "(0..100) are obstacles (map_server publishes 100 for occupied)",
+                           {"integer_range": int_range(1, 100)}),
+    "allow_unknown": (True, "map_kind costmap: unknown cells (-1) are free (Nav2's "
+                      "allow_unknown; false: obstacles)", {}),
     "map_subscribe_transient_local": (True, "subscribe to the map transient-local, as "
-                                      "map_server publishes it; false for a volatile publisher "
-                                      "(a costmap)", {"read_only": True}),
+                                      "map_server and Nav2's costmap publisher publish it; "
+                                      "false for a volatile publisher", {"read_only": True}),
     "message_format": ("auto", "metareason/profile and metareason/stop as typed messages "
                        "(metareason_msgs/Profile, Decision) or Float64MultiArray arrays "
                        "(compatibility); auto: typed where built. Both nodes must agree",
                        {"read_only": True, "additional_constraints": "auto, typed or arrays"}),
     "frame_id": ("map", "frame of maps, requests and paths (a map in another frame is "
                  "rejected)", {"read_only": True}),
-    "unknown_is_occupied": (True, "treat unknown map cells (-1) as obstacles", {}),
+    "unknown_is_occupied": (True, "map_kind occupancy (and map_image): treat unknown map "
+                            "cells (-1) as obstacles", {}),
     "map_image.resolution": (0.05, "metres per pixel of images on map_image",
                              {"floating_point_range": float_range(1e-6, 1e6)}),
     "map_image.origin": ([0.0, 0.0, 0.0], "[x, y, yaw] of the image's lower-left pixel corner "
@@ -113,6 +122,8 @@ def validate_map_values(values: dict) -> str | None:
         return str(exc)
     if not values["frame_id"]:
         return "frame_id: must not be empty"
+    if values.get("map_kind", "occupancy") not in MAP_KINDS:
+        return f"map_kind: must be occupancy or costmap, got {values['map_kind']!r}"
     if values["map_image.mode"] not in MAP_MODES:
         return f"map_image.mode: must be trinary, scale or raw, got {values['map_image.mode']!r}"
     if values["map_image.free_thresh"] > values["map_image.occupied_thresh"]:
@@ -134,6 +145,8 @@ def grid_workspace(msg, values: dict):
     """The workspace of an OccupancyGrid on ``map``; ConversionError names the field."""
     _check_frame(msg, values, "map")
     try:
+        if values.get("map_kind") == "costmap":
+            return conv.costmap_to_workspace(msg, allow_unknown=values["allow_unknown"])
         return conv.occupancy_grid_to_workspace(
             msg, unknown_is_occupied=values["unknown_is_occupied"],
             occupied_threshold=values["occupied_threshold"])

@@ -22,24 +22,21 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from nav_msgs.msg import OccupancyGrid
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from diagnostic_msgs.msg import DiagnosticStatus
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.logging import LoggingSeverity
-from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
-from sensor_msgs.msg import Image
+from rclpy.lifecycle import TransitionCallbackReturn
 
 from ..core.normalise.normalisers import StraightLine
 from ..core.policies.base import EpisodeContext
 from ..core.planning.profile import quality, utility
-from . import conversions as conv
 from . import protocol as proto
+from ._managed import ManagedNode
 from ._runner import StartupError, destroy_all, run, start_lifecycle
 from .fallbacks import BUILTIN_POLICIES, FractionPolicy
 from ..core.normalise.loading import names as normaliser_names
-from .map_input import (MAP_PARAMETERS, grid_workspace, image_workspace, map_qos,
-                        robot_from_values, validate_map_values)
+from .map_input import MAP_PARAMETERS, map_qos, robot_from_values, validate_map_values
 from .loading import (AUTO_POLICIES, Loaded, ModelLoadError, budget_model_dir, budget_note,
                       default_model_dir, load_normaliser, load_policy, prepare_normaliser)
 
@@ -97,12 +94,9 @@ class _Ep:
     levels: int = 30
 
 
-class MetareasonerNode(LifecycleNode):
+class MetareasonerNode(ManagedNode):
     def __init__(self, **kwargs):
-        super().__init__(NODE_NAME, **kwargs)
-        for name, (default, description, extra) in PARAMETERS.items():
-            self.declare_parameter(name, default, ParameterDescriptor(
-                name=name, description=description, **extra))
+        super().__init__(NODE_NAME, PARAMETERS, **kwargs)
         v = self._values()
         reason = validate_map_values(v)
         if reason:
@@ -120,14 +114,10 @@ class MetareasonerNode(LifecycleNode):
         self._finished = collections.OrderedDict()  # episode ids that ended (bounded)
         self._orphans = collections.OrderedDict()  # samples of episodes not announced yet
         self._decisions = 0
-        self._pub_diag = self.create_publisher(DiagnosticArray, proto.TOPIC_DIAGNOSTICS,
-                                               proto.DIAGNOSTICS_QOS)
         self.create_timer(1.0, self._diag_state)
         start_lifecycle(self, self.get_parameter("autostart").value)
 
     # ------------------------------------------------------------------ lifecycle
-    configure_error = ""
-
     def on_configure(self, state) -> TransitionCallbackReturn:
         """Load the policy and the normaliser (a broken model file fails the transition) and
         subscribe to the map and the episodes; decisions wait for activate."""
@@ -150,15 +140,10 @@ class MetareasonerNode(LifecycleNode):
         if not self._configured:
             self.add_on_set_parameters_callback(self._on_set_parameters)
         self._configured = True
-        qos = map_qos(v)
         self._pub_stop = self.create_publisher(proto.decision_type(self._fmt), proto.TOPIC_STOP,
                                                proto.STOP_QOS)
         self._entities = [
-            (self.destroy_publisher, self._pub_stop),
-            (self.destroy_subscription, self.create_subscription(
-                OccupancyGrid, proto.TOPIC_MAP, self._on_map, qos)),
-            (self.destroy_subscription, self.create_subscription(
-                Image, proto.TOPIC_MAP_IMAGE, self._on_map_image, qos)),
+            (self.destroy_publisher, self._pub_stop), *self._map_subscriptions(map_qos(v)),
             (self.destroy_subscription, self.create_subscription(
                 DiagnosticStatus, proto.TOPIC_EPISODE, self._on_episode, proto.EPISODE_QOS)),
             (self.destroy_subscription, self.create_subscription(
@@ -179,20 +164,18 @@ class MetareasonerNode(LifecycleNode):
         self.get_logger().info(
             f"ready: policy {self._policy.name!r}, normaliser {self._normaliser.name!r}, "
             f"w {v['w']:g}, Q {v['levels']}")
+        self._bond_start()
         return TransitionCallbackReturn.SUCCESS
 
     def on_deactivate(self, state) -> TransitionCallbackReturn:
         self._active = False  # the planner then runs its episodes to the full time
+        self._bond_stop()
         return TransitionCallbackReturn.SUCCESS
 
     def on_cleanup(self, state) -> TransitionCallbackReturn:
         self._active = False
         self._entities = destroy_all(self._entities)
         self._current = None
-        return TransitionCallbackReturn.SUCCESS
-
-    def on_shutdown(self, state) -> TransitionCallbackReturn:
-        self.before_exit()
         return TransitionCallbackReturn.SUCCESS
 
     def _diag_state(self) -> None:
@@ -207,9 +190,7 @@ class MetareasonerNode(LifecycleNode):
 
     # ------------------------------------------------------------------ configuration
     def _values(self, overrides=None) -> dict:
-        out = {name: self.get_parameter(name).value for name in PARAMETERS}
-        for p in overrides or ():
-            out[p.name] = p.value
+        out = super()._values(overrides)
         out["model_dir"] = out["model_dir"] or default_model_dir()
         return out
 
@@ -322,31 +303,17 @@ class MetareasonerNode(LifecycleNode):
                    f"policy {self._policy.name}, normaliser {self._normaliser.name}",
                    self._config_values())
 
-    def _diag(self, task: str, level, message: str, values: dict) -> None:
-        arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
-        st = DiagnosticStatus(level=level, name=f"{self.get_name()}: {task}", message=message,
-                              hardware_id="metareason_ros")
-        st.values = [KeyValue(key=str(k), value=str(val)) for k, val in values.items()]
-        arr.status = [st]
-        self._pub_diag.publish(arr)
-
     # ------------------------------------------------------------------ map
-    def _on_map(self, msg: OccupancyGrid) -> None:
-        self._on_any_map(msg, grid_workspace, proto.TOPIC_MAP)
+    def _map_rejected(self, reason: str, stamp: float, source: str) -> None:
+        self._workspace, self._map_stamp = None, stamp
+        self.get_logger().warning(f"map rejected ({reason}); the normaliser works without a "
+                                  "map until a valid one arrives")
+        self._diag("map", DiagnosticStatus.WARN, f"INVALID_MAP: {reason}", {"stamp": stamp})
 
-    def _on_map_image(self, msg: Image) -> None:
-        self._on_any_map(msg, image_workspace, proto.TOPIC_MAP_IMAGE)
-
-    def _on_any_map(self, msg, to_workspace, source: str) -> None:
-        stamp = conv.stamp_to_float(msg.header.stamp)
-        try:
-            ws = to_workspace(msg, self._values())
-        except conv.ConversionError as exc:
-            self._workspace, self._map_stamp = None, stamp
-            self.get_logger().warning(f"map rejected ({exc}); the normaliser works without "
-                                      "a map until a valid one arrives")
-            self._diag("map", DiagnosticStatus.WARN, f"INVALID_MAP: {exc}", {"stamp": stamp})
+    def _map_received(self, ws, stamp: float, source: str) -> None:
+        old = self._workspace
+        if old is not None and old.fingerprint() == ws.fingerprint():
+            self._map_stamp = stamp  # same obstacles (a costmap republished): nothing to redo
             return
         t0 = time.monotonic()
         self._workspace, self._map_stamp = ws, stamp

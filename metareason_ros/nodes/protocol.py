@@ -37,6 +37,8 @@ TOPIC_INITIAL_POSE = "initialpose"
 TOPIC_DIAGNOSTICS = "/diagnostics"  # absolute, as diagnostic_updater: aggregators read it
 SERVICE_MAKE_PLAN = "make_plan"
 ACTION_COMPUTE_PATH = "metareason/compute_path_to_pose"  # not Nav2's compute_path_to_pose
+ACTION_COMPUTE_THROUGH = "metareason/compute_path_through_poses"
+SERVICE_IS_PATH_VALID = "metareason/is_path_valid"
 
 PROFILE_FIELDS = ("episode_id", "step", "steps", "time_s", "cost", "first_cost",
                   "running_time_s")
@@ -46,6 +48,7 @@ EPISODE_EVENTS = ("request", "start", "end")
 EPISODE_KEYS = (
     "episode_id", "event", "source", "planner", "planner_params", "steps", "running_time_s",
     "phase1_time_s", "start", "goal", "frame_id", "map_stamp", "map_size",
+    "leg",  # "i/n" for leg i of a path through n poses
     "first_cost", "first_solution_s",  # from "start" on
     "status", "stop_reason", "stop_step", "decision_step", "final_cost", "phase2_time_s",
     "planning_time_s", "path_length_m", "decisions",  # "end" only

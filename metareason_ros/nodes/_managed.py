@@ -1,0 +1,184 @@
+"""The managed node both nodes are: parameters from one table, diagnostics under the node's
+name, the two map topics, bond heartbeats, and lifecycle requests checked before rclpy sees them.
+
+Why the check: nav2_lifecycle_manager's first request to each node is ``configure``. rclpy's
+Jazzy wheels turn a transition that the current state does not offer (``configure`` to an
+active node) into an ``RCLError`` raised out of the executor, which ends the process. Nav2's
+own servers answer such a request with ``success: false`` and stay up; so do these nodes: a
+request whose transition the state machine does not list for the current state is refused
+(logged, state unchanged) before rclpy's handler runs, whatever that handler does.
+"""
+from __future__ import annotations
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from nav_msgs.msg import OccupancyGrid
+from rcl_interfaces.msg import ParameterDescriptor
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Image
+
+from . import conversions as conv
+from . import protocol as proto
+from .map_input import grid_workspace, image_workspace
+
+
+class ManagedNode(LifecycleNode):
+    """A LifecycleNode with the parameters of ``parameters`` declared (name -> (default,
+    description, extra descriptor fields); a default of a Parameter.Type declares the
+    parameter without a value).
+
+    Subclasses implement ``_map_received(workspace, stamp, source)`` and
+    ``_map_rejected(reason, stamp, source)``; they call ``_bond_start()`` on activate and
+    ``_bond_stop()`` on deactivate.
+    """
+
+    def __init__(self, node_name: str, parameters: dict, **kwargs):
+        super().__init__(node_name, **kwargs)
+        self._parameter_table = {}
+        self._declare(parameters)
+        self._pub_diag = self.create_publisher(DiagnosticArray, proto.TOPIC_DIAGNOSTICS,
+                                               proto.DIAGNOSTICS_QOS)
+        self._bond = None
+        self._guard_transitions()
+
+    configure_error = ""  # why the last configure failed (start_lifecycle's exit line)
+
+    def on_shutdown(self, state):
+        self.before_exit()
+        return TransitionCallbackReturn.SUCCESS
+
+    def before_exit(self) -> None:
+        """SIGINT/SIGTERM or the shutdown transition: release what the node holds."""
+
+    # ------------------------------------------------------------------ lifecycle requests
+    def _guard_transitions(self) -> None:
+        """Refuse, on the change_state service, a transition the current state does not offer."""
+        service = getattr(self, "_service_change_state", None)
+        if service is None:  # no communication interface: nobody can send one
+            return
+        handler = service.callback
+
+        def guarded(request, response):
+            reason = self.transition_refusal(request.transition.id, request.transition.label)
+            if reason:
+                self.get_logger().warning(f"lifecycle request refused: {reason}")
+                response.success = False
+                return response
+            try:
+                return handler(request, response)
+            except Exception as exc:  # noqa: BLE001 - rclpy's RCLError: refuse, keep serving
+                self.get_logger().error(f"lifecycle request failed: {exc}")
+                response.success = False
+                return response
+
+        service.callback = guarded
+
+    def lifecycle_state(self) -> str:
+        """The current state's label (unconfigured, inactive, active, finalized, ...)."""
+        return self._state_machine.current_state[1]
+
+    def transition_refusal(self, transition_id: int, label: str = "") -> str:
+        """Why a requested transition cannot run now ("" if it can)."""
+        offered = [(t[0], t[1]) for t in self._state_machine.available_transitions]
+        if any((label and name == label) or (not label and tid == transition_id)
+               for tid, name in offered):
+            return ""
+        names_by_id = {t[0]: t[1] for t in self._state_machine.transition_graph}
+        asked = label or names_by_id.get(transition_id, f"id {transition_id}")
+        names = ", ".join(name for _, name in offered) or "none"
+        return (f"transition {asked} is not available in state {self.lifecycle_state()!r} "
+                f"(available: {names}); the node stays {self.lifecycle_state()} and keeps "
+                "serving")
+
+    # ------------------------------------------------------------------ bond
+    def _bond_start(self) -> None:
+        """Heartbeats on /bond for nav2_lifecycle_manager (where the bond type is built)."""
+        if self._bond is not None:
+            return
+        try:
+            from .bond_heartbeat import BondHeartbeat
+        except ImportError:
+            return
+        try:
+            self._bond = BondHeartbeat(self, self.get_name())
+            self._bond.start()
+        except Exception as exc:  # noqa: BLE001 - no bond type here: no heartbeats
+            self._bond = None
+            self.get_logger().info(f"no bond heartbeats: {exc}")
+
+    def _bond_stop(self) -> None:
+        bond, self._bond = self._bond, None
+        if bond is not None:
+            try:
+                bond.stop()
+            except Exception:  # noqa: BLE001 - already gone at shutdown
+                pass
+
+    # ------------------------------------------------------------------ parameters
+    def _declare(self, parameters: dict) -> None:
+        """Declare a table of parameters and add it to the node's own."""
+        for name, (default, description, extra) in parameters.items():
+            self.declare_parameter(name, default, ParameterDescriptor(
+                name=name, description=description, **extra))
+        self._parameter_table.update(parameters)
+
+    def _values(self, overrides=None) -> dict:
+        """Every parameter of the table by name (None where unset), ``overrides`` (a list of
+        rclpy Parameters being set) applied."""
+        out = {}
+        for name in self._parameter_table:
+            p = self.get_parameter_or(name, None)
+            out[name] = None if p is None or p.type_ == Parameter.Type.NOT_SET else p.value
+        for p in overrides or ():
+            out[p.name] = None if p.type_ == Parameter.Type.NOT_SET else p.value
+        return out
+
+    # ------------------------------------------------------------------ diagnostics
+    def _diag(self, task: str, level, message: str, values: dict) -> None:
+        """One status ``<node>: <task>`` on the diagnostics topic."""
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        st = DiagnosticStatus(level=level, name=f"{self.get_name()}: {task}", message=message,
+                              hardware_id="metareason_ros")
+        st.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
+        arr.status = [st]
+        try:
+            self._pub_diag.publish(arr)
+        except Exception:  # noqa: BLE001 - publisher destroyed at shutdown
+            pass
+
+    # ------------------------------------------------------------------ maps
+    def _map_subscriptions(self, qos) -> list:
+        """The two map topics, as (destroy function, subscription) pairs. Each in a mutually
+        exclusive group of its own: messages of one topic in order, the other topic not held
+        up behind it (a multi-threaded executor can leave a message of a busy group untaken
+        until a later wake-up: rclcpp#832, #2012)."""
+        out = []
+        for msg_type, topic, callback in ((OccupancyGrid, proto.TOPIC_MAP, self._on_map),
+                                          (Image, proto.TOPIC_MAP_IMAGE, self._on_map_image)):
+            out.append((self.destroy_subscription, self.create_subscription(
+                msg_type, topic, callback, qos,
+                callback_group=MutuallyExclusiveCallbackGroup())))
+        return out
+
+    def _on_map(self, msg) -> None:
+        self._on_any_map(msg, grid_workspace, proto.TOPIC_MAP)
+
+    def _on_map_image(self, msg) -> None:
+        self._on_any_map(msg, image_workspace, proto.TOPIC_MAP_IMAGE)
+
+    def _on_any_map(self, msg, to_workspace, source: str) -> None:
+        stamp = conv.stamp_to_float(msg.header.stamp)
+        try:
+            ws = to_workspace(msg, self._values())
+        except conv.ConversionError as exc:
+            self._map_rejected(str(exc), stamp, source)
+            return
+        self._map_received(ws, stamp, source)
+
+    def _map_received(self, ws, stamp: float, source: str) -> None:
+        raise NotImplementedError
+
+    def _map_rejected(self, reason: str, stamp: float, source: str) -> None:
+        raise NotImplementedError

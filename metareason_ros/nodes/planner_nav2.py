@@ -1,0 +1,199 @@
+"""The Nav2-shaped interfaces of planner_node: ComputePathToPose and ComputePathThroughPoses
+(actions), IsPathValid (service).
+
+Types from nav2_msgs where it is installed, else the same-shaped metareason_msgs ones
+(interfaces.py); an interface whose type neither provides is not served (the log says so).
+Codes are Nav2's, read from the result type's own constants. A new goal on either action
+preempts the plan being executed (whichever asked for it), as Nav2's planner server does; cancel
+stops the plan and answers with the best path so far.
+"""
+from __future__ import annotations
+
+import math
+import time
+
+from builtin_interfaces.msg import Duration
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+
+from ..core.world.collision import exact_collides
+from . import interfaces
+from . import protocol as proto
+
+_NAMES = {number: name for name, number in interfaces.NAV2_ERROR_CODES.items()}
+
+
+def result_code(result_type, code: str) -> int:
+    """Nav2's number for one of this package's failure codes, from ``result_type``'s constants
+    (ComputePathToPose: 2xx, ComputePathThroughPoses: 3xx)."""
+    direct = getattr(result_type, code, None)
+    if isinstance(direct, int):
+        return direct
+    name = _NAMES[interfaces.nav2_error_code(code)]
+    return int(getattr(result_type, name, interfaces.NAV2_ERROR_CODES[name]))
+
+
+def _accessor(name: str):
+    fn = getattr(interfaces, name, None)
+    return fn() if fn is not None else (None, None)
+
+
+def invalid_poses(workspace, robot, poses) -> list:
+    """Indices of ``poses`` ((N, 3)) where the robot's footprint leaves the map or touches an
+    obstacle of ``workspace``."""
+    bad = []
+    inside = workspace.in_bounds(poses[:, 0], poses[:, 1]) if len(poses) else []
+    for i, (x, y, yaw) in enumerate(poses):
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(yaw)) or not inside[i] \
+                or exact_collides(workspace, robot, x, y, yaw):
+            bad.append(i)
+    return bad
+
+
+class Nav2Servers:
+    """The actions and the service for ``node`` (a PlannerNode), made at configure."""
+
+    def __init__(self, node, callback_group):
+        self.node = node
+        self.sources = {}
+        self._goal = None  # the goal being executed (either action)
+        self._preempted = set()  # goal ids stopped by a newer goal
+        self._servers = []
+        self._action_types = {}
+        self._service = None
+        log = node.get_logger()
+        for accessor, name, execute in (
+                ("compute_path_to_pose", proto.ACTION_COMPUTE_PATH, self._execute_to_pose),
+                ("compute_path_through_poses", proto.ACTION_COMPUTE_THROUGH,
+                 self._execute_through_poses)):
+            action_type, source = _accessor(accessor)
+            if action_type is None:
+                log.warning(f"no action '{name}': neither nav2_msgs nor metareason_msgs has "
+                            "its type here (bash scripts/dev.sh builds metareason_msgs)")
+                continue
+            self.sources[name] = source
+            self._action_types[name] = action_type
+            self._servers.append(ActionServer(
+                node, action_type, name, execute, goal_callback=self._on_goal_request,
+                cancel_callback=self._on_cancel, handle_accepted_callback=self._on_accepted,
+                callback_group=callback_group))
+        srv_type, source = _accessor("is_path_valid")
+        if srv_type is None:
+            log.warning(f"no service '{proto.SERVICE_IS_PATH_VALID}': no IsPathValid type here")
+        else:
+            self.sources[proto.SERVICE_IS_PATH_VALID] = source
+            self._service = node.create_service(srv_type, proto.SERVICE_IS_PATH_VALID,
+                                                self._on_is_path_valid,
+                                                callback_group=callback_group)
+
+    @property
+    def names(self) -> list:
+        return list(self.sources)
+
+    def destroy(self) -> None:
+        for server in self._servers:
+            server.destroy()
+        self._servers = []
+        if self._service is not None:
+            self.node.destroy_service(self._service)
+            self._service = None
+
+    # ------------------------------------------------------------------ goal handling
+    def _on_goal_request(self, goal_request) -> GoalResponse:
+        node = self.node
+        if not node.serving:
+            node.get_logger().warning("goal rejected: the node is not active")
+            return GoalResponse.REJECT
+        return GoalResponse.ACCEPT
+
+    def _on_accepted(self, goal_handle) -> None:
+        """A new goal preempts the one being executed (Nav2's planner server does the same)."""
+        old = self._goal
+        if old is not None and old.is_active:
+            self._preempted.add(bytes(old.goal_id.uuid))
+            self.node.episodes.stop("preempted")
+        goal_handle.execute()
+
+    def _on_cancel(self, goal_handle) -> CancelResponse:
+        if self._goal is goal_handle:
+            self.node.episodes.stop("canceled")
+        return CancelResponse.ACCEPT
+
+    def _finish(self, goal_handle, result, out, t0: float, result_type):
+        result.path = out.path
+        seconds = time.monotonic() - t0
+        result.planning_time = Duration(sec=int(seconds), nanosec=int((seconds % 1) * 1e9))
+        result.error_code = result_code(result_type, out.code)
+        result.error_msg = "" if out.code == "NONE" else f"{out.code}: {out.reason}"
+        gid = bytes(goal_handle.goal_id.uuid)
+        if gid in self._preempted:
+            self._preempted.discard(gid)
+            if out.code == "NONE":
+                result.error_msg = "preempted by a newer goal: the path so far"
+            goal_handle.abort()
+        elif goal_handle.is_cancel_requested:
+            goal_handle.canceled()
+        elif out.code == "NONE":
+            goal_handle.succeed()
+        else:
+            goal_handle.abort()
+        return result
+
+    def _run(self, goal_handle, name: str, goals, legs_feedback: bool):
+        t0 = time.monotonic()
+        self._goal = goal_handle
+        req = goal_handle.request
+        action_type = self._action_types[name]
+        result_type = action_type.Result
+        result = result_type()
+        fb_type = getattr(action_type, "Feedback", None)
+        has_feedback = fb_type is not None and hasattr(fb_type(), "best_cost")
+
+        def feedback(leg, legs, step, steps, cost):
+            fb = fb_type()
+            if legs_feedback:
+                fb.leg, fb.legs = int(leg), int(legs)
+            fb.step, fb.steps, fb.best_cost = int(step), int(steps), float(cost)
+            fb.elapsed_s = time.monotonic() - t0
+            goal_handle.publish_feedback(fb)
+
+        try:
+            out = self.node.plan_request(req.start if req.use_start else None, goals, name,
+                                   planner_id=req.planner_id, preempt=True,
+                                   feedback=feedback if has_feedback else None)
+        finally:
+            if self._goal is goal_handle:
+                self._goal = None
+        return self._finish(goal_handle, result, out, t0, result_type)
+
+    def _execute_to_pose(self, goal_handle):
+        return self._run(goal_handle, proto.ACTION_COMPUTE_PATH, [goal_handle.request.goal],
+                         legs_feedback=False)
+
+    def _execute_through_poses(self, goal_handle):
+        return self._run(goal_handle, proto.ACTION_COMPUTE_THROUGH,
+                         list(goal_handle.request.goals), legs_feedback=True)
+
+    # ------------------------------------------------------------------ IsPathValid
+    def _on_is_path_valid(self, request, response):
+        """Each pose of the path checked with the robot's footprint on the current map (in the
+        global frame; a path in another frame is transformed first)."""
+        node = self.node
+        response.is_valid = False
+        response.invalid_pose_indices = []
+        state = node.maps.state
+        n = len(request.path.poses)
+        if state.status != "ready":
+            node.get_logger().warning(f"{proto.SERVICE_IS_PATH_VALID}: no map to check "
+                                      f"against ({state.status}): every pose invalid")
+            response.invalid_pose_indices = list(range(n))
+            return response
+        try:
+            poses = node.frames.path_in_global_frame(request.path)
+        except Exception as exc:  # noqa: BLE001 - a TF failure: nothing can be checked
+            node.get_logger().warning(f"{proto.SERVICE_IS_PATH_VALID}: {exc}")
+            response.invalid_pose_indices = list(range(n))
+            return response
+        bad = invalid_poses(state.workspace, node.robot, poses)
+        response.is_valid = not bad and n > 0
+        response.invalid_pose_indices = [int(i) for i in bad]
+        return response
