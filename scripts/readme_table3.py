@@ -1,5 +1,7 @@
 """Print Table III of docs/results.md (one row per planner and w, the paper's value in brackets)
-and the mean-G table below it, from the JSON that `metareason reproduce` writes.
+and the mean-G table below it, from the JSON that `metareason reproduce` writes: the methods of
+the shipped set (a method the shipping gate refused, such as the RNN, has no column; the
+paper's best G still counts the paper's own figures for it).
 
     .venv/bin/python scripts/readme_table3.py [reports/table3.json]
     .venv/bin/python scripts/readme_table3.py --table2 [reports/table3.json]   # Table IIb
@@ -17,14 +19,16 @@ PAPER_METHODS = ("model_based", "mlp", "rnn", "fixed_quality")
 
 def main(path: str) -> None:
     t3 = json.load(open(path, encoding="utf-8"))["table3"]
-    print("| planner | w | " + " | ".join(METHODS) + " | dos G [95%] (ours) | paper's best G |")
-    print("|---|---|" + "---|" * (len(METHODS) + 2))
+    methods = [m for m in METHODS if all(m in rows for per_w in t3.values()
+                                         for rows in per_w.values())]
+    print("| planner | w | " + " | ".join(methods) + " | dos G [95%] (ours) | paper's best G |")
+    print("|---|---|" + "---|" * (len(methods) + 2))
     for planner in ("RRTstar", "PRMstar", "LazyPRMstar"):
         for w in (0.8, 0.6, 0.4, 0.2):
             rows = t3[planner][str(w)]
             pc = paper.TABLE_3.get(planner, {}).get(w, {})
             cells = []
-            for m in METHODS:
+            for m in methods:
                 r = rows[m]
                 txt = f"{r['mean']:.3f} ± {r['ci']:.3f}"
                 if m in pc:

@@ -8,6 +8,7 @@ import sys
 from metareason_ros.cli.reproduce import (EXPECTED_FILES, PREDICTOR_ENVS, SIZES, TRAINING_ENVS,
                                           checks)
 from metareason_ros.core.data.datasets import read_manifest
+from metareason_ros.core.modelfiles import read_manifest as read_policy_manifest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -100,10 +101,23 @@ def test_reproduce_quick_end_to_end(tmp_path):
     # its manifest names the distribution of every dataset it learned from
     cnn_data = json.load(open(models / "normaliser" / "cnn.json"))["training_data"]
     assert {d["env"] for d in cnn_data} >= {"two_passages", "forest", "maze", "bugtrap", "rooms"}
+    # every trained file went through the gate: shipped with its record, or refused by name
+    gate = json.load(open(out / "checks.json"))["gate"]
+    candidates = out / "candidates" / "policies"
     for planner in ("RRTstar", "PRMstar", "LazyPRMstar"):
         for method in ("model_based", "mlp", "rnn", "dos", "fixed_time", "best_fixed_time"):
-            loaded = load_policy(method, planner=planner, w=0.8, model_dir=str(models))
-            assert loaded.name == method and not loaded.fallback, (planner, method)
+            assert (candidates / planner / f"{method}.npz").is_file(), (planner, method)
+            shipped = models / "policies" / planner / f"{method}.npz"
+            outcome = next(o for k, o in gate.items()
+                           if k.endswith(os.path.join("policies", planner, f"{method}.npz")))
+            if outcome["shipped"]:
+                loaded = load_policy(method, planner=planner, w=0.8, model_dir=str(models))
+                assert loaded.name == method and not loaded.fallback, (planner, method)
+                assert json.dumps(read_policy_manifest(str(shipped))["held_out"])
+            else:  # refused: not written, and the message names the cell
+                assert not shipped.exists() and outcome["cells_below_fixed_time"]
+                assert outcome["cells_below_fixed_time"][0] in outcome["message"]
+        assert (models / "policies" / planner / "fixed_time.npz").is_file()
 
     # the ceiling study on the same data: rules fitted on the held-out profiles themselves.
     # The in-sample best fixed time maximises mean held-out utility over all fixed steps, so

@@ -13,8 +13,9 @@ from metareason_ros.core.policies import EpisodeContext, load_policy_for
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MODELS = os.path.join(ROOT, "models")
 PLANNERS = ("RRTstar", "PRMstar", "LazyPRMstar")
-REQUIRED = ("model_based", "mlp", "rnn", "dos", "fixed_time", "fixed_quality", "best_fixed_time",
+REQUIRED = ("model_based", "mlp", "dos", "fixed_time", "fixed_quality", "best_fixed_time",
             "cost_convergence_tuned")
+LEARNED = ("model_based", "mlp", "rnn", "dos")
 RECORDED = json.load(open(os.path.join(ROOT, "test", "data", "recorded_profiles.json")))
 
 
@@ -41,7 +42,7 @@ def _expected_stop(method, planner, w, man, arrays, costs, ctx):
     from metareason_ros.core.planning.profile import normalised_time, quality
 
     T = len(costs) - 1
-    if method in ("model_based", "mlp", "rnn", "dos"):
+    if method in LEARNED:
         fresh = load_policy_for(MODELS, method, planner, w)
         return int(fresh.stop_steps(costs[None], [ctx])[0])
     if method == "fixed_time":
@@ -95,7 +96,7 @@ def test_every_policy_loads_validates_and_decides(planner):
                 (method, w)
             stops[method, w] = stop
     # the learned rules read the profile: not all of them wait for the end of the running time
-    assert any(stops[m, 0.2] < T for m in ("model_based", "mlp", "rnn", "dos")), stops
+    assert any(stops[m, 0.2] < T for m in LEARNED if m in REQUIRED), stops
 
 
 def test_the_budget_sets_learned_their_budget_and_decide():
@@ -169,3 +170,40 @@ def test_cnn_held_out_accuracy_is_what_its_manifest_says():
                                  tuple(ds.workspaces[wid]["goal"])) for wid, _ in rows]
         got = accuracy(predicted, [label for _, label in rows])
         assert got == pytest.approx(per[env], abs=1e-4), env
+
+
+def _policy_files():
+    for root, _dirs, files in os.walk(MODELS):
+        for f in sorted(files):
+            if f.endswith(".npz"):
+                yield os.path.join(root, f)
+
+
+def test_no_shipped_policy_is_below_fixed_time_and_each_records_the_gate():
+    """Every shipped policy file carries the shipping gate's record (manifest ``held_out``: the
+    paired test against fixed time on its set's held-out profiles), and none but the comparison
+    baselines is below fixed time in any cell; reports/checks.json names each file's outcome,
+    and `policy: auto` offers only methods that pass."""
+    from metareason_ros.core.evaluation.gate import COMPARISON_BASELINES
+    from metareason_ros.nodes.loading import AUTO_POLICIES
+
+    checks = json.load(open(os.path.join(ROOT, "reports", "checks.json")))["gate"]
+    files = list(_policy_files())
+    assert len(files) >= 3 * len(REQUIRED)
+    for path in files:
+        man = read_manifest(path)
+        held = man["held_out"]
+        assert held["cells"] and {c["planner"] for c in held["cells"]} == {man["planner"]}
+        below = [c["w"] for c in held["cells"] if c["below_fixed_time"]]
+        for c in held["cells"]:  # the record says what its numbers say
+            assert c["below_fixed_time"] == (c["diff_fixed_time"] + c["diff_fixed_time_ci"] < 0)
+        outcome = checks[os.path.relpath(path, ROOT)]
+        assert outcome["shipped"] and outcome["method"] == man["method"]
+        if man["method"] in COMPARISON_BASELINES:
+            assert outcome["baseline"] and man["method"] not in AUTO_POLICIES
+        else:
+            assert not below and held["passed"] and outcome["passed"], (path, below)
+    # the refused files are not shipped (the RNN: below fixed time in 5 cells of Table III)
+    refused = [k for k, o in checks.items() if not o["shipped"]]
+    assert all(not os.path.exists(os.path.join(ROOT, k)) for k in refused)
+    assert "rnn" not in AUTO_POLICIES

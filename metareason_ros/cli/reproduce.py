@@ -4,12 +4,22 @@ Steps (each resumable or cheap to redo; datasets already complete are reused, no
 1. generate the datasets: the five training distributions with RRT*, PRM* and Lazy PRM* sharing
    each workspace, and the three predictor distributions (normaliser labels);
 2. train every stopping policy on the mixture of the five (``train --method all``) and the CNN
-   normaliser on all eight;
-3. evaluate: Table III (utility, CI, G per method, planner, w; the policies observe q through
-   the CNN normaliser), the transition model's Table II (loss, estimation time), and the
-   normaliser's Tables I and II; pictures beside them;
-4. write ``REPORT.md`` with our numbers next to the paper's, plus ``checks.json`` (consistency
-   checks: oracle >= every method in every cell, CI widths positive, every file present).
+   normaliser on all eight, into ``--candidates`` (build/candidates);
+3. evaluate the candidates (Table III) and ship them through the gate
+   (core/evaluation/gate.py): a policy file is written into ``--models-out`` only if it is not
+   below fixed time beyond the noise in any (planner, w) cell; otherwise the message names the
+   file, the cell and by how much, and the previous file (or none) stays;
+4. evaluate the shipped set: Table III (utility, CI, G per method, planner, w; the policies
+   observe q through the CNN normaliser), the transition model's Table II (loss, estimation
+   time), and the normaliser's Tables I and II; pictures beside them;
+5. write ``REPORT.md`` with our numbers next to the paper's, plus ``checks.json`` (consistency
+   checks: oracle >= every method in every cell, CI widths positive, every file present; and
+   the gate's outcome per model file under ``gate``).
+
+``--only gate`` applies the gate to the shipped set itself from its evaluation already in
+``<out>/table3.json``, without compute: a refused file is removed from the set, and Table III
+(JSON, report, picture) is rewritten without its rows (each method's figures are its own, so
+the rest are exactly what an evaluation of the remaining files gives).
 
 ``--quick`` uses tiny sizes (a few minutes on 2 cores; CI runs it); the default sizes are those of
 the published report (about an hour on 2 cores); ``--workspaces/--runs`` scale up, e.g. to the
@@ -61,16 +71,21 @@ def add_parser(sub) -> None:
     p.add_argument("--data", default=None,
                    help="dataset root (default: data/published, or <out>/data with --quick)")
     p.add_argument("--models-out", default=None,
-                   help="where trained models go (default: <out>/models; pass models/ to "
-                        "refresh the shipped defaults)")
+                   help="the shipped set the gate writes into (default: <out>/models; pass "
+                        "models/ to refresh the shipped defaults); training writes "
+                        "--candidates")
+    p.add_argument("--candidates", default=None,
+                   help="where training writes and the gate reads (default: build/candidates, "
+                        "or <out>/candidates with --quick)")
     p.add_argument("--workspaces", type=int, default=None, help="workspaces per distribution")
     p.add_argument("--predictor-workspaces", type=int, default=None,
                    help="workspaces per predictor distribution (the CNN's labels)")
     p.add_argument("--runs", type=int, default=None, help="profile runs per workspace")
     p.add_argument("--workers", type=int, default=None, help="local worker processes")
     p.add_argument("--ray", default=None, metavar="auto|ADDRESS", help="generate on Ray")
-    p.add_argument("--only", choices=("generate", "train", "evaluate"), default=None,
-                   help="run one step only (the others must have run)")
+    p.add_argument("--only", choices=("generate", "train", "evaluate", "gate"), default=None,
+                   help="run one step only (the others must have run); gate: judge the "
+                        "shipped set on <out>/table3.json, remove what fails, rewrite Table III")
     p.set_defaults(func=run)
 
 
@@ -142,6 +157,15 @@ def _train(train_dirs, pred_dirs, models: str, quick: bool, seed: int) -> None:
           "--seed", str(seed), "--no-progress", *q])
 
 
+def _evaluate_candidates(train_dirs, candidates: str) -> str:
+    """Table III of the freshly trained files, which the gate reads."""
+    path = os.path.join(candidates, "table3.json")
+    _cli(["evaluate", "--data", *train_dirs, "--models", candidates, "--w", *map(str, WS),
+          "--normaliser", "cnn", "--no-table2", "--json", path,
+          "--out", os.path.join(candidates, "table3.md")])
+    return path
+
+
 def _evaluate(train_dirs, pred_dirs, models: str, out: str) -> None:
     _cli(["evaluate", "--data", *train_dirs, "--models", models, "--w", *map(str, WS),
           "--normaliser", "cnn", "--json", os.path.join(out, "table3.json"),
@@ -204,8 +228,9 @@ def report(out: str, meta: dict) -> str:
     from ..core.evaluation import paper
 
     lines = [f"# Reproduction report ({meta['sizes']} sizes)", "",
+             meta.get("header") or
              f"Date {meta['date']}, machine: {meta['machine']}, command: `{meta['command']}`, "
-             f"wall time {meta['wall_s']:.0f} s.", ""]
+             f"wall time {meta['wall_s']:.0f} s.", ""] + meta.get("notes", [])
     try:
         nj = json.load(open(os.path.join(out, "normaliser.json")))
         t1 = nj["table_1"]
@@ -291,6 +316,128 @@ def report(out: str, meta: dict) -> str:
     return text
 
 
+def _nan(o):
+    """JSON's None back to NaN (evaluate writes NaN as null), recursively."""
+    if isinstance(o, dict):
+        return {k: _nan(v) for k, v in o.items()}
+    if isinstance(o, list):
+        return [_nan(v) for v in o]
+    return math.nan if o is None else o
+
+
+NO_FILE = ("oracle", "random")  # Table III's methods that need no model file
+
+
+def restrict_evaluation(ev: dict, shipped: dict) -> dict:
+    """``evaluate``'s JSON with only the methods of ``shipped`` ({planner: methods}) and the
+    oracle and random stopping: each method's figures are its own on the same test profiles,
+    so what is left is what an evaluation of the shipped files gives. The summary is
+    recomputed from the kept cells."""
+    from ..core.evaluation.protocol import summarise
+
+    table3 = {p: {w: {m: r for m, r in rows.items() if m in NO_FILE or m in shipped.get(p, ())}
+                  for w, rows in per_w.items()} for p, per_w in ev["table3"].items()}
+    methods = sorted({m for per_w in table3.values() for rows in per_w.values() for m in rows
+                      if m != "oracle"})
+    nan3 = _nan(table3)
+    return {**ev, "table3": table3, "summary": {m: summarise(nan3, m) for m in methods}}
+
+
+def table3_markdown(ev: dict, ours: str = "dos") -> tuple:
+    """(the report `metareason evaluate --out` writes, from its JSON; its method columns)."""
+    from ..core.evaluation.protocol import markdown_table, markdown_table2
+
+    ev = _nan(ev)
+    summary, results = ev["summary"], ev["table3"]
+    order = ["oracle", ours] + [m for m in ("model_based", "mlp", "rnn", "fixed_time",
+                                            "best_fixed_time", "fixed_quality",
+                                            "cost_convergence_default", "cost_convergence_tuned",
+                                            "projection", "random") if m != ours]
+    cols = [m for m in order if m in summary or m == "oracle"]
+    lines = ["# Stopping policies on held-out workspaces", "",
+             f"Normaliser seen by the policies: {ev['normaliser']}. Data: "
+             + ", ".join(ev["data"]) + f". Models: {ev['models']}.", "",
+             "## Summary: mean G over the (planner, w) cells", "",
+             "| method | cells | mean G vs fixed time | mean G, cells with a clear oracle gain "
+             "| mean G vs best fixed time | cells below fixed time (paired difference's 95% CI "
+             "below 0) |", "|---|---|---|---|---|---|"]
+    for m in cols[1:]:
+        s = summary[m]
+        lines.append(f"| {m} | {s['cells']} | {s['mean_G_fixed_time']:.3f} | "
+                     f"{s['mean_G_fixed_time_clear_cells']:.3f} ({s['clear_cells']} cells) | "
+                     f"{s['mean_G_best_fixed_time']:.3f} | "
+                     f"{', '.join(s['cells_below_fixed_time']) or 'none'} |")
+    lines += ["", "A cell has a clear oracle gain when the oracle's paired gain over fixed time "
+              "has a 95% interval (clustered by workspace) above 0; elsewhere G is mostly noise.",
+              "", "", "## Table III: mean utility ± 95% CI (G vs fixed time / vs best fixed time)",
+              "", markdown_table(results, cols), ""]
+    lines += ["Test sets: " + "; ".join(f"{p}: {d['test_profiles']} profiles from "
+                                        f"{d['test_workspaces']} workspaces"
+                                        for p, d in ev["test"].items()), ""]
+    if ev.get("table2"):
+        lines += ["## Table II: transition models per feature set", "",
+                  markdown_table2(ev["table2"]), ""]
+    return "\n".join(lines) + "\n", cols
+
+
+def _write_checks(out: str, result: dict) -> None:
+    """checks.json, keeping the gate's entries of other model sets (budget_models.sh's)."""
+    path = os.path.join(out, "checks.json")
+    try:
+        with open(path, encoding="utf-8") as f:
+            result = {**result, "gate": json.load(f).get("gate", {})}
+    except (OSError, ValueError):
+        pass
+    with open(path, "w", encoding="utf-8") as f:
+        f.write(dump_json(result) + "\n")
+
+
+def gate_shipped(models: str, out: str, argv: list) -> int:
+    """``--only gate``: the gate on the shipped set from ``<out>/table3.json``, refused files
+    removed, Table III and the report rewritten without them, checks.json with the outcome."""
+    from ..core.evaluation.protocol import plot_utilities
+    from .common import finite
+    from .shipping import gate_in_place, record
+
+    path = os.path.join(out, "table3.json")
+    outcomes = gate_in_place(models, path, remove=True)
+    shipped = {}
+    for o in outcomes:
+        if o["shipped"]:
+            shipped.setdefault(o["planner"], set()).add(o["method"])
+    with open(path, encoding="utf-8") as f:
+        ev = json.load(f)
+    removed = sorted(f"{o['planner']}/{o['method']}" for o in outcomes if not o["shipped"])
+    ev = restrict_evaluation(ev, shipped)
+    ev["gate"] = {"command": "metareason " + " ".join(argv), "date": time.strftime("%Y-%m-%d"),
+                  "removed": sorted(set(removed) | set((ev.get("gate") or {}).get("removed",
+                                                                                 [])))}
+    with open(path, "w", encoding="utf-8") as f:
+        f.write(json.dumps(json.loads(dump_json(finite(ev))), indent=1) + "\n")
+    text, cols = table3_markdown(ev)
+    with open(os.path.join(out, "table3.md"), "w", encoding="utf-8") as f:
+        f.write(text)
+    plot_utilities(_nan(ev["table3"]), os.path.join(out, "table3.png"), cols)
+    header, notes = None, []
+    try:  # the evaluation's own date and command stay at the top of the report
+        with open(os.path.join(out, "REPORT.md"), encoding="utf-8") as f:
+            header = f.read().split("\n")[2] or None
+    except (OSError, IndexError):
+        pass
+    notes = [f"Then `{ev['gate']['command']}` ({ev['gate']['date']}): the gate "
+             "(core/evaluation/gate.py) removed from the shipped set the policy files below "
+             "fixed time beyond the noise in some cell (" + (", ".join(ev["gate"]["removed"])
+                                                             or "none") + "); the tables "
+             "below are those of the files that ship (checks.json, `gate`).", ""]
+    report(out, {"sizes": "published", "header": header, "notes": notes, "date": "",
+                 "machine": "", "command": "", "wall_s": 0.0})
+    _write_checks(out, checks(out))
+    result = record(os.path.join(out, "checks.json"), outcomes, models)
+    print(dump_json({"out": out, "models": models, "removed": ev["gate"]["removed"],
+                     "ok": result["ok"], "failures": result["failures"]}))
+    return 0 if result["ok"] else 1
+
+
 def run(args) -> int:
     import sys
 
@@ -305,15 +452,25 @@ def run(args) -> int:
     root = os.path.abspath(args.data or (os.path.join(out, "data") if args.quick
                                          else os.path.join("data", "published")))
     models = os.path.abspath(args.models_out or os.path.join(out, "models"))
+    candidates = os.path.abspath(args.candidates or (os.path.join(out, "candidates")
+                                                     if args.quick else
+                                                     os.path.join("build", "candidates")))
     os.makedirs(out, exist_ok=True)
+    if args.only == "gate":
+        return gate_shipped(models, out, sys.argv[1:])
     t0 = time.monotonic()
     train_dirs = [os.path.join(root, e) for e in TRAINING_ENVS]
     pred_dirs = [os.path.join(root, e) for e in PREDICTOR_ENVS]
     if args.only in (None, "generate"):
         train_dirs, pred_dirs = _generate(root, s, args)
     if args.only in (None, "train"):
-        _train(train_dirs, pred_dirs, models, args.quick, s["seed"])
+        _train(train_dirs, pred_dirs, candidates, args.quick, s["seed"])
     if args.only in (None, "evaluate"):
+        from .shipping import gate_in_place, record, ship
+
+        shipped = []
+        if os.path.isdir(os.path.join(candidates, "policies")):
+            shipped = ship(candidates, models, _evaluate_candidates(train_dirs, candidates))
         _evaluate(train_dirs, pred_dirs, models, out)
         meta = {"sizes": sizes, "date": time.strftime("%Y-%m-%d"),
                 "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, Python "
@@ -321,9 +478,15 @@ def run(args) -> int:
                 "command": "metareason " + " ".join(sys.argv[1:]),
                 "wall_s": time.monotonic() - t0}
         report(out, meta)
-        result = checks(out)
-        with open(os.path.join(out, "checks.json"), "w", encoding="utf-8") as f:
-            f.write(dump_json(result) + "\n")
-        print(dump_json({"out": out, "models": models, **result}))
+        _write_checks(out, checks(out))
+        # the shipped files judged on the shipped set's own evaluation (a previous file kept in
+        # place is judged on the new data too); refused candidates beside them
+        final = gate_in_place(models, os.path.join(out, "table3.json"), remove=False)
+        present = {(o["planner"], o["method"]) for o in final}
+        final += [o for o in shipped if (o["planner"], o["method"]) not in present]
+        result = record(os.path.join(out, "checks.json"), final, models)
+        print(dump_json({"out": out, "models": models, "ok": result["ok"],
+                         "cells": result.get("cells"), "failures": result["failures"],
+                         "refused": [o["message"] for o in shipped if not o["shipped"]]}))
         return 0 if result["ok"] else 1
     return 0

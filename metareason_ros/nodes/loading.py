@@ -6,8 +6,11 @@ Policies come from ``models/policies/<planner>/<method>.npz`` through the core's
 A model asked for by name that is missing, corrupt or of another format version raises
 :class:`ModelLoadError` naming the file and the problem (the node exits 2 at start-up), and so
 does a broken file under ``auto``. Only a missing file under ``auto`` falls back, and says so:
-to the first trained method that has a file (AUTO_POLICIES order), else the built-in
-``fraction`` policy; to ``cnn`` if present, else ``geodesic``.
+to the first trained method that has a file (AUTO_POLICIES order) and whose manifest records no
+held-out cell below fixed time at this w, else the built-in ``fraction`` policy; to ``cnn`` if
+present, else ``geodesic``. A method asked for by name whose manifest records such a cell (the
+gate's ``held_out`` block: core/evaluation/gate.py) loads, with a warning naming the better
+shipped method (:func:`below_fixed_time_warning`).
 """
 from __future__ import annotations
 
@@ -19,8 +22,9 @@ from dataclasses import dataclass
 from . import fallbacks
 
 PACKAGE = "metareason_ros"
-# "auto" picks the first of these with a model file: ours first, then the paper's best.
-AUTO_POLICIES = ("dos", "model_based", "mlp", "rnn", "best_fixed_time", "fixed_time")
+# "auto" picks the first of these with a model file: ours first, then the paper's best. Not the
+# RNN: its files fail the shipping gate (below fixed time in some cells), so none ships.
+AUTO_POLICIES = ("dos", "model_based", "mlp", "best_fixed_time", "fixed_time")
 AUTO_NORMALISERS = ("cnn",)
 FALLBACK_NORMALISER = "geodesic"
 
@@ -35,6 +39,7 @@ class Loaded:
     name: str  # what is actually used
     note: str  # how it was chosen (shown in the log); "" when exactly what was asked for
     fallback: bool = False
+    warning: str = ""  # its manifest records a held-out cell below fixed time at this w
 
 
 def default_model_dir() -> str:
@@ -99,11 +104,14 @@ def load_policy(method: str, *, planner: str, w: float, model_dir: str, model_fi
                                  f"{man['planner']!r}, not {planner!r} (set planner, or give "
                                  f"that planner's file)")
         return Loaded(obj, man["method"], f"from {model_file} (planner {man.get('planner')}, "
-                                          f"trained for w {man.get('w')})")
+                                          f"trained for w {man.get('w')})",
+                      warning=below_fixed_time_warning(man["method"], planner, w, man,
+                                                       shipped_manifests(model_dir, planner)))
     if method != "auto" and method not in METHODS:
         raise ModelLoadError(f"policy: {method!r} is not a method; use auto, fraction, none or "
                              f"one of {', '.join(METHODS)}")
-    tried = []
+    tried, passed_over = [], []
+    shipped = shipped_manifests(model_dir, planner)
     for m in AUTO_POLICIES if method == "auto" else (method,):
         try:
             obj = load_policy_for(model_dir, m, planner, w)
@@ -112,13 +120,94 @@ def load_policy(method: str, *, planner: str, w: float, model_dir: str, model_fi
                 tried.append(m)
                 continue
             raise ModelLoadError(f"policy {m!r} for planner {planner}: {exc}") from exc
-        return Loaded(obj, m, f"auto: chose {m!r} ({policy_path(model_dir, m, planner)})"
-                      if method == "auto" else "")
+        warning = below_fixed_time_warning(m, planner, w, getattr(obj, "manifest", None),
+                                           shipped)
+        if method == "auto" and warning:  # auto never picks a file below fixed time here
+            passed_over.append(m)
+            tried.append(m)
+            continue
+        over = (f"; passed over {', '.join(passed_over)}: below fixed time at w {w:g} in "
+                "their held-out evaluation" if passed_over else "")
+        return Loaded(obj, m, f"auto: chose {m!r} ({policy_path(model_dir, m, planner)}){over}"
+                      if method == "auto" else "", warning=warning)
     return Loaded(fallbacks.FractionPolicy(fraction), "fraction",
                   f"auto: no trained policy file for planner {planner} in "
                   f"{os.path.join(model_dir, 'policies', planner)} (looked for "
-                  f"{', '.join(m + '.npz' for m in tried)}); using the built-in 'fraction' "
+                  f"{', '.join(m + '.npz' for m in tried)}"
+                  + (f"; {', '.join(passed_over)} below fixed time at w {w:g}" if passed_over
+                     else "") + "); using the built-in 'fraction' "
                   f"policy (stop at {fraction:g} of the running time)", fallback=True)
+
+
+# --------------------------------------------------------------------------- the gate's record
+def _held_out_cells(manifest) -> list:
+    """The per-w cells of a manifest's ``held_out`` block (the shipping gate's record)."""
+    block = (manifest or {}).get("held_out") if isinstance(manifest, dict) else None
+    cells = block.get("cells") if isinstance(block, dict) else None
+    return [c for c in cells or () if isinstance(c, dict)
+            and isinstance(c.get("w"), (int, float))]
+
+
+def _finite(x) -> bool:
+    return isinstance(x, (int, float)) and x == x and abs(x) != float("inf")
+
+
+def below_fixed_time_warning(method: str, planner: str, w: float, manifest,
+                             shipped: dict) -> str:
+    """What to say when ``manifest`` (``method``'s file for ``planner``) records a held-out cell
+    below fixed time (the gate's paired test) at the evaluated w nearest to ``w``; "" when it
+    does not, or records no held-out evaluation. ``shipped`` maps the planner's shipped methods
+    to their manifests: the one with the best held-out utility in that cell, itself not below
+    fixed time there, is named as the better choice."""
+    cells = _held_out_cells(manifest)
+    if not cells:
+        return ""
+    cell = min(cells, key=lambda c: (abs(float(c["w"]) - float(w)), -float(c["w"])))
+    if not cell.get("below_fixed_time"):
+        return ""
+    cw = float(cell["w"])
+    best = None
+    for m, man in sorted(shipped.items()):
+        if m == method:
+            continue
+        for c in _held_out_cells(man):
+            if abs(float(c["w"]) - cw) < 1e-9 and not c.get("below_fixed_time") and \
+                    _finite(c.get("mean")) and (best is None or c["mean"] > best[1]):
+                best = (m, float(c["mean"]))
+    diff, ci = cell.get("diff_fixed_time"), cell.get("diff_fixed_time_ci")
+    where = f"w {cw:g}" + ("" if abs(cw - float(w)) < 1e-9 else
+                           f", the evaluated w nearest to {float(w):g}")
+    text = (f"policy {method!r} for {planner}: its held-out evaluation "
+            f"({(manifest.get('held_out') or {}).get('evaluation') or 'manifest held_out'}) is "
+            f"below fixed time at {where}: paired difference "
+            + (f"{diff:+.3f} ± {ci:.3f}" if _finite(diff) and _finite(ci) else "below 0")
+            + (f" (U {cell['mean']:.3f} against fixed time's {cell['fixed_time_mean']:.3f})"
+               if _finite(cell.get("mean")) and _finite(cell.get("fixed_time_mean")) else ""))
+    if best:
+        return text + (f"; the better shipped method there is {best[0]!r} (U {best[1]:.3f}): "
+                       f"set policy: {best[0]}")
+    return text + "; no other shipped method for this planner records that cell"
+
+
+def shipped_manifests(model_dir: str, planner: str) -> dict:
+    """{method: manifest} of the policy files shipped for ``planner`` in ``model_dir`` (a
+    broken file is left out: loading it names its problem)."""
+    from ..core.modelfiles import ModelFileError, read_manifest
+    from ..core.policies.registry import policy_path
+
+    folder = os.path.dirname(policy_path(model_dir, "x", planner))
+    out = {}
+    try:
+        names = sorted(os.listdir(folder))
+    except OSError:
+        return out
+    for f in names:
+        if f.endswith(".npz"):
+            try:
+                out[f[:-4]] = read_manifest(os.path.join(folder, f))
+            except ModelFileError:
+                continue
+    return out
 
 
 # --------------------------------------------------------------------------- normalisers

@@ -155,6 +155,7 @@ class MetareasonerNode(ManagedNode):
                 self.get_logger().warning(loaded.note)
             elif loaded.note:
                 self.get_logger().info(loaded.note)
+        self._warn_once(self._policy)
         self._diag_config()
         return TransitionCallbackReturn.SUCCESS
 
@@ -211,7 +212,8 @@ class MetareasonerNode(ManagedNode):
     def _config_values(self) -> dict:
         c = self._config
         return {"policy": self._policy.name, "policy_requested": c["policy"],
-                "policy_note": self._policy.note, "normaliser": self._normaliser.name,
+                "policy_note": self._policy.note, "policy_warning": self._policy.warning,
+                "normaliser": self._normaliser.name,
                 "normaliser_requested": c["normaliser"], "normaliser_note": self._normaliser.note,
                 "w": c["w"], "levels": c["levels"], "model_dir": c["model_dir"],
                 "planner": c["planner"], "footprint": self._robot.flat()}
@@ -277,7 +279,8 @@ class MetareasonerNode(ManagedNode):
             elif loaded is not base:
                 note = f"the {running_time:g} s models ({budget_dir})"
                 loaded = Loaded(loaded.obj, loaded.name,
-                                f"{note}; {loaded.note}" if loaded.note else note)
+                                f"{note}; {loaded.note}" if loaded.note else note,
+                                warning=loaded.warning)
             self._policy_cache[key] = loaded
         return self._policy_cache[key]
 
@@ -295,11 +298,21 @@ class MetareasonerNode(ManagedNode):
                 self._policy_cache[key] = self._policy
         return self._policy_cache[key]
 
+    def _warn_once(self, loaded) -> str:
+        """The loaded policy's warning (its manifest records a held-out cell below fixed time
+        at this w: loading.below_fixed_time_warning), logged the first time it is seen."""
+        text = getattr(loaded, "warning", "")
+        said = self.__dict__.setdefault("_warnings_said", set())
+        if text and text not in said:
+            said.add(text)
+            self.get_logger().warning(text)
+        return text
+
     # ------------------------------------------------------------------ diagnostics
     def _diag_config(self) -> None:
         """What runs now; WARN while a built-in stand-in runs instead of a trained model."""
         self._diag("config", DiagnosticStatus.WARN if self._policy.fallback
-                   or self._normaliser.fallback else DiagnosticStatus.OK,
+                   or self._policy.warning or self._normaliser.fallback else DiagnosticStatus.OK,
                    f"policy {self._policy.name}, normaliser {self._normaliser.name}",
                    self._config_values())
 
@@ -365,6 +378,7 @@ class MetareasonerNode(ManagedNode):
         ep.policy_loaded = self._policy_for(info.get("planner", ""), running_time)
         ep.policy = ep.policy_loaded.obj
         ep.policy_name = ep.policy_loaded.name
+        warning = self._warn_once(ep.policy_loaded)
         start, goal = info.get("start"), info.get("goal")
         t0 = time.monotonic()
         ep.normaliser_note = self._normaliser.name
@@ -396,7 +410,7 @@ class MetareasonerNode(ManagedNode):
         self._diag("episode", DiagnosticStatus.OK, f"episode {eid}",
                    {"episode_id": eid, "policy": ep.policy_name, "w": ep.w,
                     "normaliser": self._normaliser.name, "normaliser_method": ep.normaliser_note,
-                    "predicted_optimum": ep.predicted,
+                    "predicted_optimum": ep.predicted, "policy_warning": warning,
                     "policy_note": "; ".join(n for n in (ep.policy_loaded.note, budget) if n)})
         for s in self._orphans.pop(eid, []):
             ep.pending.append(s)
