@@ -22,6 +22,11 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>unique_identifier_msgs</exec_depend>
   <exec_depend>metareason_msgs</exec_depend>
+  <!-- the robot's pose from TF (tf2_ros's Python listener) and heartbeats to Nav2's lifecycle
+       manager; in the PyPI venv, stand-ins of tf2_msgs and bond built by scripts/build_msgs.py -->
+  <exec_depend>tf2_ros_py</exec_depend>
+  <exec_depend>tf2_msgs</exec_depend>
+  <exec_depend>bond</exec_depend>
   <exec_depend>ament_index_python</exec_depend>
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>

@@ -12,6 +12,8 @@ find_package(action_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "action/ComputePathToPose.action"
+  "action/ComputePathThroughPoses.action"
+  "srv/IsPathValid.srv"
   "msg/Profile.msg"
   "msg/Decision.msg"
   DEPENDENCIES builtin_interfaces geometry_msgs nav_msgs std_msgs unique_identifier_msgs

@@ -1,12 +1,17 @@
-"""metareason_msgs (built into the venv by scripts/build_msgs.py, called from scripts/dev.sh):
-the interfaces import, match protocol.py's layouts and Nav2's ComputePathToPose, and work over
-DDS between two processes (Profile pub/sub, an ActionServer/ActionClient round trip).
+"""The interface packages built into the venv by scripts/build_msgs.py (called from
+scripts/dev.sh): metareason_msgs imports, matches protocol.py's layouts and Nav2 Jazzy's
+ComputePathToPose, ComputePathThroughPoses and IsPathValid (fields, constants, and the error-code
+tables of nodes/interfaces.py), and works over DDS between two processes (Profile pub/sub, an
+ActionServer/ActionClient round trip); the tf2_msgs and bond stand-ins have Jazzy's definitions
+(TFMessage: Jazzy's type hash).
 
-Skipped only where the set-up could not build the package because no compiler (or no Python
-headers) exists; with a toolchain present, a missing or stale build fails."""
+Skipped only where the set-up could not build the packages because no compiler (or no Python
+headers) exists, and then only outside CI: under CI=true a missing build fails. With a
+toolchain present, a missing or stale build fails."""
 import importlib.util
 import json
 import os
+import re
 import subprocess
 import sys
 import uuid
@@ -17,6 +22,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 _spec = importlib.util.spec_from_file_location(
     "build_msgs", os.path.join(ROOT, "scripts", "build_msgs.py"))
 build_msgs = importlib.util.module_from_spec(_spec)
+sys.modules["build_msgs"] = build_msgs  # its dataclasses resolve their module through it
 _spec.loader.exec_module(build_msgs)
 
 DOMAIN_ID = "87"  # this file's own; the names below are unique per run on top of that
@@ -28,6 +34,9 @@ HOW_TO_BUILD = ("rebuild it with `bash scripts/dev.sh` "
 def msgs():
     reason = build_msgs.toolchain_missing()
     if reason:
+        if os.environ.get("CI", "").lower() == "true":
+            pytest.fail(f"metareason_msgs was not built: {reason} (CI=true: a missing build "
+                        "fails instead of skipping)")
         pytest.skip(f"metareason_msgs was not built: {reason}")
     try:
         from metareason_msgs.action import ComputePathToPose
@@ -39,11 +48,17 @@ def msgs():
 
 
 def test_build_is_current(msgs):
-    stamp = os.path.join(sys.prefix, build_msgs.STAMP_NAME)
-    have = open(stamp).read().strip() if os.path.isfile(stamp) else None
-    assert have == build_msgs.source_hash(), (
-        "the installed metareason_msgs is older than metareason_msgs/ or the requirements; "
-        + HOW_TO_BUILD)
+    checked = []
+    for pkg in build_msgs.PACKAGES:
+        if pkg.stand_in and build_msgs.installed_elsewhere(sys.prefix, pkg):
+            continue  # a real tf2_msgs / bond is installed: the stand-in is not built
+        stamp = os.path.join(sys.prefix, pkg.stamp_name)
+        have = open(stamp).read().strip() if os.path.isfile(stamp) else None
+        assert have == build_msgs.source_hash(pkg.name), (
+            f"the installed {pkg.name} is older than {os.path.relpath(pkg.src, ROOT)}/ or the "
+            f"requirements (or missing); " + HOW_TO_BUILD)
+        checked.append(pkg.name)
+    assert "metareason_msgs" in checked
 
 
 def _fields(cls):
@@ -77,6 +92,84 @@ def test_message_layouts(msgs):
     assert (R.NONE, R.UNKNOWN, R.INVALID_PLANNER, R.TF_ERROR, R.START_OUTSIDE_MAP,
             R.GOAL_OUTSIDE_MAP, R.START_OCCUPIED, R.GOAL_OCCUPIED, R.TIMEOUT,
             R.NO_VALID_PATH) == (0, *range(200, 209))
+
+
+def _constants(cls) -> dict:
+    return {k: v for k, v in vars(cls).items() if k.isupper() and isinstance(v, int)}
+
+
+def test_through_poses_and_is_path_valid_are_nav2_jazzys(msgs):
+    from metareason_msgs.action import ComputePathThroughPoses
+    from metareason_msgs.srv import IsPathValid
+
+    T = ComputePathThroughPoses
+    assert _fields(T.Goal) == [
+        ("goals", "sequence<geometry_msgs/PoseStamped>"), ("start", "geometry_msgs/PoseStamped"),
+        ("planner_id", "string"), ("use_start", "boolean")]
+    assert _fields(T.Result) == [
+        ("path", "nav_msgs/Path"), ("planning_time", "builtin_interfaces/Duration"),
+        ("error_code", "uint16"), ("error_msg", "string")]
+    assert _fields(T.Feedback) == [
+        ("leg", "uint32"), ("legs", "uint32"), ("step", "uint32"), ("steps", "uint32"),
+        ("best_cost", "double"), ("elapsed_s", "double")]
+    R = T.Result
+    assert (R.NONE, R.UNKNOWN, R.INVALID_PLANNER, R.TF_ERROR, R.START_OUTSIDE_MAP,
+            R.GOAL_OUTSIDE_MAP, R.START_OCCUPIED, R.GOAL_OCCUPIED, R.TIMEOUT, R.NO_VALID_PATH,
+            R.NO_VIAPOINTS_GIVEN) == (0, *range(300, 310))
+    # Jazzy's IsPathValid: the path alone (max_cost etc. came after Jazzy)
+    assert _fields(IsPathValid.Request) == [("path", "nav_msgs/Path")]
+    assert _fields(IsPathValid.Response) == [
+        ("is_valid", "boolean"), ("invalid_pose_indices", "sequence<int32>")]
+
+
+def test_error_code_tables_are_the_messages_constants(msgs):
+    from metareason_msgs.action import ComputePathThroughPoses, ComputePathToPose
+
+    from metareason_ros.nodes import interfaces
+
+    assert interfaces.NAV2_ERROR_CODES == _constants(ComputePathToPose.Result)
+    assert (interfaces.NAV2_THROUGH_POSES_ERROR_CODES
+            == _constants(ComputePathThroughPoses.Result))
+    assert interfaces.nav2_through_poses_error_code("NO_VIAPOINTS_GIVEN") == 309
+    assert interfaces.nav2_through_poses_error_code("WRONG_FRAME") == 302
+    assert interfaces.nav2_through_poses_error_code("INVALID_PLANNER_PARAM") == 301
+    assert interfaces.nav2_through_poses_error_code("NO_MAP") == 300
+    for get, name in ((interfaces.compute_path_to_pose, "ComputePathToPose"),
+                      (interfaces.compute_path_through_poses, "ComputePathThroughPoses"),
+                      (interfaces.is_path_valid, "IsPathValid")):
+        cls, source = get()
+        assert source in ("nav2_msgs", "metareason_msgs") and cls.__name__ == name
+        if source == "metareason_msgs":
+            assert cls.__module__.startswith("metareason_msgs.")
+
+
+# ROS 2 Jazzy's type hash of tf2_msgs/msg/TFMessage (from the real package's definition)
+JAZZY_TFMESSAGE_HASH = "RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087"
+
+
+def _type_hash(module, type_name: str) -> str:
+    """The hash rosidl wrote for `type_name` beside the module's install (share/<pkg>/...)."""
+    prefix = re.sub(r"/lib/python3\.\d+/(site|dist)-packages/.*$", "",
+                    os.path.abspath(module.__file__))
+    with open(os.path.join(prefix, "share", type_name + ".json")) as f:
+        return json.load(f)["type_hashes"][0]["hash_string"]
+
+
+def test_stand_ins_have_jazzys_definitions(msgs):
+    import bond.msg
+    import tf2_msgs.msg
+
+    assert _fields(tf2_msgs.msg.TFMessage) == [
+        ("transforms", "sequence<geometry_msgs/TransformStamped>")]
+    assert _type_hash(tf2_msgs.msg, "tf2_msgs/msg/TFMessage") == JAZZY_TFMESSAGE_HASH
+    assert _fields(bond.msg.Status) == [
+        ("header", "std_msgs/Header"), ("id", "string"), ("instance_id", "string"),
+        ("active", "boolean"), ("heartbeat_timeout", "float"), ("heartbeat_period", "float")]
+    C = bond.msg.Constants
+    assert (C.DEAD_PUBLISH_PERIOD, C.DEFAULT_CONNECT_TIMEOUT, C.DEFAULT_HEARTBEAT_TIMEOUT,
+            C.DEFAULT_DISCONNECT_TIMEOUT, C.DEFAULT_HEARTBEAT_PERIOD) == pytest.approx(
+        (0.05, 10.0, 4.0, 2.0, 1.0))
+    assert C.DISABLE_HEARTBEAT_TIMEOUT_PARAM == "/bond_disable_heartbeat_timeout"
 
 
 PREAMBLE = r'''
