@@ -20,46 +20,6 @@ YAW_WEIGHT = 0.5  # OMPL's SE(2) distance: metres + 0.5 x |yaw difference|
 
 
 @jit
-def relaxed_distance(passable, res, goal_x, goal_y, tol, ox, oy):
-    """Octile Dijkstra distance (metres) from every cell to the cells within ``tol`` of the goal,
-    over cells where some yaw is not BLOCKED: a lower bound of the lattice's cost-to-go."""
-    h, w = passable.shape
-    dist = np.full(h * w, INF)
-    done = np.zeros(h * w, dtype=np.uint8)
-    heap = [(0.0, 0)]
-    heap.pop()
-    for r in range(h):
-        for c in range(w):
-            x = ox + (c + 0.5) * res
-            y = oy + (r + 0.5) * res
-            if passable[r, c] and math.hypot(x - goal_x, y - goal_y) <= tol:
-                dist[r * w + c] = 0.0
-                heapq.heappush(heap, (0.0, r * w + c))
-    diag = math.sqrt(2.0) * res
-    while len(heap) > 0:
-        d, s = heapq.heappop(heap)
-        if done[s]:
-            continue
-        done[s] = 1
-        r = s // w
-        c = s - r * w
-        for dr in range(-1, 2):
-            for dc in range(-1, 2):
-                if dr == 0 and dc == 0:
-                    continue
-                rr = r + dr
-                cc = c + dc
-                if rr < 0 or cc < 0 or rr >= h or cc >= w or not passable[rr, cc]:
-                    continue
-                nd = d + (diag if dr != 0 and dc != 0 else res)
-                t = rr * w + cc
-                if nd < dist[t]:
-                    dist[t] = nd
-                    heapq.heappush(heap, (nd, t))
-    return dist
-
-
-@jit
 def _valid(valid, cmap, occ, fp, ox, oy, inv_res, margin, res, n, w, hw, s):
     v = valid[s]
     if v >= 0:

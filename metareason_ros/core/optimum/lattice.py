@@ -22,6 +22,7 @@ import numpy as np
 
 from . import _search
 from ..planning.planner import PlanningContext
+from ..world.relaxed import relaxed_distance
 
 METHOD = "lattice-astar-v2"  # recorded in manifests; change it when the search changes
 SHORTCUT_ROUNDS = 8
@@ -69,7 +70,7 @@ def lattice_optimum(ctx: PlanningContext, start, goal, tolerance: float = 1.0, *
     cs = ctx.cspace
     inv = 1.0 / cs.resolution
     passable = cs.passable().astype(np.uint8)
-    h2d = _search.relaxed_distance(passable, cs.resolution, float(goal[0]), float(goal[1]),
+    h2d = relaxed_distance(passable, cs.resolution, float(goal[0]), float(goal[1]),
                                     float(tolerance), cs.origin_x, cs.origin_y)
     args = cs.kernel_args()
     sx, sy, syaw = (float(v) for v in start)

@@ -465,7 +465,7 @@ class PlanningContext:
         """False only when no path can exist: the goal region is not connected to the start
         through cells that the robot fits at some yaw (a relaxation of the C-space, so True
         does not promise a path). Tells "no path" (NO_VALID_PATH) from "none found in time"."""
-        from ..optimum._search import relaxed_distance
+        from ..world.relaxed import relaxed_distance
 
         cs = self.cspace
         passable = cs.passable().astype(np.uint8)

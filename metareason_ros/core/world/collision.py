@@ -105,10 +105,10 @@ def _wrap(a):
 
 
 FREE, UNCERTAIN, BLOCKED = 0, 1, 2
-# Maps of more states than this (cells x yaw bins) are built in band mode: a 64-bin cube of a
-# 1 M-cell map is 64 MB and takes seconds of FFTs; the band mode's structures are a few bytes a
-# cell and linear in the map.
-BAND_MODE_STATES = 64_000_000
+# Maps of more states than this (cells x yaw bins: 512 x 512 cells at 64 bins) are built in
+# band mode: a 64-bin cube of a 1 M-cell map is 64 MB and takes seconds of FFTs, band mode's
+# structures are 4 bytes a cell and linear in the map. The paper's 500 x 500 maps stay cubes.
+BAND_MODE_STATES = 512 * 512 * 64
 _TILE = 16  # cells: the unit of an incremental update's re-classification
 # numba's default (workqueue) threading layer must not run parallel kernels from two threads at
 # once (a worker builds the next map on one thread while it plans on another).

@@ -1,0 +1,167 @@
+"""`metareason bench map`: the collision structures' cost against the map's size.
+
+For synthetic building (rooms and doors) and scattered-obstacle maps at 0.05 m of 0.25, 1, 4 and
+16 M cells and a 0.5 m x 0.4 m base, each measured in a fresh process of its own (so the peak
+resident memory is that map's): the time to build the C-space map, the time to apply a 1%
+change (``CSpaceMap.update``), the bytes of the structures, the process's peak resident
+memory, the share of cells decided by clearance alone, and RRT* iterations per second on the
+map (work clock, so the same work at any load). Then the log-log slope of time and memory
+against cells. The paper's 500 x 500 maps with the L robot are measured in both storage modes
+(the FFT cube they use, and band mode) beside each other.
+"""
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+BASE = [[-0.25, -0.2], [0.25, -0.2], [0.25, 0.2], [-0.25, 0.2]]
+SIZES_M = (0.25, 1.0, 4.0, 16.0)
+
+
+def add_parser(bsub) -> None:
+    p = bsub.add_parser(
+        "map", help="C-space map build / update time and memory against map size",
+        description="Build and 1%%-update times, structure bytes and peak resident memory of "
+                    "the collision structures for building and scattered maps of 0.25-16 M "
+                    "cells at 0.05 m (0.5 x 0.4 m base), their log-log slopes, and the "
+                    "paper's 500 x 500 maps with the L robot in both storage modes. Each map "
+                    "in a fresh process.")
+    p.add_argument("--sizes", nargs="+", type=float, default=list(SIZES_M),
+                   help="map sizes in millions of cells (default 0.25 1 4 16)")
+    p.add_argument("--kinds", nargs="+", default=["building", "scattered"],
+                   choices=["building", "scattered"])
+    p.add_argument("--cube-up-to", type=float, default=1.0, help="also time the FFT cube "
+                   "mode on the synthetic maps up to this many M cells (default 1; the cube "
+                   "is 64 bytes a cell)")
+    p.add_argument("--plan-time", type=float, default=0.5, help="work-clock seconds of the "
+                   "RRT* run on each map (0: none; default 0.5)")
+    p.add_argument("--json", action="store_true", help="print JSON only (the default output)")
+    p.add_argument("--out", default=None, help="also write the JSON to this file")
+    p.set_defaults(func=run)
+
+
+def _child(spec: dict) -> dict:
+    """One measurement, in this (fresh) process."""
+    import resource
+
+    from ..bench import maps
+    from ..core.data import distributions
+    from ..core.world.collision import CSpaceMap
+    from ..core.world.robot import Robot
+
+    # compile (or load from numba's cache) on a small map first: not part of the build time
+    warm = maps.building(200, 0.05)
+    CSpaceMap.build(warm, Robot(np.array(BASE)), mode=spec["mode"]).update(
+        maps.change(warm, 0.01))
+    if spec["kind"] == "paper":
+        pr = distributions.sample(spec["distribution"], spec["seed"])
+        ws, robot = pr.workspace, Robot.l_shape()
+        start, goal = pr.start, pr.goal
+    else:
+        side = int(round(math.sqrt(spec["cells"])))
+        ws = getattr(maps, spec["kind"])(side, 0.05, seed=1)
+        robot = Robot(np.array(BASE))
+        start = goal = None
+    rss_map = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    t0 = time.perf_counter()
+    cs = CSpaceMap.build(ws, robot, mode=spec["mode"])
+    build_s = time.perf_counter() - t0
+    changed = maps.change(ws, 0.01, seed=2)
+    t0 = time.perf_counter()
+    upd = cs.update(changed)
+    update_s = time.perf_counter() - t0
+    out = {"cells": int(ws.width * ws.height), "mode": cs.mode, "build_s": build_s,
+           "update_1pct_s": update_s,
+           "changed_cells": int(np.count_nonzero(changed.occupied != ws.occupied)),
+           "structure_bytes": cs.nbytes,
+           "decided_by_clearance": (float(np.mean(cs.cmap[1] != 3)) if cs.mode == "band"
+                                    else None)}
+    del upd
+    if spec["plan_time"] > 0:
+        out.update(_plan_rate(ws, robot, cs, start, goal, spec["plan_time"]))
+    out["peak_rss_bytes"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    out["rss_before_build_bytes"] = rss_map * 1024
+    return out
+
+
+def _plan_rate(ws, robot, cs, start, goal, seconds: float) -> dict:
+    """RRT* iterations per CPU second of a seeded work-clock run between two free poses."""
+    from ..core.planning.planner import PlannerSpec, PlanningContext, RunConfig
+
+    ctx = PlanningContext(ws, robot, cspace=cs)
+    if start is None:
+        free = np.argwhere(cs.cmap[1] == 0) if cs.mode == "band" else \
+            np.argwhere(cs.cube.max(axis=0) == 0)
+        rng = np.random.default_rng(0)
+        a, b = free[rng.integers(len(free))], free[rng.integers(len(free))]
+        start = (ws.origin_x + (a[1] + 0.5) * ws.resolution,
+                 ws.origin_y + (a[0] + 0.5) * ws.resolution, 0.0)
+        goal = (ws.origin_x + (b[1] + 0.5) * ws.resolution,
+                ws.origin_y + (b[0] + 0.5) * ws.resolution, 0.0)
+    c0 = time.process_time()
+    res = ctx.plan(start, goal, PlannerSpec("RRTstar"),
+                   RunConfig(running_time=seconds, steps=10, clock="work", seed=1,
+                             phase1_time=max(seconds, 5.0)))
+    cpu = time.process_time() - c0
+    return {"plan_cpu_s": cpu, "plan_iterations": int(res.iterations),
+            "iterations_per_cpu_s": res.iterations / cpu if cpu > 0 else None,
+            "plan_status": res.status}
+
+
+def _measure(spec: dict) -> dict:
+    code = ("import json, sys; from metareason_ros.cli.bench_map import _child; "
+            "print(json.dumps(_child(json.loads(sys.argv[1]))))")
+    proc = subprocess.run([sys.executable, "-c", code, json.dumps(spec)],
+                          capture_output=True, text=True, timeout=1800)
+    if proc.returncode != 0:
+        return {**spec, "error": proc.stderr.strip().splitlines()[-1:] or [str(proc.returncode)]}
+    return {**spec, **json.loads(proc.stdout.strip().splitlines()[-1])}
+
+
+def _slope(rows: list, key: str):
+    pts = [(r["cells"], r[key]) for r in rows if r.get(key)]
+    if len(pts) < 2:
+        return None
+    x, y = np.log([p[0] for p in pts]), np.log([p[1] for p in pts])
+    return float(np.polyfit(x, y, 1)[0])
+
+
+def run(args) -> int:
+    from .bench import machine_info
+    from .common import emit_json
+    from ..core.world.collision import BAND_MODE_STATES
+
+    t0 = time.monotonic()
+    load_start = os.getloadavg()[0]
+    synthetic, slopes = [], {}
+    for kind in args.kinds:
+        rows = []
+        for m in args.sizes:
+            cells = int(m * 1e6)
+            rows.append(_measure({"kind": kind, "cells": cells, "mode": "band",
+                                  "plan_time": args.plan_time}))
+            if m <= args.cube_up_to:
+                rows.append(_measure({"kind": kind, "cells": cells, "mode": "cube",
+                                      "plan_time": args.plan_time}))
+            print(json.dumps(rows[-1]), file=sys.stderr, flush=True)
+        synthetic += rows
+        band = [r for r in rows if r.get("mode") == "band" and "error" not in r]
+        slopes[kind] = {k: _slope(band, k) for k in
+                        ("build_s", "update_1pct_s", "structure_bytes", "peak_rss_bytes")}
+    paper = []
+    for dist, seed in (("two_passages", 5), ("forest", 84)):
+        for mode in ("cube", "band"):
+            paper.append(_measure({"kind": "paper", "distribution": dist, "seed": seed,
+                                   "mode": mode, "plan_time": args.plan_time}))
+            print(json.dumps(paper[-1]), file=sys.stderr, flush=True)
+    emit_json({"bench": "map", "machine": machine_info(), "load_average_start": load_start,
+               "band_mode_states": BAND_MODE_STATES, "resolution_m": 0.05,
+               "footprint_m": BASE, "synthetic": synthetic, "loglog_slopes_band": slopes,
+               "paper_maps": paper, "seconds": time.monotonic() - t0}, args.out)
+    return 0
