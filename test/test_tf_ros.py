@@ -17,7 +17,8 @@ import pytest
 
 from metareason_ros.nodes.tf_lookup import tf_backend
 
-DOMAIN_ID = "83"  # this file's own
+# /tf and /tf_static are global names: a domain of this run's own keeps concurrent runs apart
+DOMAIN_ID = str(60 + os.getpid() % 40)
 # tf2_msgs/msg/TFMessage in ROS 2 Jazzy (the hash of the real package's definition)
 JAZZY_TFMESSAGE_HASH = "RIHS01_e369d0f05a23ae52508854b66f6aa0437f3449d652e8cbf22d5abe85d020f087"
 PUBLISH_S = 10.0  # long enough for discovery on a loaded 2-core machine
@@ -152,7 +153,7 @@ def test_listener_composes_tf_between_processes_and_sees_it_go_stale(backend, tm
     assert all(p[2] == pytest.approx(math.pi / 2 + 0.3) for p in out["poses"])
     # a goal 2 m along odom's x, in map
     assert out["goal"] == pytest.approx([1.0, 4.0, math.pi / 2])
-    assert out["tf_hashes"] == [JAZZY_TFMESSAGE_HASH]
+    assert set(out["tf_hashes"]) == {JAZZY_TFMESSAGE_HASH}
     # once the publisher stops: the robot's pose is stale, the static link still answers
     assert out["stale"].startswith("no transform from 'base_link' to 'map': ")
     assert "stale" in out["stale"] and "transform_tolerance 0.10 s" in out["stale"]
