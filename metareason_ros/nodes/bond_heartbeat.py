@@ -2,10 +2,12 @@
 
 nav2_lifecycle_manager, after activating a server, creates a ``bond::Bond`` on topic ``bond``
 with the server's node name as id (heartbeat period 0.1 s, timeout ``bond_timeout``, 4 s by
-default) and waits for it to form; a server that never answers is reported unreachable, and one
-whose heartbeats stop for ``bond_timeout`` is taken as dead. Nav2's C++ servers answer from
+default) and waits ``bond_timeout`` / 2 for it to form; a server not heard by then is reported
+unreachable ("unable to be reached ... by bond") and the bring-up fails, and one whose
+heartbeats stop for ``bond_timeout`` is taken as dead. Nav2's C++ servers answer from
 ``nav2_util::LifecycleNode::createBond`` (in on_activate: topic ``bond``, id = node name, period
-``bond_heartbeat_period`` 0.1 s, timeout 4 s) and break the bond in on_deactivate.
+``bond_heartbeat_period`` 0.1 s, timeout 4 s) and break the bond in on_deactivate; so call
+``start()`` in on_activate and ``stop()`` in on_deactivate.
 
 What this class implements of bondcpp's protocol (a reading of its behaviour, not its state
 machine):
