@@ -41,6 +41,13 @@ def add_parser(bsub) -> None:
                    "is 64 bytes a cell)")
     p.add_argument("--plan-time", type=float, default=0.5, help="work-clock seconds of the "
                    "RRT* run on each map (0: none; default 0.5)")
+    p.add_argument("--node", type=float, nargs="*", default=None, metavar="M_CELLS",
+                   help="instead: through planner_node (a process over localhost DDS), a "
+                   "building map of these M cells (default 16) published, make_plan 1 s "
+                   "later, then a 1%% change and make_plan again; answer times from the "
+                   "map's publication and the peak resident memory of the node's processes")
+    p.add_argument("--running-time", type=float, default=0.5, help="the node's running_time "
+                   "(with --node; default 0.5 s)")
     p.add_argument("--json", action="store_true", help="print JSON only (the default output)")
     p.add_argument("--out", default=None, help="also write the JSON to this file")
     p.set_defaults(func=run)
@@ -137,6 +144,8 @@ def run(args) -> int:
     from .common import emit_json
     from ..core.world.collision import BAND_MODE_STATES
 
+    if args.node is not None:
+        return run_node(args)
     t0 = time.monotonic()
     load_start = os.getloadavg()[0]
     synthetic, slopes = [], {}
@@ -164,4 +173,92 @@ def run(args) -> int:
                "band_mode_states": BAND_MODE_STATES, "resolution_m": 0.05,
                "footprint_m": BASE, "synthetic": synthetic, "loglog_slopes_band": slopes,
                "paper_maps": paper, "seconds": time.monotonic() - t0}, args.out)
+    return 0
+
+
+def _tree_hwm(pid: int) -> dict:
+    """Peak resident bytes (VmHWM) of a process and each of its descendants."""
+    out = {}
+    todo = [pid]
+    while todo:
+        p = todo.pop()
+        try:
+            with open(f"/proc/{p}/status", encoding="utf-8") as f:
+                for line in f:
+                    if line.startswith("VmHWM:"):
+                        out[p] = int(line.split()[1]) * 1024
+            with open(f"/proc/{p}/task/{p}/children", encoding="utf-8") as f:
+                todo += [int(c) for c in f.read().split()]
+        except OSError:
+            continue
+    return out
+
+
+def run_node(args) -> int:
+    """The map's path through planner_node: arrival -> first answer, update -> answer."""
+    import tempfile
+
+    from ..bench import maps
+    from ..core.world.workspace import Workspace
+    from ..nodes import harness
+    from .bench import machine_info
+    from .common import emit_json
+
+    t_start = time.monotonic()
+    load_start = os.getloadavg()[0]
+    sizes = args.node or [16.0]
+    domain = harness.pick_domain_id()
+    harness.use_domain(domain)
+    tmp = tempfile.mkdtemp(prefix="metareason_bench_map_")
+    rows = []
+    for m in sizes:
+        side = int(round(math.sqrt(m * 1e6)))
+        ws = maps.building(side, 0.05, seed=1)
+        room = 8.0
+        start = (room / 2, room / 2, 0.0)
+        goal = (room * 2.5, room * 1.5, 1.0)  # three rooms away: through doors
+        occ = maps.change(ws, 0.01, seed=2).occupied.copy()
+        for x, y, _ in (start, goal):  # keep both poses free in the changed map
+            r, c = int(y / 0.05), int(x / 0.05)
+            occ[r - 20:r + 21, c - 20:c + 21] = False
+        changed = Workspace(occ, ws.resolution)
+        proc = harness.start_node("planner_node", domain, {
+            "footprint": json.dumps(BASE), "running_time": args.running_time,
+            "map_wait_time": 120.0}, log_path=os.path.join(tmp, f"planner_{m:g}.log"))
+        mon = harness.Monitor(domain, record_steps=False)
+        row = {"cells": side * side, "running_time": args.running_time}
+        try:
+            if not mon.wait_service(120.0):
+                row["error"] = "make_plan never appeared"
+                rows.append(row)
+                continue
+            time.sleep(1.0)
+            t_pub = time.monotonic()
+            mon.publish_map(ws)
+            time.sleep(max(0.0, 1.0 - (time.monotonic() - t_pub)))
+            path, _ = mon.call(mon.request(start, goal), timeout=300.0)
+            row["first_answer_after_map_s"] = time.monotonic() - t_pub
+            row["first_path_poses"] = len(path.poses) if path is not None else None
+            time.sleep(1.0)
+            t_pub = time.monotonic()
+            mon.publish_map(changed)
+            time.sleep(0.2)
+            path, secs = mon.call(mon.request(start, goal), timeout=300.0)
+            row["answer_after_update_s"] = time.monotonic() - t_pub
+            row["update_path_poses"] = len(path.poses) if path is not None else None
+            ready = mon.wait_status("map", "ready", 120.0, since=t_pub)
+            row["update_ready_after_s"] = (time.monotonic() - t_pub) if ready else None
+            path, _ = mon.call(mon.request(start, goal), timeout=300.0)
+            row["answer_on_updated_map_after_update_s"] = time.monotonic() - t_pub
+            hwm = _tree_hwm(proc.pid)
+            row["peak_rss_bytes_by_process"] = {str(k): v for k, v in hwm.items()}
+            row["peak_rss_bytes_total"] = sum(hwm.values())
+        finally:
+            mon.close()
+            row["exit_code"] = harness.stop_node(proc)
+        print(json.dumps(row), file=sys.stderr, flush=True)
+        rows.append(row)
+    emit_json({"bench": "map-node", "machine": machine_info(),
+               "load_average_start": load_start, "footprint_m": BASE, "resolution_m": 0.05,
+               "runs": rows, "seconds": time.monotonic() - t_start}, args.out)
     return 0

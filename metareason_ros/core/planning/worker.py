@@ -160,24 +160,9 @@ class _Builder:
         self.send(_pack({"call": -1, "built": generation, "seconds": seconds, "error": error,
                          "unchanged": unchanged}))
 
-    def _warm_up(self) -> None:
-        """Compile (or load from numba's cache) the band-mode kernels before a map arrives."""
-        from ..world.collision import CSpaceMap
-
-        occ = np.zeros((48, 48), dtype=bool)
-        occ[20:28, 10:40] = True
-        cs = CSpaceMap.build(Workspace(occ, 1.0), self.robot, n_yaw=self.n_yaw,
-                             margin=self.margin, mode="band")
-        occ[30:34, 5:9] = True
-        cs.update(Workspace(occ, 1.0)).passable()
-
     def _loop(self) -> None:
         from .planner import PlanningContext
 
-        try:
-            self._warm_up()
-        except Exception:  # noqa: BLE001 - a real build reports the same problem
-            traceback.print_exc()
         while True:
             with self._cond:
                 while self._queued is None:

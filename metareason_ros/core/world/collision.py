@@ -225,7 +225,8 @@ class CSpaceMap:
             pref = _row_prefix(occ, geo.radius)
             cells = np.empty(occ.shape, dtype=np.uint8)
             _classify(geo, pref, cells, None)
-        return cls((cube, cells, pref) + geo.runs + (geo.radius,), occ,
+        runs = geo.cube_runs() if mode == "cube" else geo.runs
+        return cls((cube, cells, pref) + runs + (geo.radius,), occ,
                    np.ascontiguousarray(robot.footprint, dtype=float), ws.resolution,
                    ws.origin_x, ws.origin_y, float(margin), int(sub_angles))
 
@@ -385,31 +386,50 @@ _MASKS: dict = {}
 
 @dataclass(frozen=True)
 class _Masks:
-    """A robot's yaw-bin masks at one resolution, and their row runs for band mode."""
+    """A robot's yaw-bin masks at one resolution; their row runs for band mode on demand."""
 
     outer: np.ndarray  # bool (n_yaw, k, k), k = 2 radius + 1
     inner: np.ndarray
     radius: int
-    runs: tuple  # (optr, ody, ox0, ox1, iptr, idy, ix0, ix1)
-    union_runs: tuple  # (dy, x0, x1) of every bin's outer and inner offsets together
-    inter_runs: tuple  # (dy, x0, x1) of the offsets in every bin's inner mask
+
+    @functools.cached_property
+    def runs(self) -> tuple:
+        """(optr, ody, ox0, ox1, iptr, idy, ix0, ix1): every bin's outer and inner runs."""
+        from . import _band_kernels as bk
+
+        return bk.mask_runs(self.outer) + bk.mask_runs(self.inner)
+
+    @functools.cached_property
+    def union_runs(self) -> tuple:
+        """(dy, x0, x1) of every bin's outer and inner offsets together."""
+        from . import _band_kernels as bk
+
+        return bk.mask_runs((self.outer | self.inner).any(axis=0)[None])[1:]
+
+    @functools.cached_property
+    def inter_runs(self) -> tuple:
+        """(dy, x0, x1) of the offsets inside every bin's inner mask."""
+        from . import _band_kernels as bk
+
+        return bk.mask_runs(self.inner.all(axis=0)[None])[1:]
+
+    def cube_runs(self) -> tuple:
+        """Empty runs with ``n_yaw + 1`` pointers: a cube-mode map's kernel tuple needs no
+        runs, only the bin count, and so never loads the band kernels."""
+        n = self.outer.shape[0]
+        ptr, empty = np.zeros(n + 1, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        return (ptr, empty, empty, empty, ptr, empty, empty, empty)
 
 
 def _cached_masks(robot: Robot, resolution: float, n_yaw: int, sub_angles: int,
                   margin: float) -> _Masks:
     """Masks depend on the robot and resolution only: many maps (a dataset) share them."""
-    from . import _band_kernels as bk
-
     key = (robot.footprint.tobytes(), float(resolution), n_yaw, sub_angles, float(margin))
     if key not in _MASKS:
         if len(_MASKS) > 8:
             _MASKS.clear()
-        outer, inner, radius = yaw_bin_masks_compiled(robot, resolution, n_yaw, sub_angles,
-                                                      margin)
-        union = (outer | inner).any(axis=0)[None]
-        inter = inner.all(axis=0)[None]
-        _MASKS[key] = _Masks(outer, inner, radius, bk.mask_runs(outer) + bk.mask_runs(inner),
-                             bk.mask_runs(union)[1:], bk.mask_runs(inter)[1:])
+        _MASKS[key] = _Masks(*yaw_bin_masks_compiled(robot, resolution, n_yaw, sub_angles,
+                                                     margin))
     return _MASKS[key]
 
 
