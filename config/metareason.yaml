@@ -8,12 +8,19 @@
     running_time: 1.0             # s of phase 2 (after the first solution; shipped models: 1 s, and 5 s in models/budgets/5s)
     steps: 200                    # decision steps T (T + 1 profile samples)
     phase1_time: 5.0              # s allowed to find a first solution
+    planner_plugins: [GridBased]  # Nav2's planner ids answered as planner_id (read-only); per id:
+    # GridBased:                  #   <id>.plugin: an OMPL planner (empty: `planner`)
+    #   plugin: RRTstar           #   <id>.planner_params: its OMPL parameters
+    #   planner_params: "range=5"
     goal_tolerance: 0.0           # OMPL SE(2) distance (m + 0.5 rad) before the last stretch to the exact goal; 0 = min(1, 2 map cells)
     path_resolution: 0.0          # m between consecutive path poses; 0 = the map's resolution
     autostart: true               # configure + activate at start-up; false: wait for a lifecycle manager
     clock: wall                   # wall (steady clock) or work (repeatable with a seed)
     seed: -1                      # OMPL seed; -1 = not seeded
-    map_wait_time: 30.0           # s a request waits for a map that is being built
+    map_wait_time: 30.0           # s a request waits for the first map to be built
+    global_frame: map             # Nav2's names: the frame of plans (= frame_id) ...
+    robot_base_frame: base_link   # ... the robot's frame in TF (start of use_start false) ...
+    transform_tolerance: 0.1      # ... and how old (s) a TF transform may be
     timing_log: ""                # JSON lines of step timings per episode (benchmarking)
     # start: [x, y, yaw]          # start for goal_pose requests before any initialpose
 
@@ -45,9 +52,11 @@
     message_format: auto          # read-only: typed (metareason_msgs) | arrays (Float64MultiArray) | auto
     # the map input (map or map_image): the planner plans on it, the normaliser predicts on it
     frame_id: map                 # read-only: frame of maps, requests and paths
-    unknown_is_occupied: true
-    occupied_threshold: 65        # OccupancyGrid values >= this are obstacles
-    map_subscribe_transient_local: true   # read-only: false for a volatile publisher (a costmap)
+    map_kind: occupancy           # read-only: occupancy (map_server) | costmap (Nav2's global costmap: lethal = obstacle)
+    unknown_is_occupied: true     # occupancy: -1 cells are obstacles
+    occupied_threshold: 65        # occupancy: OccupancyGrid values >= this are obstacles
+    allow_unknown: true           # costmap: -1 cells are free (Nav2's allow_unknown)
+    map_subscribe_transient_local: true   # read-only: as map_server and Nav2's costmap publish; false for a volatile publisher
     map_image:                    # for occupancy images on map_image (as a map_server YAML)
       resolution: 0.05
       origin: [0.0, 0.0, 0.0]

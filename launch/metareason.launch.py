@@ -7,6 +7,7 @@
     ros2 launch metareason_ros metareason.launch.py params_file:=my_params.yaml namespace:=robot1
     ros2 launch metareason_ros metareason.launch.py footprint:="-0.25 -0.2 0.25 -0.2 0.25 0.2 -0.25 0.2"
     ros2 launch metareason_ros metareason.launch.py managed:=true map:=/path/to/map.yaml
+    ros2 launch metareason_ros metareason.launch.py costmap:=true managed:=true
 
 Parameters come from config/metareason.yaml (installed under share/metareason_ros/config) or
 ``params_file``; ``w``, ``policy``, ``planner`` and ``footprint`` (both nodes) given here
@@ -14,8 +15,11 @@ override it. With ``map:=FILE`` a
 nav2_map_server map_server (and its lifecycle manager) publishes FILE on ``map``; without it the
 nodes wait for the robot's own map on ``map`` (or an image on ``map_image``). With
 ``managed:=true`` both nodes start unconfigured (autostart false) and one nav2_lifecycle_manager
-brings up map_server (with map:=), planner_node and metareasoner_node in that order, bond off
-(these nodes do not run bond heartbeats).
+brings up map_server (with map:=), planner_node and metareasoner_node in that order: a manager
+of their own, not Nav2's lifecycle_manager_navigation, with bond_timeout 0.0 where the bond
+interface is not built (then these nodes send no heartbeats; see docs/ros.md). With
+``costmap:=true`` both nodes read Nav2's global costmap: ``map`` remapped onto
+``global_costmap/costmap`` and ``map_kind: costmap``.
 """
 import os
 
@@ -47,8 +51,13 @@ def _nodes(context):
     with_map = bool(LaunchConfiguration("map").perform(context))
     if managed:
         overrides_planner["autostart"] = overrides_mr["autostart"] = False
+    costmap = LaunchConfiguration("costmap").perform(context).lower() in ("true", "1")
+    remappings = []
+    if costmap:
+        overrides_planner["map_kind"] = overrides_mr["map_kind"] = "costmap"
+        remappings = [("map", "global_costmap/costmap")]
     common = dict(namespace=namespace, output="screen", emulate_tty=True,
-                  arguments=["--ros-args", "--log-level", log_level])
+                  remappings=remappings, arguments=["--ros-args", "--log-level", log_level])
     nodes = [
         Node(package="metareason_ros", executable="planner_node", name="planner_node",
              parameters=[params_file, overrides_planner], **common),
@@ -62,8 +71,18 @@ def _nodes(context):
                           name="lifecycle_manager_metareason", namespace=namespace,
                           output="screen",
                           parameters=[{"autostart": True, "node_names": names,
-                                       "bond_timeout": 0.0}]))
+                                       "bond_timeout": _bond_timeout()}]))
     return nodes
+
+
+def _bond_timeout() -> float:
+    """Nav2's default (4 s) where these nodes send bond heartbeats, else 0.0 (bonds off on this
+    manager only)."""
+    try:
+        import bond.msg  # noqa: F401
+        return 4.0
+    except ImportError:
+        return 0.0
 
 
 def generate_launch_description():
@@ -86,8 +105,11 @@ def generate_launch_description():
                                           "in metres (default: the params file's)"),
         DeclareLaunchArgument("log_level", default_value="info"),
         DeclareLaunchArgument("managed", default_value="false",
-                              description="true: nav2_lifecycle_manager brings the nodes up "
-                                          "(autostart false, bond off)"),
+                              description="true: a nav2_lifecycle_manager of their own brings "
+                                          "the nodes up (autostart false)"),
+        DeclareLaunchArgument("costmap", default_value="false",
+                              description="true: plan on Nav2's global_costmap/costmap "
+                                          "(map_kind costmap)"),
         OpaqueFunction(function=_nodes),
         Node(package="nav2_map_server", executable="map_server", name="map_server",
              namespace=LaunchConfiguration("namespace"), output="screen",

@@ -64,21 +64,22 @@ def nav2_map() -> Workspace:
 _TAKEN = set()
 
 
-def new_domain() -> int:
-    """A domain of this module's own (91..96; test_nodes uses 30..90), never one another stack
-    of this run has had: two live stacks on one domain would answer each other's requests."""
+def new_domain(lo: int = 91, hi: int = 96) -> int:
+    """A domain of this module's own (91..96; test_nodes uses 30..90; the Nav2 stack tests
+    97..101), never one another stack of this run has had: two live stacks on one domain would
+    answer each other's requests."""
     for _ in range(1000):
-        d = harness.pick_domain_id(91, 96)
+        d = harness.pick_domain_id(lo, hi)
         if d not in _TAKEN and str(d) != os.environ.get("ROS_DOMAIN_ID"):
             _TAKEN.add(d)
             return d
-    raise RuntimeError("no unused ROS domain id left in 91..96")
+    raise RuntimeError(f"no unused ROS domain id left in {lo}..{hi}")
 
 
 class Nav2Stack:
-    def __init__(self, tmp, *, autostart=True, planner_params=None):
+    def __init__(self, tmp, *, autostart=True, planner_params=None, domains=(91, 96)):
         self.tmp = tmp
-        self.domain = new_domain()
+        self.domain = new_domain(*domains)
         extra = {} if autostart else {"autostart": False}
         self.planner = self.start("planner_node", {**PLANNER, **extra, **(planner_params or {})})
         self.mr = self.start("metareasoner_node", {**NODE_PARAMS, **extra, "policy": "fraction",
@@ -233,7 +234,7 @@ def test_cancel_stops_the_plan_and_a_new_goal_preempts(nav2):
         handle = mon.send_goal(START, GOAL, feedback=feedback, timeout=WAIT)
         assert handle is not None and handle.accepted
         _wait_feedback(feedback)
-        assert mon._wait(handle.cancel_goal_async(), WAIT) is not None
+        assert mon.cancel_goal(handle, WAIT) is not None
         result, status = mon.goal_result(handle, WAIT)  # long before 600 s of work
         assert status == GoalStatus.STATUS_CANCELED
         assert result.path.poses  # stopped in phase 2: the best path so far

@@ -5,6 +5,8 @@ is refused with ``success: false`` and the node stays in its state and keeps ser
 
 The requests go through lifecycle_msgs' change_state / get_state services, as a manager's do.
 """
+import time
+
 import pytest
 
 from metareason_ros.nodes import interfaces
@@ -30,7 +32,7 @@ def _served(stack) -> None:
 
 
 def test_invalid_transitions_are_refused_and_the_nodes_keep_serving(tmp_path):
-    s = Nav2Stack(str(tmp_path))  # autostart: both active
+    s = Nav2Stack(str(tmp_path), domains=(97, 101))  # autostart: both active
     try:
         mon = s.mon
         assert mon.action_client().wait_for_server(timeout_sec=STARTUP), s.logs()
@@ -59,7 +61,7 @@ def test_invalid_transitions_are_refused_and_the_nodes_keep_serving(tmp_path):
 
 
 def test_a_managers_bring_up_with_autostart_false(tmp_path):
-    s = Nav2Stack(str(tmp_path), autostart=False)
+    s = Nav2Stack(str(tmp_path), autostart=False, domains=(97, 101))
     try:
         mon = s.mon
         for node in NODES:  # nav2_lifecycle_manager: configure every node, then activate each
@@ -77,6 +79,48 @@ def test_a_managers_bring_up_with_autostart_false(tmp_path):
         # a manager restarted on a live stack sends configure again: refused, still serving
         assert mon.lifecycle("planner_node", "configure") is False
         _served(s)
+        _bond_as_a_manager_sees_it(s)
     finally:
         codes = s.close()
     assert codes == [0, 0], s.logs()
+
+
+def _bond_as_a_manager_sees_it(stack) -> None:
+    """Heartbeats from each active node on ``bond`` (id: the node's name), as
+    nav2_lifecycle_manager expects; the manager's end answered, the bond forms; deactivate
+    breaks it (active = false)."""
+    try:
+        from bond.msg import Status
+    except ImportError:
+        return  # no bond type here: the nodes send none (docs/ros.md)
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+    mon = stack.mon
+    qos = QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.VOLATILE)
+    heard = []
+    with mon._spin_lock:
+        mon.node.create_subscription(Status, "bond", lambda m: heard.append(
+            (time.monotonic(), m)), qos)
+        pub = mon.node.create_publisher(Status, "bond", qos)
+
+    def from_node(name, since=0.0, active=True):
+        return [m for t, m in list(heard) if t >= since and m.id == name
+                and m.active == active and m.instance_id != "manager"]
+
+    for node in NODES:
+        assert mon.wait_for(lambda: len(from_node(node)) >= 5, 30.0), node
+    t0 = time.monotonic()
+    while time.monotonic() < t0 + 30.0:  # the manager's end of the planner's bond
+        pub.publish(Status(id="planner_node", instance_id="manager", active=True,
+                           heartbeat_timeout=4.0, heartbeat_period=0.1))
+        time.sleep(0.1)
+        states = mon.statuses("planner_node: state", t0)
+        if states and dict((kv.key, kv.value) for kv in states[-1][1].values)["bond"] == "formed":
+            break
+    else:
+        raise AssertionError("the planner never saw the manager's heartbeats")
+    t1 = time.monotonic()
+    assert mon.lifecycle("planner_node", "deactivate") is True
+    assert mon.wait_for(lambda: from_node("planner_node", t1, active=False), 10.0)
+    assert mon.lifecycle("planner_node", "activate") is True

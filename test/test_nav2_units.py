@@ -82,3 +82,93 @@ def test_error_codes_are_nav2s():
     for ours in ("NO_MAP", "BUSY", "PLANNER_CRASHED", "INACTIVE", "CANCELED"):
         assert nav2_error_code(ours) == 200
 
+
+
+def test_nav2_planner_ids_resolve_as_nav2s_planner_server():
+    from metareason_ros.core.planning.planner import PlanningError
+    from metareason_ros.nodes.planner_config import PARAMETERS, resolve_planner, validate
+
+    base = {k: (v[0] if not hasattr(v[0], "name") else None) for k, v in PARAMETERS.items()}
+    assert resolve_planner(base, "")[0] == "GridBased"  # one id: an empty one selects it
+    assert resolve_planner(base, "GridBased")[1].name == "RRTstar"  # the planner parameter
+    two = {**base, "planner_plugins": ["GridBased", "Fast"], "Fast.plugin": "InformedRRTstar",
+           "Fast.planner_params": "range=3"}
+    assert validate(two) is None
+    pid, spec = resolve_planner(two, "Fast")
+    assert (pid, spec.name, spec.params) == ("Fast", "InformedRRTstar", {"range": "3"})
+    for planner_id, text in (("", "name one"), ("Bogus", "'Bogus' is not one of")):
+        with pytest.raises(PlanningError) as err:
+            resolve_planner(two, planner_id)
+        assert err.value.code == "INVALID_PLANNER" and text in err.value.message
+        assert "INVALID_PLANNER" not in err.value.message  # the code is said once, by the caller
+    assert "Fast.plugin" in validate({**two, "Fast.plugin": "nav2_navfn_planner::NavfnPlanner"})
+    assert "Fast.planner_params" in validate({**two, "Fast.planner_params": "nope=1"})
+    assert "planner_plugins" in validate({**base, "planner_plugins": ["a.b"]})
+    assert "global_frame" in validate({**base, "global_frame": "odom"})
+
+
+def test_result_codes_come_from_the_result_types_constants():
+    from metareason_ros.nodes import interfaces
+    from metareason_ros.nodes.planner_nav2 import result_code
+
+    to_pose, _ = interfaces.compute_path_to_pose()
+    through = getattr(interfaces, "compute_path_through_poses", lambda: (None, None))()[0]
+    if to_pose is None or through is None:
+        pytest.skip("metareason_msgs not built")
+    assert result_code(to_pose.Result, "GOAL_OCCUPIED") == 206
+    assert result_code(to_pose.Result, "WRONG_FRAME") == 202
+    assert result_code(through.Result, "GOAL_OCCUPIED") == 306
+    assert result_code(through.Result, "NO_VIAPOINTS_GIVEN") == 309
+    assert result_code(through.Result, "BUSY") == 300 and result_code(through.Result, "NONE") == 0
+
+
+def test_costmap_values_and_the_lethal_only_workspace():
+    from metareason_ros.core.world.workspace import Workspace
+    from metareason_ros.nodes import conversions as conv
+    from metareason_ros.nodes.nav2_costmap import costmap_msg, inflated_costs, translate
+
+    assert translate(np.array([0, 1, 128, 252, 253, 254, 255])).tolist() == \
+        [0, 1, 50, 98, 99, 100, -1]
+    occ = np.zeros((60, 80), dtype=bool)
+    occ[30, 40] = True
+    cost = inflated_costs(occ, 0.05, 0.2, 0.55)
+    d = np.hypot(*np.meshgrid(np.arange(80) - 40, np.arange(60) - 30)) * 0.05
+    assert cost[30, 40] == 254 and np.all(cost[(d <= 0.2) & ~occ] == 253)
+    band = (d > 0.2) & (d <= 0.55)
+    assert np.all((cost[band] > 0) & (cost[band] < 253)) and np.all(cost[d > 0.55] == 0)
+    ws = Workspace(occ, 0.05, 1.0, 2.0)
+    msg = costmap_msg(ws, 0.2, 0.55)
+    values = np.frombuffer(bytes(msg.data), dtype=np.int8)
+    assert set(np.unique(values)) >= {0, 99, 100} and ((values > 0) & (values < 99)).any()
+    back = conv.costmap_to_workspace(msg)
+    assert np.array_equal(back.occupied, occ) and (back.origin_x, back.origin_y) == (1.0, 2.0)
+    # the same message read as an occupancy map: the inflation band becomes obstacle
+    assert conv.occupancy_grid_to_workspace(msg).occupied.sum() > occ.sum()
+    grid = values.copy()
+    grid[0] = -1
+    msg.data = grid.tobytes()
+    assert not conv.costmap_to_workspace(msg, allow_unknown=True).occupied.ravel()[0]
+    assert conv.costmap_to_workspace(msg, allow_unknown=False).occupied.ravel()[0]
+
+
+def test_map_kind_is_checked():
+    from metareason_ros.nodes.map_input import MAP_PARAMETERS, validate_map_values
+
+    base = {k: v[0] for k, v in MAP_PARAMETERS.items()}
+    assert validate_map_values(base) is None
+    assert validate_map_values({**base, "map_kind": "costmap"}) is None
+    assert "map_kind" in validate_map_values({**base, "map_kind": "lidar"})
+
+
+def test_a_footprint_that_cannot_fit_the_map_is_said_with_its_parameters():
+    from metareason_ros.core.world.workspace import Workspace
+    from metareason_ros.nodes.planner_config import describe_robot, footprint_fit_warning
+
+    ws = Workspace(np.zeros((160, 240), dtype=bool), 0.05)  # 12 x 8 m
+    text = footprint_fit_warning(Robot.l_shape(), ws, BASE)
+    assert "cannot fit" in text and "footprint" in text and "robot_radius" in text
+    assert f"{Robot.l_shape().circumscribed_radius:.3g} m" in text
+    box = Robot.from_nav2("[[0.25, 0.2], [0.25, -0.2], [-0.25, -0.2], [-0.25, 0.2]]")
+    assert footprint_fit_warning(box, ws, BASE) == ""
+    assert "[-0.25, 0.2], [-0.25, -0.2], [0.25, -0.2], [0.25, 0.2]]" in describe_robot(box)
+    assert "16-gon" in describe_robot(Robot.circle(0.3))

@@ -93,27 +93,43 @@ class ManagedNode(LifecycleNode):
 
     # ------------------------------------------------------------------ bond
     def _bond_start(self) -> None:
-        """Heartbeats on /bond for nav2_lifecycle_manager (where the bond type is built)."""
-        if self._bond is not None:
-            return
-        try:
-            from .bond_heartbeat import BondHeartbeat
-        except ImportError:
-            return
-        try:
-            self._bond = BondHeartbeat(self, self.get_name())
+        """Heartbeats on ``bond`` for nav2_lifecycle_manager (bond_heartbeat.py), where the
+        bond interface is built: started on activate, as Nav2's servers do."""
+        if self._bond is None:
+            try:
+                from .bond_heartbeat import BondHeartbeat
+
+                self._bond = BondHeartbeat(self, self.get_name(),
+                                           callback_group=MutuallyExclusiveCallbackGroup())
+            except ImportError as exc:  # no bond type here: no heartbeats (docs/ros.md)
+                self._bond = False
+                self.get_logger().info(f"no bond heartbeats: {exc}")
+        if self._bond:
             self._bond.start()
-        except Exception as exc:  # noqa: BLE001 - no bond type here: no heartbeats
-            self._bond = None
-            self.get_logger().info(f"no bond heartbeats: {exc}")
 
     def _bond_stop(self) -> None:
-        bond, self._bond = self._bond, None
-        if bond is not None:
+        """Break the bond (on deactivate)."""
+        if self._bond:
+            self._bond.stop()
+
+    def destroy_node(self):
+        """The bond's timer, publisher and subscription go first."""
+        if self._bond:
             try:
-                bond.stop()
+                self._bond.close()
             except Exception:  # noqa: BLE001 - already gone at shutdown
                 pass
+        self._bond = None
+        return super().destroy_node()
+
+    @property
+    def bond_state(self) -> str:
+        """For diagnostics: none (no bond type), off, sending, formed (the manager answers)."""
+        if self._bond is False:
+            return "none"
+        if not self._bond or not self._bond.active:
+            return "off"
+        return "formed" if self._bond.formed else "sending"
 
     # ------------------------------------------------------------------ parameters
     def _declare(self, parameters: dict) -> None:

@@ -161,14 +161,28 @@ class Monitor:
         self._GetPlan = GetPlan
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(n)
+        # rclpy's (Jazzy) ActionClient registers a goal, result or cancel request only after
+        # sending it, without a lock: a fast server's answer taken by the spin thread in between
+        # is dropped ("Ignoring unexpected goal response") and the caller waits for ever. The
+        # spin thread and those calls take turns on this lock.
+        self._spin_lock = threading.RLock()
+        self._spinning = True
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
 
     def _spin(self):
         try:
-            self.executor.spin()
+            while self._spinning and self.context.ok():
+                with self._spin_lock:
+                    self.executor.spin_once(timeout_sec=0.02)
         except Exception:  # noqa: BLE001 - context shut down
             pass
+
+    def _action_call(self, fn, *args, **kwargs):
+        """An ActionClient call (send_goal_async, get_result_async, cancel_goal_async) while the
+        spin thread waits (see _spin_lock)."""
+        with self._spin_lock:
+            return fn(*args, **kwargs)
 
     def _rec(self, store, parse):
         def cb(msg):
@@ -261,7 +275,8 @@ class Monitor:
         g.goals = [conv.pose_stamped(*p, frame_id=frame_id) for p in goals]
         g.use_start, g.planner_id = use_start, planner_id
         cb = None if feedback is None else (lambda m: feedback.append(m.feedback))
-        handle = self._wait(client.send_goal_async(g, feedback_callback=cb), timeout)
+        handle = self._wait(self._action_call(client.send_goal_async, g, feedback_callback=cb),
+                            timeout)
         if handle is None or not handle.accepted:
             return None, None
         return self.goal_result(handle, timeout)
@@ -315,11 +330,12 @@ class Monitor:
         g.goal = conv.pose_stamped(*goal, frame_id=frame_id)
         g.use_start, g.planner_id = use_start, planner_id
         cb = None if feedback is None else (lambda m: feedback.append(m.feedback))
-        return self._wait(client.send_goal_async(g, feedback_callback=cb), timeout)
+        return self._wait(self._action_call(client.send_goal_async, g, feedback_callback=cb),
+                          timeout)
 
     def goal_result(self, handle, timeout: float = 60.0):
         """(result, status) of an accepted goal, or (None, None) on timeout."""
-        res = self._wait(handle.get_result_async(), timeout)
+        res = self._wait(self._action_call(handle.get_result_async), timeout)
         return (None, None) if res is None else (res.result, res.status)
 
     def compute_path(self, start, goal, timeout: float = 60.0, **kwargs):
@@ -435,7 +451,12 @@ class Monitor:
         with self.lock:
             return [d for _, d in self.decisions if d.episode_id == episode_id]
 
+    def cancel_goal(self, handle, timeout: float = 30.0):
+        """Cancel an accepted goal; the cancel response, or None if none came in time."""
+        return self._wait(self._action_call(handle.cancel_goal_async), timeout)
+
     def close(self):
+        self._spinning = False
         try:
             self.executor.shutdown(timeout_sec=2.0)
         except Exception:  # noqa: BLE001

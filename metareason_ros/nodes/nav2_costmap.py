@@ -57,3 +57,77 @@ def costmap_msg(ws, inscribed_radius: float, inflation_radius: float,
                                       inflation_radius, cost_scaling_factor))
     msg.data = values.tobytes()
     return msg
+
+
+def rooms_map(cells: int, resolution: float = 0.05, room_m: float = 10.0,
+              door_m: float = 1.2):
+    """A building-like Workspace of at least ``cells`` cells (square): rooms of ``room_m``
+    metres, walls 0.2 m thick with a ``door_m`` door in the middle of every wall, a closed
+    border. Returns (workspace, room centres as (x, y) tuples)."""
+    from ..core.world.workspace import Workspace
+
+    n = int(np.ceil(np.sqrt(cells)))
+    occ = np.zeros((n, n), dtype=bool)
+    t = max(1, int(round(0.2 / resolution)))
+    occ[:t, :] = occ[-t:, :] = occ[:, :t] = occ[:, -t:] = True
+    room = int(round(room_m / resolution))
+    door = int(round(door_m / resolution))
+    for k in range(room, n - t, room):
+        occ[k:k + t, :] = True
+        occ[:, k:k + t] = True
+    for k in range(room, n - t, room):  # a door in each wall segment between two crossings
+        for a in range(0, n, room):
+            mid = a + room // 2
+            if mid + door // 2 < n - t:
+                occ[k:k + t, mid - door // 2:mid + door // 2] = False
+                occ[mid - door // 2:mid + door // 2, k:k + t] = False
+    centres = [((a + room / 2) * resolution, (b + room / 2) * resolution)
+               for a in range(0, n - room + 1, room) for b in range(0, n - room + 1, room)]
+    return Workspace(occ, resolution, 0.0, 0.0), centres
+
+
+def with_box(ws, x: float, y: float, half_m: float):
+    """``ws`` with a square obstacle of half side ``half_m`` centred at (x, y) (a moving
+    obstacle's position)."""
+    from ..core.world.workspace import Workspace
+
+    occ = ws.occupied.copy()
+    c, r = ws.world_to_cell(x, y)
+    h = int(round(half_m / ws.resolution))
+    occ[max(0, r - h):r + h + 1, max(0, c - h):c + h + 1] = True
+    return Workspace(occ, ws.resolution, ws.origin_x, ws.origin_y)
+
+
+class CostmapRepublisher:
+    """Publishes costmap messages on ``publisher`` at ``rate_hz`` in a thread of its own,
+    cycling through ``msgs`` (each re-stamped), as Nav2's costmap publisher does with
+    ``always_send_full_costmap``; ``published`` counts them."""
+
+    def __init__(self, node, publisher, msgs, rate_hz: float = 1.0):
+        import threading
+
+        self._node, self._pub, self._msgs = node, publisher, list(msgs)
+        self._period = 1.0 / rate_hz
+        self.published = 0
+        self._running = True
+        self._thread = threading.Thread(target=self._loop, daemon=True)
+        self._thread.start()
+
+    def _loop(self) -> None:
+        import time
+
+        t_next = time.monotonic()
+        while self._running:
+            msg = self._msgs[self.published % len(self._msgs)]
+            msg.header.stamp = self._node.get_clock().now().to_msg()
+            try:
+                self._pub.publish(msg)
+            except Exception:  # noqa: BLE001 - node destroyed at the end
+                return
+            self.published += 1
+            t_next += self._period
+            time.sleep(max(0.0, t_next - time.monotonic()))
+
+    def close(self) -> None:
+        self._running = False
+        self._thread.join(timeout=5.0)

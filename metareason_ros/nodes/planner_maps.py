@@ -45,12 +45,11 @@ def _size(ws) -> str:
 class MapKeeper:
     """The current map and the worker; ``offer`` a converted map, ``current`` for a request.
 
-    ``log`` is the node's logger, ``diag(task, level, message, values)`` its diagnostics and
-    ``on_ready(state)`` runs once per newly built map (the footprint check)."""
+    ``log`` is the node's logger, ``diag(task, level, message, values)`` its diagnostics."""
 
-    def __init__(self, robot, log, diag, on_ready=None):
+    def __init__(self, robot, log, diag):
         self.robot = robot
-        self._log, self._diag, self._on_ready = log, diag, on_ready or (lambda state: None)
+        self._log, self._diag = log, diag
         self._cond = threading.Condition()
         self._state = MapState()
         self._pending = ""  # fingerprint of the map being built ("" when none)
@@ -191,7 +190,6 @@ class MapKeeper:
         self._diag("map", DiagnosticStatus.OK, f"ready: {size} from {source}",
                    {"source": source, "size": size, "stamp": repr(stamp),
                     "build_s": f"{seconds:.3f}", "fingerprint": state.fingerprint})
-        self._on_ready(state)
 
     # ------------------------------------------------------------------ maps out
     def current(self, timeout: float) -> MapState:

@@ -94,7 +94,7 @@ class PlannerNode(ManagedNode):
         self.robot = robot_from_values(v)
         self._fmt = proto.resolve_format(v["message_format"])
         self.serving = False
-        self.maps = MapKeeper(self.robot, self.get_logger(), self._diag, self._on_map_ready)
+        self.maps = MapKeeper(self.robot, self.get_logger(), self._diag)
         self.episodes = EpisodeRunner(self)
         self._busy_cond = threading.Condition()
         self._busy = False
@@ -233,26 +233,29 @@ class PlannerNode(ManagedNode):
                     "busy": self._busy, "episodes": self.episodes.count,
                     "maps_built": self.maps.builds, "maps_unchanged": self.maps.unchanged,
                     "planner": self.get_parameter("planner").value, "tf": self.frames.source,
+                    "bond": self.bond_state,
                     "action": proto.ACTION_COMPUTE_PATH if nav2 and nav2.sources else "",
                     "action_type": (nav2.sources.get(proto.ACTION_COMPUTE_PATH, "")
                                     if nav2 else "")})
 
     # ------------------------------------------------------------------ maps
     def _map_received(self, ws, stamp: float, source: str) -> None:
+        self._check_fit(ws)
         self.maps.offer(ws, stamp, source)
 
     def _map_rejected(self, reason: str, stamp: float, source: str) -> None:
         self.maps.reject(reason, stamp)
 
-    def _on_map_ready(self, state) -> None:
-        """Once per newly built map: say so when the robot cannot fit it at all."""
-        warning = footprint_fit_warning(self.robot, state.workspace, self._values())
-        key = (state.size, warning)
+    def _check_fit(self, ws) -> None:
+        """At a map's arrival, once per map size: say so when the robot cannot fit it at all
+        (before its build, which for such a footprint is also slow)."""
+        warning = footprint_fit_warning(self.robot, ws, self._values())
+        key = (ws.width, ws.height, ws.resolution)
         if warning and key != self._fit_warned:
             self._fit_warned = key
             self.get_logger().warning(warning)
             self._diag("footprint", DiagnosticStatus.WARN, warning,
-                       {"footprint": self.robot.flat(), "map_size": state.size})
+                       {"footprint": self.robot.flat(), "map_size": f"{ws.width}x{ws.height}"})
 
     # ------------------------------------------------------------------ requests
     def _on_make_plan(self, request, response):

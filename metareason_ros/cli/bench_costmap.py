@@ -1,0 +1,162 @@
+"""`metareason bench costmap`: answer latency while Nav2's global costmap is republished at 1 Hz.
+
+planner_node and metareasoner_node run as processes (localhost DDS, a domain of their own) with
+``map_kind: costmap``, their ``map`` remapped onto ``global_costmap/costmap`` and subscribed as
+Nav2 Jazzy publishes it (reliable, transient local, depth 1). This command publishes there, at
+``--rate`` Hz, a Nav2-inflated costmap (nav2_costmap.py: lethal obstacles, the inscribed band,
+decaying inflation) of a rooms-and-doors building of at least ``--cells`` cells, with a 0.6 m
+obstacle that moves on every message (so every message is a changed map), and sends
+ComputePathToPose goals between neighbouring rooms one after another:
+
+- ``first_build_s``: the first map's collision structures (the planner's own figure), and
+  ``first_ready_s``: from the first message to the planner saying the map is ready;
+- ``answer_s_p50/p95/max``: goal sent -> result received, and ``overhead_s_max``: that minus
+  the episode's own planning time (what a request waited for besides planning);
+- ``maps_published`` / ``maps_built`` (during the goals) / ``maps_unchanged``.
+Target: ``answer_s_p95 <= running_time + 0.5``.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+from .common import emit_json
+
+FOOTPRINT = "[[0.25, 0.2], [0.25, -0.2], [-0.25, -0.2], [-0.25, 0.2]]"
+INSCRIBED, INFLATION, SCALING = 0.2, 0.55, 3.0  # Nav2's defaults for such a robot
+TOPIC = "global_costmap/costmap"
+
+
+def add_parser(bsub) -> None:
+    p = bsub.add_parser(
+        "costmap", help="answer latency with Nav2's global costmap republished at 1 Hz "
+                        "(map_kind costmap, a moving obstacle)",
+        description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
+        formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
+    p.add_argument("--cells", type=int, default=1_500_000, help="map cells (default 1.5 M)")
+    p.add_argument("--episodes", type=int, default=10, help="goals sent (default 10)")
+    p.add_argument("--running-time", type=float, default=0.5, help="seconds (default 0.5)")
+    p.add_argument("--steps", type=int, default=50, help="decision steps T (default 50)")
+    p.add_argument("--rate", type=float, default=1.0, help="costmap messages per second")
+    p.add_argument("--planner", default="RRTstar")
+    p.add_argument("--domain-id", type=int, default=None)
+    p.add_argument("--out", default=None, help="also write the JSON to this file "
+                   "(e.g. reports/bench_costmap.json)")
+    p.set_defaults(func=run)
+
+
+def scenario(cells: int, episodes: int, running_time: float, steps: int, rate: float,
+             planner: str, domain: int, tmp: str, min_seconds: float = 0.0) -> dict:
+    """Run the stack, the republisher and the goals (``episodes`` of them, and more until
+    ``min_seconds`` have passed); the measurements as a dict."""
+    from ..nodes import harness, nav2_costmap
+    from ..nodes import protocol as proto
+
+    ws, centres = nav2_costmap.rooms_map(cells)
+    room = 10.0
+    moving = [(cx + room / 4 * dx, cy + room / 4) for cx, cy in centres[:4]
+              for dx in (-1, 1)]  # obstacle spots beside the route, never on a pose
+    msgs = [nav2_costmap.costmap_msg(nav2_costmap.with_box(ws, x, y, 0.3), INSCRIBED,
+                                     INFLATION, SCALING) for x, y in moving]
+    shared = {"footprint": FOOTPRINT, "map_kind": "costmap", "allow_unknown": True}
+    remaps = {proto.TOPIC_MAP: TOPIC}
+    harness.use_domain(domain)
+    procs = [
+        harness.start_node("planner_node", domain, {
+            **shared, "planner": planner, "running_time": running_time, "steps": steps,
+            "phase1_time": 10.0, "map_wait_time": 120.0},
+            log_path=os.path.join(tmp, "planner_node.log"), remaps=remaps),
+        harness.start_node("metareasoner_node", domain, shared,
+                           log_path=os.path.join(tmp, "metareasoner_node.log"), remaps=remaps),
+    ]
+    mon = repub = None
+    answers, overheads, codes_seen = [], [], []
+    out = {}
+    try:
+        mon = harness.Monitor(domain, "metareason_bench_costmap", record_steps=False)
+        pub = mon.node.create_publisher(type(msgs[0]), TOPIC, proto.MAP_QOS)
+        if not mon.action_client().wait_for_server(timeout_sec=120.0):
+            raise RuntimeError("planner_node offered no action\n" +
+                               harness.read_log(procs[0])[-2000:])
+        t0 = time.monotonic()
+        repub = nav2_costmap.CostmapRepublisher(mon.node, pub, msgs, rate)
+        st = mon.wait_status("planner_node: map", "ready", 300.0, since=t0)
+        if st is None:
+            raise RuntimeError("the first costmap was never built\n" +
+                               harness.read_log(procs[0])[-2000:])
+        out["first_ready_s"] = round(time.monotonic() - t0, 3)
+        out["first_build_s"] = float(dict((kv.key, kv.value) for kv in st.values)["build_s"])
+        t_goals = time.monotonic()
+        pairs = [(centres[i], centres[i + 1]) for i in range(len(centres) - 1)
+                 if abs(centres[i][0] - centres[i + 1][0]) < 1e-9]  # rooms side by side
+        k = 0
+        while k < episodes or time.monotonic() < t_goals + min_seconds:
+            (ax, ay), (bx, by) = pairs[k % len(pairs)]
+            k += 1
+            t_send = time.monotonic()
+            result, _ = mon.compute_path((ax, ay, 0.0), (bx, by, np.pi / 2),
+                                         timeout=running_time + 120.0)
+            t_answer = time.monotonic()
+            if result is None:
+                codes_seen.append(None)
+                continue
+            codes_seen.append(int(result.error_code))
+            answers.append(t_answer - t_send)
+            end = mon.wait_for(lambda: mon.last_episode_end(t_send), 5.0)
+            if end is not None and np.isfinite(end.get("planning_time_s", np.nan)):
+                overheads.append(answers[-1] - end["planning_time_s"])
+        out["maps_built_during_goals"] = sum(
+            1 for _, s in mon.statuses("planner_node: map", t_goals)
+            if s.message.startswith("ready:"))
+        out["goals_s"] = round(time.monotonic() - t_goals, 3)
+        out["maps_published"] = repub.published
+    finally:
+        if repub is not None:
+            repub.close()
+        exits = [harness.stop_node(p, signal.SIGINT) for p in procs]
+        if mon is not None:
+            mon.close()
+    log = harness.read_log(procs[0])
+    out.update({
+        "cells": ws.width * ws.height, "map": f"{ws.width}x{ws.height}@{ws.resolution:g}",
+        "rate_hz": rate, "planner": planner, "running_time": running_time, "steps": steps,
+        "episodes": len(codes_seen), "error_codes": codes_seen,
+        "answer_s_p50": _pct(answers, 50), "answer_s_p95": _pct(answers, 95),
+        "answer_s_max": round(max(answers), 3) if answers else None,
+        "overhead_s_max": round(max(overheads), 3) if overheads else None,
+        "requests_that_waited_for_a_map": log.count("for the first map to be built"),
+        "node_exit_codes": exits,
+    })
+    out["targets"] = {"answer_s_p95<=running_time+0.5": (
+        out["answer_s_p95"] is not None and out["answer_s_p95"] <= running_time + 0.5)}
+    return out
+
+
+def _pct(values, q):
+    return round(float(np.percentile(values, q)), 3) if len(values) else None
+
+
+def run(args) -> int:
+    from ..nodes import harness
+    from .bench import machine_info
+
+    t_start = time.monotonic()
+    domain = args.domain_id if args.domain_id is not None else harness.pick_domain_id()
+    tmp = tempfile.mkdtemp(prefix="metareason_bench_costmap_")
+    load_before = os.getloadavg()
+    try:
+        res = scenario(args.cells, args.episodes, args.running_time, args.steps, args.rate,
+                       args.planner, domain, tmp)
+    except RuntimeError as exc:
+        print(f"metareason bench costmap: {exc}", file=sys.stderr)
+        return 2
+    out = {"bench": "costmap", "machine": machine_info(), "domain_id": domain,
+           "load_average_1min": [round(load_before[0], 2), round(os.getloadavg()[0], 2)],
+           **res, "logs": tmp, "bench_seconds": round(time.monotonic() - t_start, 1)}
+    emit_json(out, args.out)
+    return 0
