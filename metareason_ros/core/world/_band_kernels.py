@@ -96,11 +96,30 @@ def _classify_cell(pref, R, udy, ux0, ux1, idy, ix0, ix1, r, c):
 @pjit
 def classify_cells(pref, R, udy, ux0, ux1, idy, ix0, ix1, cells):
     """Every cell: BLOCKED (2) where the intersection mask covers an occupied cell (every bin
-    BLOCKED), FREE (0) where the union mask covers none (every bin FREE), else BAND."""
+    BLOCKED), FREE (0) where the union mask covers none (every bin FREE), else BAND.
+
+    A cell whose whole (2R + 1)-square holds no occupied cell is FREE at once: a summed-area
+    table (built from the row prefix, column by column) answers that in four reads, and most
+    cells of a map are such."""
     h, w = cells.shape
+    H, W1 = pref.shape
+    sat = np.empty((H + 1, W1), dtype=np.int32)
+    for c in numba.prange(W1):
+        acc = 0
+        sat[0, c] = 0
+        for r in range(H):
+            acc += np.int64(pref[r, c])
+            sat[r + 1, c] = acc
+    k = 2 * R + 1
     for r in numba.prange(h):
         for c in range(w):
-            cells[r, c] = _classify_cell(pref, R, udy, ux0, ux1, idy, ix0, ix1, r, c)
+            # padded rows r .. r + 2R and columns c .. c + 2R: the square about (r + R, c + R)
+            box = (np.int64(sat[r + k, c + k]) - np.int64(sat[r, c + k])
+                   - np.int64(sat[r + k, c]) + np.int64(sat[r, c]))
+            if box == 0:
+                cells[r, c] = 0
+            else:
+                cells[r, c] = _classify_cell(pref, R, udy, ux0, ux1, idy, ix0, ix1, r, c)
 
 
 @pjit
