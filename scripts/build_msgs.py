@@ -187,8 +187,12 @@ def installed_elsewhere(prefix: str, pkg: Package) -> str | None:
     where = spec.origin or next(iter(spec.submodule_search_locations or []), None)
     if where is None or not os.path.exists(where):
         return None  # a namespace portion (e.g. a source folder on sys.path): not a package
-    if os.path.abspath(where) in _manifest(prefix, pkg):
-        return None
+    where = os.path.realpath(where)
+    ours = os.path.realpath(os.path.join(site_packages(prefix), pkg.name))
+    if where.startswith(ours + os.sep) and (
+            os.path.isfile(os.path.join(prefix, pkg.stamp_name))
+            or where in {os.path.realpath(p) for p in _manifest(prefix, pkg)}):
+        return None  # the one this script built (also after the venv was moved)
     return os.path.dirname(where) if where.endswith("__init__.py") else where
 
 

@@ -61,6 +61,19 @@ def test_build_is_current(msgs):
     assert "metareason_msgs" in checked
 
 
+def test_a_stand_in_is_skipped_where_another_installation_imports(tmp_path, monkeypatch):
+    # a tf2_msgs ahead on sys.path (as a sourced apt ROS puts it): not ours, so not built
+    (tmp_path / "tf2_msgs").mkdir()
+    (tmp_path / "tf2_msgs" / "__init__.py").write_text("")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(sys.modules, "tf2_msgs", raising=False)
+    pkg = build_msgs.BY_NAME["tf2_msgs"]
+    found = build_msgs.installed_elsewhere(sys.prefix, pkg)
+    assert found == os.path.realpath(tmp_path / "tf2_msgs")
+    assert pkg not in build_msgs.plan(sys.prefix, force=True)
+    assert build_msgs.BY_NAME["metareason_msgs"] in build_msgs.plan(sys.prefix, force=True)
+
+
 def _fields(cls):
     return list(cls.get_fields_and_field_types().items())
 
