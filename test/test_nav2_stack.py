@@ -17,6 +17,7 @@ from metareason_ros.core.world.robot import L_SHAPE, Robot
 from metareason_ros.core.world.workspace import Workspace
 from metareason_ros.nodes import conversions as conv
 from metareason_ros.nodes import harness, interfaces
+from metareason_ros.nodes.tf_broadcast import TfBroadcaster
 from metareason_ros.nodes.tf_lookup import compose, invert, tf_backend
 
 from test_nav2 import FOOTPRINT, GOAL, IN_WALL, START, STARTUP, Nav2Stack, _result
@@ -50,7 +51,7 @@ def _publish_until_ready(stack, ws, timeout=STARTUP):
 def stack(tmp_path_factory):
     s = Nav2Stack(str(tmp_path_factory.mktemp("nav2_stack")), planner_params=IDS,
                   domains=(97, 101))
-    tf = harness.TfBroadcaster(s.mon.node, 20.0)
+    tf = TfBroadcaster(s.mon.node, 20.0)
     try:
         tf.static("map", "odom", MAP_ODOM)
         tf.moving = ("odom", "base_link", ODOM_BASE)

@@ -8,8 +8,9 @@ decaying inflation) of a rooms-and-doors building of at least ``--cells`` cells,
 obstacle that moves on every message (so every message is a changed map), and sends
 ComputePathToPose goals between neighbouring rooms one after another:
 
-- ``first_build_s``: the first map's collision structures (the planner's own figure), and
-  ``first_ready_s``: from the first message to the planner saying the map is ready;
+- ``first_build_s``: the first map's collision structures (the planner's own figure),
+  ``first_ready_s``: from the first message to the planner saying the map is ready, and
+  ``metareasoner_ready_s``: to the meta-reasoner having it (goals start then);
 - ``answer_s_p50/p95/max``: goal sent -> result received, and ``overhead_s_max``: that minus
   the episode's own planning time (what a request waited for besides planning);
 - ``maps_published`` / ``maps_built`` (during the goals) / ``maps_unchanged``.
@@ -40,7 +41,8 @@ def add_parser(bsub) -> None:
         formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
     p.add_argument("--cells", type=int, default=1_500_000, help="map cells (default 1.5 M)")
     p.add_argument("--episodes", type=int, default=10, help="goals sent (default 10)")
-    p.add_argument("--running-time", type=float, default=0.5, help="seconds (default 0.5)")
+    p.add_argument("--running-time", type=float, default=1.0,
+                   help="seconds (default 1, the shipped models' budget)")
     p.add_argument("--steps", type=int, default=50, help="decision steps T (default 50)")
     p.add_argument("--rate", type=float, default=1.0, help="costmap messages per second")
     p.add_argument("--planner", default="RRTstar")
@@ -91,6 +93,10 @@ def scenario(cells: int, episodes: int, running_time: float, steps: int, rate: f
                                harness.read_log(procs[0])[-2000:])
         out["first_ready_s"] = round(time.monotonic() - t0, 3)
         out["first_build_s"] = float(dict((kv.key, kv.value) for kv in st.values)["build_s"])
+        if mon.wait_status("metareasoner_node: map", "received", 300.0, since=t0) is None:
+            raise RuntimeError("the meta-reasoner never took the costmap\n" +
+                               harness.read_log(procs[1])[-2000:])
+        out["metareasoner_ready_s"] = round(time.monotonic() - t0, 3)
         t_goals = time.monotonic()
         pairs = [(centres[i], centres[i + 1]) for i in range(len(centres) - 1)
                  if abs(centres[i][0] - centres[i + 1][0]) < 1e-9]  # rooms side by side
@@ -112,7 +118,7 @@ def scenario(cells: int, episodes: int, running_time: float, steps: int, rate: f
                 overheads.append(answers[-1] - end["planning_time_s"])
         out["maps_built_during_goals"] = sum(
             1 for _, s in mon.statuses("planner_node: map", t_goals)
-            if s.message.startswith("ready:"))
+            if s.message.startswith("ready:") and "unchanged" not in s.message)
         out["goals_s"] = round(time.monotonic() - t_goals, 3)
         out["maps_published"] = repub.published
     finally:
@@ -129,6 +135,8 @@ def scenario(cells: int, episodes: int, running_time: float, steps: int, rate: f
         "answer_s_p50": _pct(answers, 50), "answer_s_p95": _pct(answers, 95),
         "answer_s_max": round(max(answers), 3) if answers else None,
         "overhead_s_max": round(max(overheads), 3) if overheads else None,
+        "answer_s": [round(a, 3) for a in answers],
+        "overhead_s": [round(o, 3) for o in overheads],
         "requests_that_waited_for_a_map": log.count("for the first map to be built"),
         "node_exit_codes": exits,
     })

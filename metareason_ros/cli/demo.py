@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from .common import add_footprint_arg, dump_json, robot_from_args
+from .common import add_footprint_arg, add_planner_args, dump_json, robot_from_args
 
 
 def add_parser(sub) -> None:
@@ -33,17 +33,10 @@ def add_parser(sub) -> None:
                    help="start pose in the map frame (default: the sample's)")
     p.add_argument("--goal", nargs=3, metavar=("X", "Y", "YAW"), default=None,
                    help="goal pose in the map frame (default: the sample's)")
-    p.add_argument("--planner", default="RRTstar", help="OMPL planner (default: %(default)s)")
-    p.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
-                   help="an OMPL planner parameter, e.g. range=100 (repeatable)")
+    add_planner_args(p)  # the options every command shares (choices checked alike)
+    p.set_defaults(running_time=1.0)  # the shipped models' budget
     p.add_argument("--w", type=float, default=0.8,
                    help="utility trade-off w in U = w q - (1 - w) t (default: %(default)s)")
-    p.add_argument("--running-time", type=float, default=1.0,
-                   help="seconds of phase 2 (default: %(default)s)")
-    p.add_argument("--steps", type=int, default=200, help="decision steps T (default: 200)")
-    p.add_argument("--phase1-time", type=float, default=5.0,
-                   help="seconds allowed for a first solution (default: %(default)s)")
-    p.add_argument("--seed", type=int, default=-1, help="OMPL seed (default: not seeded)")
     p.add_argument("--policy", default="auto",
                    help="meta-reasoner policy (default: auto = a trained model if one is "
                         "installed, else the built-in 'fraction')")
@@ -90,6 +83,9 @@ def run(args) -> int:
     for item in args.param:
         if "=" not in item:
             raise ValueError(f"--param: expected KEY=VALUE, got {item!r}")
+    if args.clock not in ("wall", "work"):
+        raise ValueError(f"--clock: planner_node plans on the wall or work clock, not "
+                         f"{args.clock!r}")
     domain = args.domain_id if args.domain_id is not None else harness.pick_domain_id()
     if not (0 <= domain <= 101):
         raise ValueError(f"--domain-id: must be 0..101, got {domain}")
@@ -98,7 +94,8 @@ def run(args) -> int:
     os.makedirs(log_dir, exist_ok=True)
     planner_params = {"planner": args.planner, "planner_params": " ".join(args.param),
                       "running_time": float(args.running_time), "steps": int(args.steps),
-                      "phase1_time": float(args.phase1_time), "seed": int(args.seed)}
+                      "phase1_time": float(args.phase1_time), "clock": args.clock,
+                      "seed": -1 if args.seed is None else int(args.seed)}
     mr_params = {"policy": args.policy, "w": float(args.w), "normaliser": args.normaliser,
                  "stop_fraction": float(args.stop_fraction), "planner": args.planner}
     if args.model_dir:

@@ -20,6 +20,7 @@ from sensor_msgs.msg import Image
 
 from . import conversions as conv
 from . import protocol as proto
+from ._runner import start_lifecycle
 from .map_input import grid_workspace, image_workspace
 
 
@@ -28,9 +29,10 @@ class ManagedNode(LifecycleNode):
     description, extra descriptor fields); a default of a Parameter.Type declares the
     parameter without a value).
 
-    Subclasses implement ``_map_received(workspace, stamp, source)`` and
-    ``_map_rejected(reason, stamp, source)``; they call ``_bond_start()`` on activate and
-    ``_bond_stop()`` on deactivate.
+    Subclasses implement ``_map_received(workspace, stamp, source)``,
+    ``_map_rejected(reason, stamp, source)`` and ``_diag_state()``; they end their __init__
+    with ``_start_lifecycle()``, call ``_bond_start()`` on activate and ``_bond_stop()`` on
+    deactivate, and keep what configure made in ``_entities``.
     """
 
     def __init__(self, node_name: str, parameters: dict, **kwargs):
@@ -40,7 +42,28 @@ class ManagedNode(LifecycleNode):
         self._pub_diag = self.create_publisher(DiagnosticArray, proto.TOPIC_DIAGNOSTICS,
                                                proto.DIAGNOSTICS_QOS)
         self._bond = None
+        self._entities = []  # (destroy function, entity) made at configure
         self._guard_transitions()
+
+    def _start_lifecycle(self) -> None:
+        """The end of a subclass's __init__: the state on /diagnostics every second, and
+        configure + activate now with ``autostart`` (else wait for a manager)."""
+        self.create_timer(1.0, self._diag_state)
+        start_lifecycle(self, self.get_parameter("autostart").value)
+
+    def _diag_state(self) -> None:
+        raise NotImplementedError
+
+    def _state_label(self, active: bool) -> str:
+        return "active" if active else ("inactive" if self._entities else "unconfigured")
+
+    def _configure_failed(self, reason: str):
+        """A failed configure: the reason kept for start_lifecycle's exit line (autostart),
+        else logged for the manager's operator."""
+        self.configure_error = reason
+        if not self.get_parameter("autostart").value:
+            self.get_logger().error(f"configure failed: {reason}")
+        return TransitionCallbackReturn.FAILURE
 
     configure_error = ""  # why the last configure failed (start_lifecycle's exit line)
 

@@ -19,7 +19,6 @@ import collections
 import math
 import sys
 import time
-from dataclasses import dataclass, field
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -33,7 +32,8 @@ from ..core.policies.base import EpisodeContext
 from ..core.planning.profile import quality, utility
 from . import protocol as proto
 from ._managed import ManagedNode
-from ._runner import StartupError, destroy_all, run, start_lifecycle
+from ._runner import StartupError, destroy_all, run
+from .metareasoner_episode import Episode as _Ep
 from .fallbacks import BUILTIN_POLICIES, FractionPolicy
 from ..core.normalise.loading import names as normaliser_names
 from .map_input import MAP_PARAMETERS, map_qos, robot_from_values, validate_map_values
@@ -74,26 +74,6 @@ PARAMETERS = {
 }
 
 
-@dataclass
-class _Ep:
-    id: int
-    info: dict
-    predicted: float = math.nan
-    normaliser_note: str = ""
-    first_cost: float = math.nan
-    steps: int = 0
-    ready: bool = False  # reset with the first cost: decisions can be made
-    last_step: int = -1
-    stopped: bool = False
-    stop_step: int | None = None
-    pending: list = field(default_factory=list)
-    policy: object = None
-    policy_name: str = ""
-    policy_loaded: object = None
-    w: float = 0.8
-    levels: int = 30
-
-
 class MetareasonerNode(ManagedNode):
     def __init__(self, **kwargs):
         super().__init__(NODE_NAME, PARAMETERS, **kwargs)
@@ -105,7 +85,6 @@ class MetareasonerNode(ManagedNode):
         self._fmt = proto.resolve_format(v["message_format"])
         self._active = False
         self._configured = False
-        self._entities = []
         self._config = v
         self._pending_config = None
         self._workspace = None
@@ -114,8 +93,7 @@ class MetareasonerNode(ManagedNode):
         self._finished = collections.OrderedDict()  # episode ids that ended (bounded)
         self._orphans = collections.OrderedDict()  # samples of episodes not announced yet
         self._decisions = 0
-        self.create_timer(1.0, self._diag_state)
-        start_lifecycle(self, self.get_parameter("autostart").value)
+        self._start_lifecycle()
 
     # ------------------------------------------------------------------ lifecycle
     def on_configure(self, state) -> TransitionCallbackReturn:
@@ -126,10 +104,7 @@ class MetareasonerNode(ManagedNode):
             self._policy = self._make_policy(v)
             self._normaliser = self._make_normaliser(v)
         except (ModelLoadError, ValueError) as exc:
-            self.configure_error = str(exc)
-            if not self.get_parameter("autostart").value:  # else the exit line says it
-                self.get_logger().error(f"configure failed: {exc}")
-            return TransitionCallbackReturn.FAILURE
+            return self._configure_failed(str(exc))
         if "torch" in sys.modules:
             # One small inference per episode or step: a second intra-op thread only contends
             # with the planner for the cores (measured: CNN 55-77 ms per episode with torch's
@@ -181,8 +156,7 @@ class MetareasonerNode(ManagedNode):
 
     def _diag_state(self) -> None:
         """Every second: the lifecycle state and what it runs, under the node's name."""
-        state = "active" if self._active else ("inactive" if self._entities else
-                                               "unconfigured")
+        state = self._state_label(self._active)
         values = {"state": state, "decisions": self._decisions}
         if self._entities:
             values.update(policy=self._policy.name, normaliser=self._normaliser.name)
@@ -327,6 +301,8 @@ class MetareasonerNode(ManagedNode):
         old = self._workspace
         if old is not None and old.fingerprint() == ws.fingerprint():
             self._map_stamp = stamp  # same obstacles (a costmap republished): nothing to redo
+            self._diag("map", DiagnosticStatus.OK, f"received {ws.width}x{ws.height}@"
+                       f"{ws.resolution:g} from {source} (unchanged)", {"stamp": repr(stamp)})
             return
         t0 = time.monotonic()
         self._workspace, self._map_stamp = ws, stamp

@@ -72,18 +72,19 @@ class Frames:
         self.initial_pose = ps
 
     def to_global(self, frame: str, pose, which: str):
-        """``pose`` ((x, y, yaw) in ``frame``) in the global frame; PlanFailure TF_ERROR when
-        the transform is unknown or stale."""
+        """``pose`` ((x, y, yaw) in ``frame``) in the global frame; PlanFailure WRONG_FRAME
+        (Nav2's TF_ERROR, 202) when the transform is unknown or stale."""
         target = self.global_frame
         if not frame or frame == target:
             return pose
         if self.tf is None:
-            raise PlanFailure("TF_ERROR", f"{which} is in frame {frame!r}, expected {target!r}: "
-                              "this node has no TF reader here (transform it first)")
+            raise PlanFailure("WRONG_FRAME", f"{which} is in frame {frame!r}, expected "
+                              f"{target!r}: this node has no TF reader here (transform it "
+                              "first)")
         try:
             return self.tf.transform_pose(*pose, frame, target, self._tolerance())
         except self._unavailable as exc:
-            raise PlanFailure("TF_ERROR", f"{which} is in frame {frame!r}: no transform to "
+            raise PlanFailure("WRONG_FRAME", f"{which} is in frame {frame!r}: no transform to "
                               f"{target!r}: {exc}") from None
 
     def path_in_global_frame(self, path_msg) -> np.ndarray:

@@ -124,13 +124,20 @@ class MapKeeper:
         fp = ws.fingerprint()
         with self._cond:
             cur = self._state
-            if fp == (self._pending or (cur.fingerprint if cur.status == "ready" else None)):
+            same = fp == (self._pending or (cur.fingerprint if cur.status == "ready" else None))
+            if same:
                 self.unchanged += 1
                 if self._pending:
                     self._pending_stamp = stamp  # the build in progress takes the latest stamp
-                else:
-                    self._state = replace(cur, stamp=stamp)
-                return "unchanged"
+                    return "unchanged"
+                self._state = replace(cur, stamp=stamp)
+        if same:  # the map planned on now: said, as a build would be
+            self._diag("map", DiagnosticStatus.OK, f"ready: {cur.size} from {source} "
+                       "(unchanged: not built again)", {"source": source, "size": cur.size,
+                                                        "stamp": repr(stamp), "fingerprint": fp})
+            return "unchanged"
+        with self._cond:
+            cur = self._state
             self._generation += 1
             gen = self._generation
             self._pending, self._pending_stamp = fp, stamp

@@ -54,13 +54,13 @@ from . import conversions as conv
 from . import protocol as proto
 from ._listener import make_listener
 from ._managed import ManagedNode
-from ._runner import StartupError, destroy_all, run, start_lifecycle
+from ._runner import StartupError, destroy_all, run
 from .map_input import map_qos, robot_from_values
 from .planner_config import (PARAMETERS, footprint_fit_warning, parse_planner_params,
                              plugin_parameters, run_config, validate)
 from .planner_episode import EpisodeRunner, PlanFailure, pose_failure
-from .planner_maps import MapKeeper, MapUnavailable
 from .planner_frames import Frames
+from .planner_maps import MapKeeper, MapUnavailable
 from .planner_nav2 import Nav2Servers
 
 __all__ = ["PARAMETERS", "PlannerNode", "main", "parse_planner_params", "validate"]
@@ -100,13 +100,11 @@ class PlannerNode(ManagedNode):
         self._busy = False
         self._request_count = 0
         self._shutting_down = False
-        self._entities = []  # (destroy function, entity) made at configure
         self._listener = self._listener_node = None
         self._nav2 = None
         self._fit_warned = None
         self.frames = Frames(self)
-        self.create_timer(1.0, self._diag_state)  # the node's state for aggregators
-        start_lifecycle(self, self.get_parameter("autostart").value)
+        self._start_lifecycle()
 
     # ------------------------------------------------------------------ lifecycle
     def on_configure(self, state) -> TransitionCallbackReturn:
@@ -114,10 +112,7 @@ class PlannerNode(ManagedNode):
         try:
             self.maps.start()  # the worker starts now: its imports overlap ours
         except Exception as exc:  # noqa: BLE001 - reported as a failed transition
-            self.configure_error = f"the planning worker did not start: {exc}"
-            if not self.get_parameter("autostart").value:  # else the exit line says it
-                self.get_logger().error(self.configure_error)
-            return TransitionCallbackReturn.FAILURE
+            return self._configure_failed(f"the planning worker did not start: {exc}")
         plan_group = ReentrantCallbackGroup()  # requests: a second one gets BUSY or preempts
         stop_group = MutuallyExclusiveCallbackGroup()  # decisions, while solve() runs
         pub, sub = self.create_publisher, self.create_subscription
@@ -222,8 +217,7 @@ class PlannerNode(ManagedNode):
         """Every second: the lifecycle state, the map and the planner, under the node's name."""
         if self._shutting_down:
             return
-        state = "active" if self.serving else ("inactive" if self._entities else
-                                               "unconfigured")
+        state = self._state_label(self.serving)
         m = self.maps.state
         level = DiagnosticStatus.OK if state == "active" and m.status == "ready" else \
             DiagnosticStatus.WARN
