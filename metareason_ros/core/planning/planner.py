@@ -236,6 +236,8 @@ class PlanResult:
     # the profile's clock since the first solution (see profile.profile_from_events for which
     # time is stored); None unless RunConfig.record_events
     events: np.ndarray | None = None
+    # what the caller should know beyond the status: e.g. k instances, one of which died
+    notes: tuple = ()
 
 
 class StopHandle:
@@ -264,6 +266,10 @@ class StopHandle:
 
     def is_set(self) -> bool:
         return self._event.is_set()
+
+    def wait(self, timeout: float | None = None) -> bool:
+        """Block until a stop is requested or ``timeout`` seconds pass; True if requested."""
+        return self._event.wait(timeout)
 
 
 class _WorkCounter:
