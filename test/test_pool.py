@@ -68,7 +68,8 @@ def test_the_profile_is_the_best_of_the_instances_at_each_step(pool, two_passage
     assert per.shape == (2, 21)
     np.testing.assert_array_equal(prof.costs[:21], per.min(axis=0))
     np.testing.assert_array_equal(published, per.min(axis=0))
-    assert np.all(np.diff(per, axis=1)[np.isfinite(per[:, 1:])] <= 1e-9)
+    both = np.isfinite(per[:, 1:]) & np.isfinite(per[:, :-1])
+    assert np.all((per[:, 1:] - np.where(both, per[:, :-1], 0.0))[both] <= 1e-9)
     assert np.isfinite(per[:, -1]).any()
     assert res.cost <= prof.costs[20] + 1e-6  # the best path, at least as good as reported
     assert len([n for n in res.notes if n.startswith("instance ")]) == 2
