@@ -11,9 +11,12 @@ ComputePathToPose goals between neighbouring rooms one after another:
 - ``first_build_s``: the first map's collision structures (the planner's own figure),
   ``first_ready_s``: from the first message to the planner saying the map is ready, and
   ``metareasoner_ready_s``: to the meta-reasoner having it (goals start then);
-- ``answer_s_p50/p95/max``: goal sent -> result received, and ``overhead_s_max``: that minus
-  the episode's own planning time (what a request waited for besides planning);
-- ``maps_published`` / ``maps_built`` (during the goals) / ``maps_unchanged``.
+- ``answer_s_p50/p95/max``: goal sent -> result received, and ``overhead_s_p50/max``: that
+  minus the episode's own planning time (what a request spent besides planning);
+- the same with the prefix ``static_`` for ``--static-episodes`` goals sent first, on the first
+  costmap alone: a baseline on the same machine at the same time (the difference is what the
+  updates cost a request);
+- ``maps_published`` / ``maps_built_during_goals``.
 Target: ``answer_s_p95 <= running_time + 0.5``.
 """
 from __future__ import annotations
@@ -40,7 +43,10 @@ def add_parser(bsub) -> None:
         description=__doc__.split("\n\n", 1)[1] if __doc__ else None,
         formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
     p.add_argument("--cells", type=int, default=1_500_000, help="map cells (default 1.5 M)")
-    p.add_argument("--episodes", type=int, default=10, help="goals sent (default 10)")
+    p.add_argument("--episodes", type=int, default=20,
+                   help="goals sent while the costmap updates (default 20)")
+    p.add_argument("--static-episodes", type=int, default=10,
+                   help="goals sent first, on the first costmap alone: the baseline (default 10)")
     p.add_argument("--running-time", type=float, default=1.0,
                    help="seconds (default 1, the shipped models' budget)")
     p.add_argument("--steps", type=int, default=50, help="decision steps T (default 50)")
@@ -53,8 +59,10 @@ def add_parser(bsub) -> None:
 
 
 def scenario(cells: int, episodes: int, running_time: float, steps: int, rate: float,
-             planner: str, domain: int, tmp: str, min_seconds: float = 0.0) -> dict:
-    """Run the stack, the republisher and the goals (``episodes`` of them, and more until
+             planner: str, domain: int, tmp: str, min_seconds: float = 0.0,
+             static_episodes: int = 0) -> dict:
+    """Run the stack; ``static_episodes`` goals on the first costmap alone (a baseline on the
+    same machine, at the same time), then the republisher and ``episodes`` goals (and more until
     ``min_seconds`` have passed); the measurements as a dict."""
     from ..nodes import harness, nav2_costmap
     from ..nodes import protocol as proto
@@ -76,8 +84,9 @@ def scenario(cells: int, episodes: int, running_time: float, steps: int, rate: f
         harness.start_node("metareasoner_node", domain, shared,
                            log_path=os.path.join(tmp, "metareasoner_node.log"), remaps=remaps),
     ]
+    pairs = [(centres[i], centres[i + 1]) for i in range(len(centres) - 1)
+             if abs(centres[i][0] - centres[i + 1][0]) < 1e-9]  # rooms side by side
     mon = repub = None
-    answers, overheads, codes_seen = [], [], []
     out = {}
     try:
         mon = harness.Monitor(domain, "metareason_bench_costmap", record_steps=False)
@@ -86,7 +95,8 @@ def scenario(cells: int, episodes: int, running_time: float, steps: int, rate: f
             raise RuntimeError("planner_node offered no action\n" +
                                harness.read_log(procs[0])[-2000:])
         t0 = time.monotonic()
-        repub = nav2_costmap.CostmapRepublisher(mon.node, pub, msgs, rate)
+        msgs[0].header.stamp = mon.node.get_clock().now().to_msg()
+        pub.publish(msgs[0])  # transient local: taken whenever the nodes match
         st = mon.wait_status("planner_node: map", "ready", 300.0, since=t0)
         if st is None:
             raise RuntimeError("the first costmap was never built\n" +
@@ -97,25 +107,10 @@ def scenario(cells: int, episodes: int, running_time: float, steps: int, rate: f
             raise RuntimeError("the meta-reasoner never took the costmap\n" +
                                harness.read_log(procs[1])[-2000:])
         out["metareasoner_ready_s"] = round(time.monotonic() - t0, 3)
+        static = _goals(mon, pairs, 0, static_episodes, 0.0, running_time)
         t_goals = time.monotonic()
-        pairs = [(centres[i], centres[i + 1]) for i in range(len(centres) - 1)
-                 if abs(centres[i][0] - centres[i + 1][0]) < 1e-9]  # rooms side by side
-        k = 0
-        while k < episodes or time.monotonic() < t_goals + min_seconds:
-            (ax, ay), (bx, by) = pairs[k % len(pairs)]
-            k += 1
-            t_send = time.monotonic()
-            result, _ = mon.compute_path((ax, ay, 0.0), (bx, by, np.pi / 2),
-                                         timeout=running_time + 120.0)
-            t_answer = time.monotonic()
-            if result is None:
-                codes_seen.append(None)
-                continue
-            codes_seen.append(int(result.error_code))
-            answers.append(t_answer - t_send)
-            end = mon.wait_for(lambda: mon.last_episode_end(t_send), 5.0)
-            if end is not None and np.isfinite(end.get("planning_time_s", np.nan)):
-                overheads.append(answers[-1] - end["planning_time_s"])
+        repub = nav2_costmap.CostmapRepublisher(mon.node, pub, msgs, rate)
+        updating = _goals(mon, pairs, static_episodes, episodes, min_seconds, running_time)
         out["maps_built_during_goals"] = sum(
             1 for _, s in mon.statuses("planner_node: map", t_goals)
             if s.message.startswith("ready:") and "unchanged" not in s.message)
@@ -131,18 +126,48 @@ def scenario(cells: int, episodes: int, running_time: float, steps: int, rate: f
     out.update({
         "cells": ws.width * ws.height, "map": f"{ws.width}x{ws.height}@{ws.resolution:g}",
         "rate_hz": rate, "planner": planner, "running_time": running_time, "steps": steps,
-        "episodes": len(codes_seen), "error_codes": codes_seen,
-        "answer_s_p50": _pct(answers, 50), "answer_s_p95": _pct(answers, 95),
-        "answer_s_max": round(max(answers), 3) if answers else None,
-        "overhead_s_max": round(max(overheads), 3) if overheads else None,
-        "answer_s": [round(a, 3) for a in answers],
-        "overhead_s": [round(o, 3) for o in overheads],
+        **_summary(updating, ""), **(_summary(static, "static_") if static_episodes else {}),
         "requests_that_waited_for_a_map": log.count("for the first map to be built"),
         "node_exit_codes": exits,
     })
     out["targets"] = {"answer_s_p95<=running_time+0.5": (
         out["answer_s_p95"] is not None and out["answer_s_p95"] <= running_time + 0.5)}
     return out
+
+
+def _goals(mon, pairs, first: int, n: int, min_seconds: float, running_time: float) -> dict:
+    """ComputePathToPose goals between neighbouring rooms, one after another: their codes,
+    answer times and overheads (answer time minus the episode's own planning time)."""
+    codes, answers, overheads = [], [], []
+    t0 = time.monotonic()
+    k = 0
+    while k < n or time.monotonic() < t0 + min_seconds:
+        (ax, ay), (bx, by) = pairs[(first + k) % len(pairs)]
+        k += 1
+        t_send = time.monotonic()
+        result, _ = mon.compute_path((ax, ay, 0.0), (bx, by, np.pi / 2),
+                                     timeout=running_time + 120.0)
+        t_answer = time.monotonic()
+        if result is None:
+            codes.append(None)
+            continue
+        codes.append(int(result.error_code))
+        answers.append(t_answer - t_send)
+        end = mon.wait_for(lambda: mon.last_episode_end(t_send), 5.0)
+        if end is not None and np.isfinite(end.get("planning_time_s", np.nan)):
+            overheads.append(answers[-1] - end["planning_time_s"])
+    return {"codes": codes, "answers": answers, "overheads": overheads}
+
+
+def _summary(g: dict, prefix: str) -> dict:
+    a, o = g["answers"], g["overheads"]
+    return {f"{prefix}episodes": len(g["codes"]), f"{prefix}error_codes": g["codes"],
+            f"{prefix}answer_s_p50": _pct(a, 50), f"{prefix}answer_s_p95": _pct(a, 95),
+            f"{prefix}answer_s_max": round(max(a), 3) if a else None,
+            f"{prefix}overhead_s_p50": _pct(o, 50),
+            f"{prefix}overhead_s_max": round(max(o), 3) if o else None,
+            f"{prefix}answer_s": [round(x, 3) for x in a],
+            f"{prefix}overhead_s": [round(x, 3) for x in o]}
 
 
 def _pct(values, q):
@@ -159,7 +184,7 @@ def run(args) -> int:
     load_before = os.getloadavg()
     try:
         res = scenario(args.cells, args.episodes, args.running_time, args.steps, args.rate,
-                       args.planner, domain, tmp)
+                       args.planner, domain, tmp, static_episodes=args.static_episodes)
     except RuntimeError as exc:
         print(f"metareason bench costmap: {exc}", file=sys.stderr)
         return 2
