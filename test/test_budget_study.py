@@ -68,6 +68,34 @@ def test_structure_and_bounds(study):
     json.dumps(study)  # JSON-ready (NaN aside, which the CLI maps to null)
 
 
+def test_the_values_the_study_can_know(dataset, study):
+    """What holds by construction: the oracle closes the whole gap (G 1) and fixed time none
+    (G 0); the oracle's U is the best stop of each held-out profile cut to the budget; the
+    timeout's U at a budget cut from the recorded run is that run's utility at the step the
+    budget ends (its q there, t = 1 of the shorter budget)."""
+    from metareason_ros.core.data.datasets import load_dataset
+    from metareason_ros.core.evaluation.protocol import mean_utilities
+    from metareason_ros.core.policies.data import load_many, profile_set
+
+    ds = load_dataset(dataset)
+    full = load_many([dataset], planner="RRTstar")  # the recorded 0.4 s profiles
+    full_test = full.subset(full.held_out)
+    assert full.steps == 20
+    for b in study["budgets"]:
+        assert study["mean_G"][b]["oracle"] == 1.0 and study["mean_G"][b]["fixed_time"] == 0.0
+        cut = profile_set(ds.at_budget(float(b), ds.steps), None, "RRTstar")
+        cut_test = cut.subset(cut.held_out)
+        end = round(full.steps * float(b) / 0.4)  # the recorded step at which budget b ends
+        np.testing.assert_array_equal(cut_test.costs[:, -1], full_test.costs[:, end])
+        for w, cell in study["budgets"][b]["RRTstar"].items():
+            m, w = cell["methods"], float(w)
+            assert m["oracle"]["G"] == 1.0 and m["fixed_time"]["G"] == 0.0, (b, w)
+            assert m["oracle"]["U"] == pytest.approx(mean_utilities(cut_test, w)["oracle"])
+            u_end = w * full_test.q_true[:, end] - (1.0 - w) * 1.0
+            assert m["full_budget"]["U"] == pytest.approx(float(u_end.mean())), (b, w)
+            assert m["full_budget"]["mean_planning_time_s"] == pytest.approx(float(b))
+
+
 def test_profile_shape_tells_one_dominant_jump_from_many_small_rises():
     from metareason_ros.core.evaluation.budget import profile_shape
 

@@ -1,5 +1,7 @@
 """Each learned method trains on a small dataset and beats random stopping on held-out
-workspaces; the train and evaluate commands work end to end on a real generated dataset."""
+workspaces; where a late jump decides (a known answer), every method that reads the profile
+beats fixed time; the train and evaluate commands work end to end on a real generated
+dataset."""
 import json
 import os
 import subprocess
@@ -9,6 +11,7 @@ import numpy as np
 import pytest
 
 from metareason_ros.core.evaluation.protocol import evaluate
+from metareason_ros.core.policies.data import ProfileSet
 from metareason_ros.core.policies.simple import RandomStopPolicy
 from metareason_ros.core.policies.synthetic import synthetic_profiles
 from metareason_ros.core.evaluation.training import train_method
@@ -44,6 +47,44 @@ def test_learned_method_beats_random_stopping_on_held_out_workspaces(results, me
         assert rows[method]["mean"] > rows["random"]["mean"], (method, w, rows[method],
                                                                rows["random"])
         assert rows[method]["mean"] <= rows["oracle"]["mean"] + 1e-12
+
+
+def late_jump_profiles(n_workspaces=24, runs=8, steps=100, seed=0) -> ProfileSet:
+    """Profiles with a known answer: each run holds a detour twice the optimum's length until
+    one jump to (nearly) the optimum at a random step between 20% and 90% of the budget. At
+    w = 0.8 the best stop is the step after the jump, which only a rule that reads the profile
+    can find; any one stop time either misses late jumps or waits after early ones."""
+    rng = np.random.default_rng(seed)
+    ws = np.repeat(np.arange(n_workspaces), runs)
+    opt = rng.uniform(300.0, 600.0, n_workspaces)[ws]
+    jump = rng.integers(steps // 5, steps - steps // 10, len(ws))
+    first = 2.0 * opt * rng.uniform(1.0, 1.1, len(ws))
+    final = opt * rng.uniform(1.0, 1.02, len(ws))
+    costs = np.where(np.arange(steps + 1)[None, :] < jump[:, None], first[:, None],
+                     final[:, None])
+    return ProfileSet(costs, opt, opt, ws, planner="RRTstar", levels=30, running_time=1.0)
+
+
+READS_THE_PROFILE = ("model_based", "mlp", "rnn", "dos")
+
+
+@pytest.fixture(scope="module")
+def late_jump_results():
+    train, test = late_jump_profiles().split_by_workspace(0.35, seed=1)
+    pols = {m: train_method(m, train, (0.8,), seed=0, **SMALL.get(m, {}))[0]
+            for m in ("fixed_time", "best_fixed_time", *READS_THE_PROFILE)}
+    return evaluate(pols, test, (0.8,))["0.8"]
+
+
+@pytest.mark.parametrize("method", READS_THE_PROFILE)
+def test_a_method_that_reads_the_profile_beats_fixed_time_where_a_late_jump_decides(
+        late_jump_results, method):
+    rows = late_jump_results
+    r = rows[method]
+    # the paired difference with fixed time, clustered by workspace, lies above 0
+    assert r["diff_fixed_time"] - r["diff_fixed_time_ci"] > 0, (method, r, rows["fixed_time"])
+    assert r["mean"] > rows["best_fixed_time"]["mean"], (method, r, rows["best_fixed_time"])
+    assert r["mean"] <= rows["oracle"]["mean"] + 1e-12
 
 
 def _metareason(*args, timeout=300):
