@@ -119,15 +119,23 @@ def test_reproduce_quick_end_to_end(tmp_path):
                 assert outcome["cells_below_fixed_time"][0] in outcome["message"]
         assert (models / "policies" / planner / "fixed_time.npz").is_file()
 
+    # the Table III report reproduce writes from a JSON (--only gate) is evaluate's own
+    from metareason_ros.cli.reproduce import table3_markdown
+
+    assert table3_markdown(json.load(open(out / "table3.json")))[0] == \
+        (out / "table3.md").read_text()
+
     # the ceiling study on the same data: rules fitted on the held-out profiles themselves.
     # The in-sample best fixed time maximises mean held-out utility over all fixed steps, so
     # it is at least every fixed-step rule trained elsewhere, in every cell. (Without the
     # learning curve, `--fractions` with no value: its extra DOS fits doubled this step's time
-    # and assert nothing the @test columns do not.)
+    # and assert nothing the @test columns do not. On the trained set: at these sizes the gate
+    # refuses most learned files.)
     ceiling_out = tmp_path / "ceiling"
     dirs = [str(out / "data" / e) for e in ("two_passages", "forest", "maze", "bugtrap", "rooms")]
     r = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "ceiling.py"), "--data",
-                        *dirs, "--models", str(models), "--planner", "RRTstar", "--fractions",
+                        *dirs, "--models", str(out / "candidates"), "--planner", "RRTstar",
+                        "--fractions",
                         "--out", str(ceiling_out)], capture_output=True, text=True,
                        env=env, timeout=900)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
