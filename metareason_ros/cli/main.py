@@ -20,6 +20,7 @@ SUBCOMMANDS = {
     "evaluate": "evaluate",
     "evaluate-normaliser": "evaluate_normaliser",
     "budget-study": "budget_study",
+    "parallel-study": "parallel_study",
     "reproduce": "reproduce",
     "bench": "bench",
 }
