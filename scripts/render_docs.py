@@ -212,11 +212,47 @@ def bench_normaliser_table(r: Reports) -> str:
                   rows)
 
 
+def _profile_stats(r: Reports, original: bool = False) -> dict:
+    """{distribution: {planner: stats}} of scripts/profile_stats.py's JSON (reruns or not)."""
+    name = "profile_stats_original.json" if original else "profile_stats.json"
+    return {os.path.basename(k): v["planners"] for k, v in r[name].items()}
+
+
+def prm_profiles_table(r: Reports) -> str:
+    now, orig = _profile_stats(r), _profile_stats(r, original=True)
+    rows = []
+    for dist, planners in now.items():
+        p, o = planners["PRMstar"], orig[dist]["PRMstar"]
+        rows.append([dist, f"{100 * p['on_multiples_of_16']:.1f}%",
+                     f"{p['first_improvement_top_step']} "
+                     f"({100 * p['first_improvement_top_share']:.1f}%)",
+                     f"{100 * o['on_multiples_of_16']:.1f}%, step "
+                     f"{o['first_improvement_top_step']} "
+                     f"({100 * o['first_improvement_top_share']:.1f}%)"])
+    return _table(["distribution", "PRM\\* improvements on multiples of 16 steps",
+                   "most common first-improvement step (share of runs)", "the original runs"],
+                  rows)
+
+
+def _prm_shares(r: Reports) -> tuple:
+    now, orig = _profile_stats(r), _profile_stats(r, original=True)
+    on16 = [100 * v["PRMstar"]["on_multiples_of_16"] for v in now.values()]
+    on16_orig = [100 * v["PRMstar"]["on_multiples_of_16"] for v in orig.values()]
+    top = [100 * v["PRMstar"]["first_improvement_top_share"] for v in now.values()]
+    top_orig = [100 * v["PRMstar"]["first_improvement_top_share"] for v in orig.values()]
+    steps = {v["PRMstar"]["first_improvement_top_step"] for v in orig.values()}
+    if len(steps) != 1:
+        raise RenderError("profile_stats_original.json: the original runs' most common first "
+                          f"step differs by distribution ({sorted(steps)}); edit the README")
+    return (*_span_values(on16), *_span_values(on16_orig), max(top), steps.pop(),
+            *_span_values(top_orig))
+
+
 BLOCKS: dict[str, Callable[[Reports], str]] = {
     "table1": table1, "table2a": table2a, "table3": table3, "table3-mean-g": table3_mean_g,
     "table2b": table2b, "budget-g": budget_g_table, "budget-time": budget_time_table,
     "budget-shape": budget_shape_table, "bench-clock": bench_clock_table,
-    "bench-normaliser": bench_normaliser_table,
+    "bench-normaliser": bench_normaliser_table, "prm-profiles": prm_profiles_table,
 }
 
 # ----------------------------------------------------------------------------- inline figures
@@ -312,6 +348,13 @@ def _span_values(values) -> tuple:
     return min(values), max(values)
 
 
+def _sizes(r: Reports) -> tuple:
+    cells = [p for d in r["dataset_sizes.json"]["distributions"].values()
+             for p in d["planners"].values()]
+    return (*_span_values([c["training_profiles"] for c in cells]),
+            *_span_values([c["held_out_profiles"] for c in cells]))
+
+
 def _clock_rrt_range(r: Reports) -> tuple:
     five = r["bench_clock.json"]["summary"]["v3"]["RRTstar"]["5"]
     return five["vs_1s_min"], five["vs_1s_max"]
@@ -390,6 +433,20 @@ FIGURES = (
            lambda r: _budget_g(r, "mean_G") + _budget_g(r, "mean_G_best_fixed_time")),
     Figure(README, "at 5 s DOS plans {0:.2f} s less than the timeout, {1:.2f} s less than "
            "CostConvergence with its defaults and {2:.2f} s less than tuned", _saved),
+    # PRM* profiles (reports/profile_stats.json, reports/profile_stats_original.json)
+    Figure(README, "{0:.1f}-{1:.1f}% of its improvements fall on multiples of 16 steps in the five "
+           "study distributions (chance 6.25%; the original runs: {2:.0f}-{3:.0f}%) and no "
+           "first-improvement step holds more than {4:.0f}% of the runs (original runs: step "
+           "{5:d}, {6:.0f}-{7:.0f}%)", _prm_shares),
+    Figure(RESULTS, "RRT\\* and Lazy PRM\\* show {0:.0f}-{1:.0f}%", lambda r: _span_values([
+        100 * v[p]["on_multiples_of_16"] for v in _profile_stats(r).values()
+        for p in ("RRTstar", "LazyPRMstar")])),
+    # dataset sizes (reports/dataset_sizes.json, reports/table3.json)
+    Figure(RESULTS, "(distribution, planner) {0:,d}-{1:,d} training and {2:d}-{3:d} held-out "
+           "profiles", lambda r: _sizes(r)),
+    Figure(RESULTS, "held-out workspaces in all, {0:d} to {1:d} per distribution",
+           lambda r: _span_values([d["held_out_workspaces_all"] for d in
+                                   r["dataset_sizes.json"]["distributions"].values()])),
     # the 5 s model set (reports/budget5_models*.json, .md)
     Figure(README, "its DOS has mean G {0:.3f} ({1:.3f} against the best fixed time",
            lambda r: _models_5s(r)[:2]),
