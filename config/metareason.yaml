@@ -8,6 +8,7 @@
     running_time: 1.0             # s of phase 2 (after the first solution; shipped models: 1 s, and 5 s in models/budgets/5s)
     steps: 200                    # decision steps T (T + 1 profile samples)
     phase1_time: 5.0              # s allowed to find a first solution
+    instances: 1                  # planner instances per request, a process each (read-only; > 1 needs clock: wall)
     planner_plugins: [GridBased]  # Nav2's planner ids answered as planner_id (read-only); per id:
     # GridBased:                  #   <id>.plugin: an OMPL planner (empty: `planner`)
     #   plugin: RRTstar           #   <id>.planner_params: its OMPL parameters
@@ -26,7 +27,7 @@
 
 /**/metareasoner_node:
   ros__parameters:
-    policy: auto                  # auto (dos, model_based, mlp, rnn, best_fixed_time, fixed_time: the first with a file) | a method | fraction none
+    policy: auto                  # auto (dos, model_based, mlp, best_fixed_time, fixed_time: the first with a file not below fixed time at w) | a method | fraction none
     w: 0.8                        # U = w q - (1 - w) t
     model_dir: ""                 # "" = the installed share/metareason_ros/models
     model_file: ""                # optional: a policy model file to load (checked at start-up)

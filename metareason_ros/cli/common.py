@@ -24,6 +24,9 @@ def add_planner_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--clock", choices=("wall", "work", "cpu"), default="wall",
                    help="wall: steady clock; work: planner work, reproducible with --seed; "
                         "cpu: this process's CPU time")
+    g.add_argument("--instances", type=int, default=1, metavar="K",
+                   help="planner instances on the request, a process each, seeds seed + i; "
+                        "the best cost of any at each step (> 1: --clock wall; default 1)")
 
 
 def add_quality_normaliser_args(p: argparse.ArgumentParser, models_help: str) -> None:

@@ -95,7 +95,8 @@ def run(args) -> int:
     planner_params = {"planner": args.planner, "planner_params": " ".join(args.param),
                       "running_time": float(args.running_time), "steps": int(args.steps),
                       "phase1_time": float(args.phase1_time), "clock": args.clock,
-                      "seed": -1 if args.seed is None else int(args.seed)}
+                      "seed": -1 if args.seed is None else int(args.seed),
+                      "instances": int(args.instances)}
     mr_params = {"policy": args.policy, "w": float(args.w), "normaliser": args.normaliser,
                  "stop_fraction": float(args.stop_fraction), "planner": args.planner}
     if args.model_dir:

@@ -52,13 +52,26 @@ def run(args) -> int:
     ws, start, goal, path = load_map_and_poses(args.map, args.start, args.goal)
     spec, cfg = planner_from_args(args)
     robot = robot_from_args(args)
-    ctx = PlanningContext(ws, robot)
-    res = ctx.plan(start, goal, spec, cfg)  # a PlanningError (bad input): stderr, exit 2
+    if args.instances < 1:
+        raise ValueError(f"--instances: must be 1 or more, got {args.instances}")
+    if args.instances > 1:  # k worker processes; the best cost of any at each step
+        from ..core.planning.pool import PlanningWorkerPool
+
+        pool = PlanningWorkerPool(args.instances, robot)
+        try:
+            pool.build(ws)
+            res = pool.plan(start, goal, spec, cfg)
+        finally:
+            pool.close()
+    else:
+        ctx = PlanningContext(ws, robot)
+        res = ctx.plan(start, goal, spec, cfg)  # a PlanningError (bad input): stderr, exit 2
     prof = res.profile
     summary = {"map": path, "planner": spec.name, "params": spec.params, "start": start,
                "goal": goal, "status": res.status, "stop_reason": res.stop_reason,
                "cost": res.cost if math.isfinite(res.cost) else None,
-               "verified": res.verified, "seconds": round(res.seconds, 3)}
+               "verified": res.verified, "seconds": round(res.seconds, 3),
+               "instances": args.instances, "notes": list(res.notes)}
     if prof is not None:
         summary.update(first_solution_s=round(prof.first_solution_time, 4),
                        first_cost=prof.first_cost, final_cost=prof.final_cost,

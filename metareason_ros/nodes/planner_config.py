@@ -31,6 +31,10 @@ PLANNER_OPTIONS = {
               {"integer_range": int_range(1, 100000)}),
     "phase1_time": (5.0, "seconds allowed to find a first solution (then TIMEOUT)",
                     {"floating_point_range": float_range(0.01, 3600.0)}),
+    "instances": (1, "planner instances per request, each a worker process of its own (one "
+                  "per core) seeded seed + i; the profile is their best cost at each step, "
+                  "one stop ends all, the best path returns; > 1 needs clock wall",
+                  {"integer_range": int_range(1, 16), "read_only": True}),
 }
 
 # name -> (default, description, extra descriptor fields). A default of a Parameter.Type
@@ -157,6 +161,9 @@ def validate(values: dict) -> str | None:
         return getattr(exc, "message", None) or str(exc)
     if values["clock"] not in CLOCKS:
         return f"clock: must be wall or work, got {values['clock']!r}"
+    if values.get("instances", 1) > 1 and values["clock"] != "wall":
+        return (f"instances: {values['instances']} instances need clock wall (the steady "
+                f"clock the worker processes share), not {values['clock']!r}")
     start = values.get("start")
     if start is not None and (len(start) != 3 or not all(math.isfinite(v) for v in start)):
         return f"start: expected three finite numbers [x, y, yaw], got {list(start)}"

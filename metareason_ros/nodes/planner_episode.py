@@ -112,7 +112,8 @@ class EpisodeRunner:
                 "planner_params": " ".join(f"{k}={v}" for k, v in spec.params.items()),
                 "steps": cfg.steps, "running_time_s": cfg.running_time,
                 "phase1_time_s": cfg.phase1_time, "start": start, "goal": goal,
-                "frame_id": node.frame_id, "map_stamp": state.stamp, "map_size": state.size}
+                "frame_id": node.frame_id, "map_stamp": state.stamp, "map_size": state.size,
+                "instances": node.maps.instances}
         if leg:
             info["leg"] = leg
         ep.metareasoner = self._metareasoner_present()
@@ -157,6 +158,8 @@ class EpisodeRunner:
         finally:
             ep.done = True
             self.current = None
+        for note in res.notes:  # k instances: each one's cost, or how it failed
+            (log.error if "failed" in note else log.info)(f"episode {ep.id}: {note}")
         prof = res.profile
         reason = res.stop_reason
         if reason == "metareasoner" and ep.decision_step is None:

@@ -15,6 +15,7 @@ from dataclasses import dataclass, replace
 
 from diagnostic_msgs.msg import DiagnosticStatus
 
+from ..core.planning.pool import PlanningWorkerPool
 from ..core.planning.worker import PlanningWorker, WorkerCrashed
 from . import protocol as proto
 
@@ -47,8 +48,9 @@ class MapKeeper:
 
     ``log`` is the node's logger, ``diag(task, level, message, values)`` its diagnostics."""
 
-    def __init__(self, robot, log, diag):
+    def __init__(self, robot, log, diag, instances: int = 1):
         self.robot = robot
+        self.instances = int(instances)  # > 1: a PlanningWorkerPool behind the same interface
         self._log, self._diag = log, diag
         self._cond = threading.Condition()
         self._state = MapState()
@@ -62,8 +64,13 @@ class MapKeeper:
         self.unchanged = 0  # maps received whose obstacles had not changed
 
     # ------------------------------------------------------------------ worker
+    def _new_worker(self):
+        if self.instances > 1:
+            return PlanningWorkerPool(self.instances, self.robot)
+        return PlanningWorker(self.robot)
+
     def start(self) -> None:
-        self._worker = PlanningWorker(self.robot)
+        self._worker = self._new_worker()
 
     def close(self) -> None:
         with self._worker_lock:
@@ -92,7 +99,7 @@ class MapKeeper:
                 self._log.error(f"planning worker (pid {self._worker.pid}) is gone; starting a "
                                 "new one")
                 self._worker.close()
-                self._worker = PlanningWorker(self.robot)
+                self._worker = self._new_worker()
             return self._worker
 
     def worker_for(self, state: MapState) -> PlanningWorker:

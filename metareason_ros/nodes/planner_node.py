@@ -94,7 +94,7 @@ class PlannerNode(ManagedNode):
         self.robot = robot_from_values(v)
         self._fmt = proto.resolve_format(v["message_format"])
         self.serving = False
-        self.maps = MapKeeper(self.robot, self.get_logger(), self._diag)
+        self.maps = MapKeeper(self.robot, self.get_logger(), self._diag, v["instances"])
         self.episodes = EpisodeRunner(self)
         self._busy_cond = threading.Condition()
         self._busy = False

@@ -49,6 +49,7 @@ EPISODE_KEYS = (
     "episode_id", "event", "source", "planner", "planner_params", "steps", "running_time_s",
     "phase1_time_s", "start", "goal", "frame_id", "map_stamp", "map_size",
     "leg",  # "i/n" for leg i of a path through n poses
+    "instances",  # planner instances on the request (the profile is their best cost)
     "first_cost", "first_solution_s",  # from "start" on
     "status", "stop_reason", "stop_step", "decision_step", "final_cost", "phase2_time_s",
     "planning_time_s", "path_length_m", "decisions",  # "end" only
@@ -246,7 +247,7 @@ def parse_episode(msg: DiagnosticStatus) -> dict:
     raw = {kv.key: kv.value for kv in msg.values}
     out: dict = {"event": msg.message}
     for k, v in raw.items():
-        if k in ("episode_id", "steps", "stop_step", "decision_step", "decisions"):
+        if k in ("episode_id", "steps", "stop_step", "decision_step", "decisions", "instances"):
             try:
                 out[k] = int(v)
             except ValueError:
