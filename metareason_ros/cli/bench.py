@@ -35,7 +35,8 @@ def add_parser(sub) -> None:
     bp.add_argument("--out", default=None, help="also write the JSON to this file")
     bp.set_defaults(func=run_planner_bench)
     # Other targets live beside their subsystem: module bench_<target> with add_parser(bsub).
-    for target in ("generate", "policies", "normaliser", "ros", "clock", "map", "costmap"):
+    for target in ("generate", "policies", "normaliser", "ros", "clock", "map", "costmap",
+                   "instances"):
         try:
             module = importlib.import_module(f"{__package__}.bench_{target}")
         except ModuleNotFoundError as exc:
