@@ -37,6 +37,7 @@ from .metareasoner_episode import Episode as _Ep
 from .fallbacks import BUILTIN_POLICIES, FractionPolicy
 from ..core.normalise.loading import names as normaliser_names
 from .map_input import MAP_PARAMETERS, map_qos, robot_from_values, validate_map_values
+from ..core.evaluation.parallel import instances_model_choice
 from .loading import (AUTO_POLICIES, Loaded, ModelLoadError, budget_model_dir, budget_note,
                       default_model_dir, load_normaliser, load_policy, prepare_normaliser)
 
@@ -229,15 +230,23 @@ class MetareasonerNode(ManagedNode):
                     loaded.note)
         self._diag_config()
 
-    def _policy_for(self, planner: str, running_time: float = 0.0):
+    def _policy_for(self, planner: str, running_time: float = 0.0, instances: int = 1):
         """The loaded policy for this episode's planner and budget: the model set for its
-        running time under ``<model_dir>/budgets/<b>s`` when there is one (and no
-        ``model_file`` pins the policy), else the model_dir's own; the start-up one if neither
-        loads."""
+        running time under ``<model_dir>/budgets/<b>s`` when there is one, else for an episode
+        of k > 1 planner instances the set for k (or the largest k' < k) under
+        ``<model_dir>/instances/<k>`` (and no ``model_file`` pins the policy), else the
+        model_dir's own; the start-up one if none loads."""
         base = self._planner_policy(planner)
         v = self._config
-        budget_dir = None if v["model_file"] or v["policy"] in BUILTIN_POLICIES else \
-            budget_model_dir(v["model_dir"], running_time)
+        pinned = v["model_file"] or v["policy"] in BUILTIN_POLICIES
+        budget_dir = None if pinned else budget_model_dir(v["model_dir"], running_time)
+        note_of = f"the {running_time:g} s models ({budget_dir})"
+        if budget_dir is None and not pinned and instances > 1:
+            k_used, budget_dir = instances_model_choice(v["model_dir"], instances)
+            if k_used == 1:
+                budget_dir = None
+            note_of = f"the models for {k_used} instances ({budget_dir})" + (
+                "" if k_used == instances else f", the nearest set below {instances}")
         if budget_dir is None:
             return base
         key = self._policy_key(v, planner) + (budget_dir,)
@@ -251,7 +260,7 @@ class MetareasonerNode(ManagedNode):
             if loaded.fallback:  # auto found no trained file there: the model_dir's own
                 loaded = base
             elif loaded is not base:
-                note = f"the {running_time:g} s models ({budget_dir})"
+                note = note_of
                 loaded = Loaded(loaded.obj, loaded.name,
                                 f"{note}; {loaded.note}" if loaded.note else note,
                                 warning=loaded.warning)
@@ -351,7 +360,9 @@ class MetareasonerNode(ManagedNode):
         cfg = self._config
         ep = _Ep(eid, info, w=float(cfg["w"]), levels=int(cfg["levels"]))
         running_time = float(info.get("running_time_s") or 0.0)
-        ep.policy_loaded = self._policy_for(info.get("planner", ""), running_time)
+        instances = info.get("instances")
+        ep.policy_loaded = self._policy_for(info.get("planner", ""), running_time,
+                                            instances if isinstance(instances, int) else 1)
         ep.policy = ep.policy_loaded.obj
         ep.policy_name = ep.policy_loaded.name
         warning = self._warn_once(ep.policy_loaded)
