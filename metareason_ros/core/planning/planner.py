@@ -18,6 +18,7 @@ recorder therefore takes the slice's own solution and clears the list after each
 """
 from __future__ import annotations
 
+import functools
 import math
 import sys
 import threading
@@ -335,40 +336,18 @@ class PlanningContext:
     def _make_validity_fn(self):
         cs = self.cspace
         n, h, w = cs.shape
-        hw = h * w
         ox, oy, inv = cs.origin_x, cs.origin_y, 1.0 / cs.resolution
         per_rad = n / (2 * math.pi)
         pi = math.pi
-        exact = self._exact_free
         occ, fp, margin = cs.occupied, cs.footprint, cs.margin
         counter = self._counter  # not ctx itself: see _WorkCounter
         if cs.mode == "band":
             # One byte a cell decides most states; a band cell's class is the compiled check's.
-            cells = cs.cmap[1].tobytes()
-            state_free = self._state_free
-            cmap = cs.cmap
-
-            def is_valid_band(s):
-                counter.n += 1
-                counter.state_checks += 1
-                x = s.getX()
-                y = s.getY()
-                u = (x - ox) * inv
-                v = (y - oy) * inv
-                if u < 0.0 or v < 0.0 or u >= w or v >= h:
-                    counter.state_fails += 1
-                    return False
-                c = cells[int(v) * w + int(u)]
-                if c == 0:
-                    return True
-                if c == 2 or not state_free(cmap, occ, fp, ox, oy, inv, margin, x, y,
-                                            s.getYaw()):
-                    counter.state_fails += 1
-                    return False
-                return True
-
-            return is_valid_band
-        cube = cs.cube.tobytes()
+            table, hw = cs.cmap[1].tobytes(), 0
+            check = functools.partial(self._state_free, cs.cmap)
+        else:
+            table, hw = cs.cube.tobytes(), h * w
+            check = self._exact_free
 
         def is_valid(s):
             counter.n += 1
@@ -381,10 +360,10 @@ class PlanningContext:
                 counter.state_fails += 1
                 return False
             yaw = s.getYaw()
-            c = cube[(int((yaw + pi) * per_rad) % n) * hw + int(v) * w + int(u)]
+            c = table[(int((yaw + pi) * per_rad) % n) * hw + int(v) * w + int(u)]
             if c == 0:
                 return True
-            if c == 2 or not exact(occ, fp, ox, oy, inv, margin, x, y, yaw):
+            if c == 2 or not check(occ, fp, ox, oy, inv, margin, x, y, yaw):
                 counter.state_fails += 1
                 return False
             return True
