@@ -34,14 +34,15 @@ def two_passage_context(two_passage_problem):
 # ------------------------------------------------------------------ the `slow` marker
 # `-m "not slow"` is the edit-test loop: at most 40% of the tests, under 2 minutes on the 2-core
 # VM; CI runs every test. Slow are: whole modules that run real pipelines or processes (named
-# here, or any module whose source starts processes, so a new such file is caught too), and
-# the tests of otherwise quick modules that took more than 0.2 s, setup included
-# (`pytest -m "not slow" --durations=0`, 2026-12-24).
+# here, or any module whose source starts processes), every test that uses a module- or
+# session-scoped fixture (a setup shared because it is expensive), so that a new file of
+# either kind is caught too, and the tests of otherwise quick modules that took more than
+# 0.2 s (`pytest -m "not slow" --durations=0`, 2026-12-24).
 SLOW_MODULES = frozenset({
     "test_nodes", "test_nav2", "test_msgs", "test_reproduce", "test_walkthrough",
     "test_budget_study", "test_budgets", "test_generate", "test_relabel", "test_planning",
     "test_planning_worker", "test_profile_recording", "test_training", "test_cnn_normaliser",
-    "test_optimum", "test_packaging", "test_cli_errors",
+    "test_optimum", "test_packaging", "test_cli_errors", "test_cspace_band",
 })
 STARTS_PROCESSES = re.compile(r"\b(subprocess|multiprocessing|Popen|ProcessPoolExecutor|"
                               r"harness|_procs|colcon)\b")
@@ -68,6 +69,10 @@ SLOW_TESTS = frozenset({
     "test_normalisers.py::"
     "test_footprint_geodesic_is_a_relaxation_that_closes_gaps_the_footprint_cannot_pass",
     "test_policies.py::test_per_step_decisions_match_batched_stop_steps",
+    "test_parallel.py::test_on_a_published_dataset_k1_is_its_runs_and_k2_never_worse",
+    "test_model_gate.py::test_only_gate_removes_the_refused_files_and_their_rows",
+    "test_stopping_analysis.py::test_the_learner_reads_a_telltale_that_fixed_time_cannot",
+    "test_workspace.py::test_yaml_unknown_cells_and_negate",
 })
 _SOURCE_CACHE: dict = {}
 
@@ -79,13 +84,25 @@ def _starts_processes(path) -> bool:
     return _SOURCE_CACHE[path]
 
 
+def _shares_a_setup(item) -> bool:
+    """Whether the test uses a module- or session-scoped fixture: a setup shared because it is
+    expensive (a trained model set, a dataset, a planning context)."""
+    info = getattr(item, "_fixtureinfo", None)
+    if info is None:
+        return False
+    return any(d.scope in ("module", "session", "package")
+               for name in info.names_closure for d in info.name2fixturedefs.get(name, ())
+               if not name.startswith("_") and name not in ("tmp_path_factory",
+                                                             "monkeypatch", "capsys"))
+
+
 def is_slow(item) -> bool:
     """Whether a collected test belongs to the slow set (see above)."""
     path = str(item.path)
     module = os.path.splitext(os.path.basename(path))[0]
     name = f"{os.path.basename(path)}::{item.originalname}"
     return (module in SLOW_MODULES or name in SLOW_TESTS or _starts_processes(path)
-            or item.get_closest_marker("slow") is not None)
+            or _shares_a_setup(item) or item.get_closest_marker("slow") is not None)
 
 
 def pytest_addoption(parser):
