@@ -231,7 +231,8 @@ class PrecomputedStops:
 
 def workspace_fixed_time_loo(data, w: float) -> np.ndarray:
     """Per run: the step maximising the mean utility of the other runs on its workspace (the
-    map known perfectly, the run's own seed not at all). A workspace of one run: its own."""
+    map known perfectly, the run's own seed not at all). A workspace of one run: every other
+    run's mean."""
     U = data.utilities(w)
     _, g = np.unique(data.workspace_id, return_inverse=True)
     k = int(g.max()) + 1
@@ -239,7 +240,7 @@ def workspace_fixed_time_loo(data, w: float) -> np.ndarray:
     np.add.at(sums, g, U)
     cnt = np.bincount(g, minlength=k)
     others = sums[g] - U
-    loo = np.where((cnt[g] > 1)[:, None], others, U)
+    loo = np.where((cnt[g] > 1)[:, None], others, U.sum(axis=0) - U)
     return np.argmax(loo, axis=1)
 
 
