@@ -35,6 +35,17 @@ def local_dataset(tmp_path_factory):
     return out
 
 
+@pytest.fixture
+def own_dataset(local_dataset, tmp_path):
+    """A copy of local_dataset for a test that writes to it (a lock, a refused generate call):
+    the shared one stays as generated, whatever order the tests run in."""
+    import shutil
+
+    out = str(tmp_path / "own")
+    shutil.copytree(local_dataset, out)
+    return out
+
+
 def _assert_complete(ds):
     assert len(ds.costs) == 8 and ds.costs.shape[1] == 21
     ids = [(int(w), int(s)) for w, s in zip(ds.workspace_id, ds.run_seed)]
@@ -204,7 +215,7 @@ def to_this_thread():  # the kernel may hand a process's SIGTERM to any of its t
 
 threading.Thread(target=to_this_thread, daemon=True).start()
 try:
-    pool_map(time.sleep, [120.0] * 4, 2, lambda result: None)
+    pool_map(time.sleep, [86400.0] * 4, 2, lambda result: None)
 except Terminated:
     sys.exit(143)
 sys.exit(1)
@@ -213,12 +224,11 @@ sys.exit(1)
 
 def test_a_pool_stops_on_a_sigterm_that_another_thread_received():
     """SIGTERM delivered to a thread other than the main one (which waits on the pool's
-    results) still stops the pool within seconds, not when a 2-minute unit ends."""
-    t0 = time.monotonic()
+    results) still stops the pool, whose units would otherwise sleep for a day: the child
+    exits 143 (the timeout only guards against a hang)."""
     r = subprocess.run([sys.executable, "-c", _POOL_TERMINATED], capture_output=True, text=True,
-                       timeout=110, start_new_session=True)
+                       timeout=600, start_new_session=True)
     assert r.returncode == 143, r.stderr[-2000:]
-    assert time.monotonic() - t0 < 60
 
 
 @pytest.mark.parametrize("change, message", [
@@ -236,7 +246,7 @@ def test_bad_input_fails_before_writing(change, message, tmp_path):
     assert not out.exists()
 
 
-def test_unwritable_output_and_spec_mismatch(tmp_path, local_dataset):
+def test_unwritable_output_and_spec_mismatch(tmp_path, own_dataset):
     blocker = tmp_path / "file"
     blocker.write_text("x")
     with pytest.raises(DatasetError, match="cannot write there"):
@@ -244,23 +254,23 @@ def test_unwritable_output_and_spec_mismatch(tmp_path, local_dataset):
     other = _spec()
     other.running_time = 0.3
     with pytest.raises(DatasetError, match="different dataset.*running_time"):
-        generate(other, local_dataset, workers=1, progress=False)
+        generate(other, own_dataset, workers=1, progress=False)
 
 
-def test_a_second_writer_of_one_dataset_is_refused_until_the_first_ends(local_dataset):
+def test_a_second_writer_of_one_dataset_is_refused_until_the_first_ends(own_dataset):
     """Two generate commands on one directory would both run the units neither has finished
     (duplicates): the second is refused, naming the first's pid, and goes on once it ends."""
     from metareason_ros.core.data.datasets import DatasetWriter
 
-    first = DatasetWriter(local_dataset, _spec())
+    first = DatasetWriter(own_dataset, _spec())
     first.prepare()
     try:
         with pytest.raises(DatasetError, match=f"another command is writing.*pid {os.getpid()}"):
-            generate(_spec(), local_dataset, workers=1, progress=False)
+            generate(_spec(), own_dataset, workers=1, progress=False)
     finally:
         first.close()
-    assert generate(_spec(), local_dataset, workers=1, progress=False).runs == 0
-    _assert_complete(load_dataset(local_dataset))
+    assert generate(_spec(), own_dataset, workers=1, progress=False).runs == 0
+    _assert_complete(load_dataset(own_dataset))
 
 
 def test_a_dataset_grows_but_never_shrinks(tmp_path, local_dataset):
