@@ -6,13 +6,15 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 CLI = [sys.executable, "-m", "metareason_ros.cli.main"]
 
 
 def _run(args, env, timeout=600):
     r = subprocess.run(CLI + args, capture_output=True, text=True, env=env, timeout=timeout)
-    assert r.returncode == 0, f"metareason {' '.join(args)}\n{r.stdout[-2500:]}\n{r.stderr[-2500:]}"
+    assert r.returncode == 0, \
+        f"metareason {' '.join(args)}\n{r.stdout[-2500:]}\n{r.stderr[-2500:]}"
     return r.stdout
 
 
@@ -41,6 +43,29 @@ def building_map(tmp_path):
     return str(tmp_path / "building.yaml")
 
 
+def _check_evaluation(rep, data, models):
+    """Step 3's report holds what the library computes on the same held-out profiles: their
+    counts, the oracle's mean utility (the best stop of each profile), and the utility of the
+    model file step 2 wrote, which no method may beat the oracle on."""
+    from metareason_ros.core.evaluation.protocol import mean_utilities, policy_utility
+    from metareason_ros.core.policies.data import load_many
+    from metareason_ros.core.policies.registry import load_policy_for
+
+    profiles = load_many([data], planner="RRTstar", normaliser="geodesic", model_dir=models)
+    test = profiles.subset(profiles.held_out)
+    assert rep["normaliser"] == "geodesic" and rep["w"] == [0.8]
+    assert rep["test"]["RRTstar"] == {"test_profiles": len(test), "test_workspaces": 2,
+                                      "training_profiles": int((~profiles.held_out).sum())}
+    cell = rep["table3"]["RRTstar"]["0.8"]
+    assert set(cell) == {"oracle", "model_based", "random"}
+    assert all(r["n"] == len(test) == 6 for r in cell.values()), cell
+    assert cell["oracle"]["mean"] == pytest.approx(mean_utilities(test, 0.8)["oracle"])
+    policy = load_policy_for(os.path.join(models, "policies"), "model_based", "RRTstar")
+    assert cell["model_based"]["mean"] == pytest.approx(policy_utility(policy, test, 0.8))
+    assert cell["oracle"]["mean"] >= max(cell["model_based"]["mean"], cell["random"]["mean"])
+    assert 0 <= cell["model_based"]["mean_stop_step"] <= 50
+
+
 def test_own_map_generate_train_evaluate_run(tmp_path):
     env = dict(os.environ)  # conftest: localhost discovery, a domain id of this run
     yaml_path = building_map(tmp_path)
@@ -65,7 +90,7 @@ def test_own_map_generate_train_evaluate_run(tmp_path):
     report = tmp_path / "eval.json"
     _run(["evaluate", "--data", data, "--models", models, "--w", "0.8", "--normaliser",
           "geodesic", "--json", str(report), "--out", str(tmp_path / "eval.md")], env)
-    assert report.stat().st_size > 0
+    _check_evaluation(json.loads(report.read_text()), data, models)
     out = _run(["demo", "--map", yaml_path, "--start", *map(str, w["start"]), "--goal",
                 *map(str, w["goal"]), "--model-dir", models, "--policy", "model_based",
                 "--normaliser", "geodesic", "--footprint", *FOOTPRINT, "--running-time", "0.5",
