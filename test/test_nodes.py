@@ -48,8 +48,11 @@ PLANNER_RESET = {"planner": "RRTstar", "planner_params": "", "running_time": RUN
 MR_RESET = {"w": W}
 # planner-only stacks: nothing stops their episodes early, so a short running time
 SHORT = {"running_time": 0.3}
-CALL_TIMEOUT = 120.0
-WAIT = 60.0  # for a message that must come: generous, the machine is shared
+# the running times (s of work) of an episode that must outlast a parameter change or a second
+# request: each next one only if the one before ended first (no bound on the machine's speed)
+LONG_EPISODES = (5.0, 15.0, 45.0)
+CALL_TIMEOUT = 300.0
+WAIT = 120.0  # for a message that must come: generous, the machine is shared
 STARTUP = 120.0
 
 _RUN_DOMAIN = os.environ.get("ROS_DOMAIN_ID")  # conftest's, for this test process
@@ -423,19 +426,27 @@ def test_rviz_goal_pose_plans_from_the_initial_pose_onto_plan(stack, bundled):
 
 def test_parameter_change_takes_effect_at_the_next_episode(stack, bundled):
     ws, start, goal = bundled
-    # a long episode (the stop at step 10 of 5 s of work): the change lands while it runs
-    assert stack.set_parameters("planner_node", {"running_time": 5.0}) == [(True, "")]
-    t0 = time.monotonic()
-    fut = stack.mon.call_async(stack.mon.request(start, goal))
-    eid = _request_event(stack, t0)
-    assert stack.mon.wait_for(lambda: len(stack.mon.decisions_for(eid)) >= 1, WAIT)
-    assert stack.set_parameters("metareasoner_node", {"w": 0.5}) == [(True, "")]
-    t_set = time.monotonic()
-    bad = stack.set_parameters("metareasoner_node", {"w": 1.5})
-    assert bad and not bad[0][0] and "Parameter w out of range" in bad[0][1]
-    assert stack.mon.wait_for(fut.done, CALL_TIMEOUT)
-    end = _end(stack, t0, eid)
-    assert _arrival(stack, eid, "end") > t_set, "the episode ended before the change"
+    # a long episode (the stop at step 10 of its running time's work) during which w changes.
+    # How long the change takes is the machine's business: an episode that ended before it
+    # landed proves nothing and runs again with a longer running time (LONG_EPISODES)
+    for running_time in LONG_EPISODES:
+        assert stack.set_parameters("planner_node", {"running_time": running_time}) == \
+            [(True, "")]
+        assert stack.set_parameters("metareasoner_node", {"w": W}) == [(True, "")]
+        t0 = time.monotonic()
+        fut = stack.mon.call_async(stack.mon.request(start, goal))
+        eid = _request_event(stack, t0)
+        assert stack.mon.wait_for(lambda: len(stack.mon.decisions_for(eid)) >= 1, WAIT)
+        assert stack.set_parameters("metareasoner_node", {"w": 0.5}) == [(True, "")]
+        t_set = time.monotonic()
+        bad = stack.set_parameters("metareasoner_node", {"w": 1.5})
+        assert bad and not bad[0][0] and "Parameter w out of range" in bad[0][1]
+        assert stack.mon.wait_for(fut.done, CALL_TIMEOUT)
+        end = _end(stack, t0, eid)
+        if _arrival(stack, eid, "end") > t_set:  # the change landed mid-episode
+            break
+    else:
+        pytest.fail(f"every episode ({LONG_EPISODES} s) ended before the change landed")
     assert end["decision_step"] == FIXED_TIME[W]  # this episode: as it began
     assert stack.set_parameters("planner_node", {"running_time": RUNNING_TIME}) == \
         [(True, "")]
@@ -475,19 +486,26 @@ def test_metareasoner_killed_mid_episode(make_stack, sample):
     """The planner does not wait for a meta-reasoner that died: it plans to its running time,
     answers, and says the meta-reasoner answered only some steps."""
     ws, start, goal = sample
-    # "none" never stops: the episode can only end by its running time, killed or not
-    stack = make_stack(planner_params={"running_time": 2.0}, mr_params={"policy": "none"})
-    t0 = time.monotonic()
-    fut = stack.mon.call_async(stack.mon.request(start, goal))
-    eid = _request_event(stack, t0)
-    assert stack.mon.wait_for(lambda: len(stack.mon.decisions_for(eid)) >= 3, WAIT)
-    stack.mr.kill()
-    stack.mr.wait(30)
-    t_kill = time.monotonic()
-    assert stack.mon.wait_for(fut.done, CALL_TIMEOUT)
-    assert fut.result().plan.poses
-    end = _end(stack, t0, eid)
-    assert _arrival(stack, eid, "end") > t_kill, "the episode ended before the kill"
+    # "none" never stops: the episode can only end by its running time, killed or not. An
+    # episode that ended before the kill was done proves nothing: again, on a stack of its own,
+    # with a longer running time (LONG_EPISODES)
+    for running_time in LONG_EPISODES:
+        stack = make_stack(planner_params={"running_time": running_time},
+                           mr_params={"policy": "none"})
+        t0 = time.monotonic()
+        fut = stack.mon.call_async(stack.mon.request(start, goal))
+        eid = _request_event(stack, t0)
+        assert stack.mon.wait_for(lambda: len(stack.mon.decisions_for(eid)) >= 3, WAIT)
+        stack.mr.kill()
+        stack.mr.wait(30)
+        t_kill = time.monotonic()
+        assert stack.mon.wait_for(fut.done, CALL_TIMEOUT)
+        assert fut.result().plan.poses, stack.log(stack.planner)[-3000:]
+        end = _end(stack, t0, eid)
+        if _arrival(stack, eid, "end") > t_kill:  # the kill came mid-episode
+            break
+    else:
+        pytest.fail(f"every episode ({LONG_EPISODES} s) ended before the kill")
     assert end["stop_reason"] == "running_time" and end["stop_step"] == STEPS
     answered = end["decisions"]
     # the monitor saw at least 3 decisions before the kill; the planner may have got fewer of
@@ -561,16 +579,24 @@ def test_bad_maps_are_rejected_with_the_field_and_a_good_one_restores(make_stack
 
 def test_two_concurrent_requests_one_is_busy(stack, bundled):
     ws, start, goal = bundled
-    # a long first episode (the stop at step 10 of 5 s of work): the second request is sent
-    # while it runs, and is answered BUSY at once, not queued behind it
-    assert stack.set_parameters("planner_node", {"running_time": 5.0}) == [(True, "")]
-    t0 = time.monotonic()
-    first = stack.mon.call_async(stack.mon.request(start, goal))
-    eid = _request_event(stack, t0)
-    second = stack.mon.call_async(stack.mon.request(start, goal))
-    assert stack.mon.wait_for(second.done, CALL_TIMEOUT)
-    t_busy = time.monotonic()
-    assert not second.result().plan.poses
+    # a long first episode (the stop at step 10 of its running time's work): the second request
+    # is sent while it runs, and is answered BUSY at once, not queued behind it. A first
+    # episode that ended before the second request arrived (the second then plans) proves
+    # nothing and runs again with a longer running time (LONG_EPISODES)
+    for running_time in LONG_EPISODES:
+        assert stack.set_parameters("planner_node", {"running_time": running_time}) == \
+            [(True, "")]
+        t0 = time.monotonic()
+        first = stack.mon.call_async(stack.mon.request(start, goal))
+        eid = _request_event(stack, t0)
+        second = stack.mon.call_async(stack.mon.request(start, goal))
+        assert stack.mon.wait_for(second.done, CALL_TIMEOUT)
+        t_busy = time.monotonic()
+        if not second.result().plan.poses:  # answered while the first one held the planner
+            break
+        assert stack.mon.wait_for(first.done, CALL_TIMEOUT) and stack.idle()
+    else:
+        pytest.fail(f"every first episode ({LONG_EPISODES} s) ended before the second request")
     st = _failure(stack, t0, "BUSY")
     assert "one plan at a time" in st.message and st.level == st.WARN
     assert stack.mon.wait_for(first.done, CALL_TIMEOUT)
@@ -1026,18 +1052,26 @@ def test_nodes_shut_down_cleanly_on_sigterm(make_stack, sample):
     """SIGTERM (what `ros2 launch` and systemd send): mid-episode, the planner stops the plan,
     still answers it, closes its worker and exits 0; the meta-reasoner exits 0 too."""
     ws, start, goal = sample
-    stack = make_stack(planner_params={"running_time": 10.0}, mr_params={"policy": "none"})
-    workers = children(stack.planner.pid)
-    assert len(workers) == 1
-    t0 = time.monotonic()
-    fut = stack.mon.call_async(stack.mon.request(start, goal))
-    eid = _request_event(stack, t0)
-    assert stack.mon.wait_for(lambda: len(stack.mon.samples(eid)) >= 2, WAIT)
-    assert harness.stop_node(stack.planner, signal.SIGTERM, timeout=60.0) == 0  # mid-episode
-    assert harness.stop_node(stack.mr, signal.SIGTERM, timeout=60.0) == 0
-    assert stack.mon.wait_for(fut.done, WAIT)  # the stopped plan was still answered
-    assert fut.result().plan.poses
-    end = _end(stack, t0, eid)
+    # an episode that ran to its end before the SIGTERM arrived proves nothing: again, on a
+    # stack of its own, with four times the running time
+    for running_time in (4 * t for t in LONG_EPISODES):
+        stack = make_stack(planner_params={"running_time": running_time},
+                           mr_params={"policy": "none"})
+        workers = children(stack.planner.pid)
+        assert len(workers) == 1
+        t0 = time.monotonic()
+        fut = stack.mon.call_async(stack.mon.request(start, goal))
+        eid = _request_event(stack, t0)
+        assert stack.mon.wait_for(lambda: len(stack.mon.samples(eid)) >= 2, WAIT)
+        assert harness.stop_node(stack.planner, signal.SIGTERM, timeout=60.0) == 0
+        assert harness.stop_node(stack.mr, signal.SIGTERM, timeout=60.0) == 0
+        assert stack.mon.wait_for(fut.done, WAIT)  # the stopped plan was still answered
+        assert fut.result().plan.poses
+        end = _end(stack, t0, eid)
+        if end["stop_reason"] != "running_time":  # the SIGTERM came mid-episode
+            break
+    else:
+        pytest.fail(f"every episode ended before the SIGTERM ({running_time} s at most)")
     assert end["stop_reason"] == "shutdown" and end["stop_step"] < STEPS
     assert not os.path.exists(f"/proc/{workers[0]}"), "the planning worker outlived its node"
     for proc in (stack.planner, stack.mr):

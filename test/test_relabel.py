@@ -4,6 +4,7 @@ import dataclasses
 import json
 import math
 import os
+import shutil
 
 import numpy as np
 import pytest
@@ -24,9 +25,18 @@ def _old_spec(**kw):
 
 
 @pytest.fixture(scope="module")
-def old_dataset(tmp_path_factory):
+def generated_old_dataset(tmp_path_factory):
     out = str(tmp_path_factory.mktemp("old"))
     generate(_old_spec(), out, workers=1, progress=False)
+    return out
+
+
+@pytest.fixture
+def old_dataset(generated_old_dataset, tmp_path):
+    """A copy of its own for each test: the tests relabel and rerun it in place, so a shared
+    one would make each see what the tests before it did (they must pass in any order)."""
+    out = str(tmp_path / "old")
+    shutil.copytree(generated_old_dataset, out)
     return out
 
 
