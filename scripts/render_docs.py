@@ -348,6 +348,14 @@ def _span_values(values) -> tuple:
     return min(values), max(values)
 
 
+def _unit_cost(r: Reports) -> tuple:
+    """References, the whole workspace, RRT*'s reference, sampling + C-space, one run each."""
+    u = r["unit_cost.json"]
+    return (sum(v for k, v in u.items() if k.startswith("reference_")), u["per_workspace_s"],
+            u["reference_RRTstar_s"], u["sample_s"] + u["cspace_s"],
+            sum(v for k, v in u.items() if k.startswith("run_")))
+
+
 def _sizes(r: Reports) -> tuple:
     cells = [p for d in r["dataset_sizes.json"]["distributions"].values()
              for p in d["planners"].values()]
@@ -434,13 +442,17 @@ FIGURES = (
     Figure(README, "at 5 s DOS plans {0:.2f} s less than the timeout, {1:.2f} s less than "
            "CostConvergence with its defaults and {2:.2f} s less than tuned", _saved),
     # PRM* profiles (reports/profile_stats.json, reports/profile_stats_original.json)
-    Figure(README, "{0:.1f}-{1:.1f}% of its improvements fall on multiples of 16 steps in the five "
-           "study distributions (chance 6.25%; the original runs: {2:.0f}-{3:.0f}%) and no "
+    Figure(README, "{0:.1f}-{1:.1f}% of its improvements fall on multiples of 16 steps in the "
+           "five study distributions (chance 6.25%; the original runs: {2:.0f}-{3:.0f}%) and no "
            "first-improvement step holds more than {4:.0f}% of the runs (original runs: step "
            "{5:d}, {6:.0f}-{7:.0f}%)", _prm_shares),
     Figure(RESULTS, "RRT\\* and Lazy PRM\\* show {0:.0f}-{1:.0f}%", lambda r: _span_values([
         100 * v[p]["on_multiples_of_16"] for v in _profile_stats(r).values()
         for p in ("RRTstar", "LazyPRMstar")])),
+    # one workspace's compute (reports/unit_cost.json)
+    Figure(RESULTS, "shows where it goes: {0:.1f} s of {1:.1f} in the two 3 s references "
+           "(RRT\\*'s takes {2:.1f} s), {3:.1f} s sampling the problem and building its C-space "
+           "map, {4:.1f} s per run of the three planners", _unit_cost),
     # dataset sizes (reports/dataset_sizes.json, reports/table3.json)
     Figure(RESULTS, "(distribution, planner) {0:,d}-{1:,d} training and {2:d}-{3:d} held-out "
            "profiles", lambda r: _sizes(r)),
