@@ -194,8 +194,17 @@ def _tree_hwm(pid: int) -> dict:
     return out
 
 
+def _planning_s(mon, since: float):
+    """The planner's own time on the request (its episode's planning_time_s): an answer's
+    time beyond it is the map's (waiting for a build, converting the message)."""
+    end = mon.wait_for(lambda: mon.last_episode_end(since), 5.0)
+    return float(end["planning_time_s"]) if end and "planning_time_s" in end else None
+
+
 def run_node(args) -> int:
-    """The map's path through planner_node: arrival -> first answer, update -> answer."""
+    """The map's path through planner_node: arrival -> first answer, update -> answer. The
+    node plans with a fixed seed, so the requests differ by the map and the machine, not by
+    the luck of the planner's samples."""
     import tempfile
 
     from ..bench import maps
@@ -224,7 +233,7 @@ def run_node(args) -> int:
         changed = Workspace(occ, ws.resolution)
         proc = harness.start_node("planner_node", domain, {
             "footprint": json.dumps(BASE), "running_time": args.running_time,
-            "map_wait_time": 120.0}, log_path=os.path.join(tmp, f"planner_{m:g}.log"))
+            "map_wait_time": 120.0, "seed": 3}, log_path=os.path.join(tmp, f"planner_{m:g}.log"))
         mon = harness.Monitor(domain, record_steps=False)
         row = {"cells": side * side, "running_time": args.running_time}
         try:
@@ -236,20 +245,35 @@ def run_node(args) -> int:
             t_pub = time.monotonic()
             mon.publish_map(ws)
             time.sleep(max(0.0, 1.0 - (time.monotonic() - t_pub)))
-            path, _ = mon.call(mon.request(start, goal), timeout=300.0)
+            # a map of 16 M cells can still be in transit (DDS, deserialisation) 1 s after its
+            # publication: the node then answers NO_MAP at once, and the request is repeated
+            row["first_no_map_answers"] = 0
+            while True:
+                t_call = time.monotonic()
+                path, _ = mon.call(mon.request(start, goal), timeout=300.0)
+                if (path is not None and path.poses) or time.monotonic() - t_pub > 60.0 or \
+                        mon.statuses("planner_node: map", t_pub):
+                    break
+                row["first_no_map_answers"] += 1
+                time.sleep(0.2)
             row["first_answer_after_map_s"] = time.monotonic() - t_pub
             row["first_path_poses"] = len(path.poses) if path is not None else None
+            row["first_planning_s"] = _planning_s(mon, t_call)
             time.sleep(1.0)
             t_pub = time.monotonic()
             mon.publish_map(changed)
             time.sleep(0.2)
+            t_call = time.monotonic()
             path, secs = mon.call(mon.request(start, goal), timeout=300.0)
             row["answer_after_update_s"] = time.monotonic() - t_pub
             row["update_path_poses"] = len(path.poses) if path is not None else None
+            row["update_planning_s"] = _planning_s(mon, t_call)
             ready = mon.wait_status("map", "ready", 120.0, since=t_pub)
             row["update_ready_after_s"] = (time.monotonic() - t_pub) if ready else None
+            t_call = time.monotonic()
             path, _ = mon.call(mon.request(start, goal), timeout=300.0)
             row["answer_on_updated_map_after_update_s"] = time.monotonic() - t_pub
+            row["updated_map_planning_s"] = _planning_s(mon, t_call)
             hwm = _tree_hwm(proc.pid)
             row["peak_rss_bytes_by_process"] = {str(k): v for k, v in hwm.items()}
             row["peak_rss_bytes_total"] = sum(hwm.values())

@@ -185,11 +185,11 @@ class _Builder:
                              f"{type(exc).__name__}: {exc}", False)
                 continue
             self._last = ctx
+            seconds = 0.0 if unchanged else time.monotonic() - t0  # the build, not the wait
             with self.serving:  # between two requests
                 self.ctx = ctx
             try:
-                self._report(generation, 0.0 if unchanged else time.monotonic() - t0, None,
-                             unchanged)
+                self._report(generation, seconds, None, unchanged)
             except (OSError, ValueError):
                 return
 
