@@ -8,6 +8,7 @@ import sys
 
 from .common import add_quality_normaliser_args
 
+CHECKS = "reports/checks.json"  # the shipping gate's record of every shipped file
 TABLE3_DATA = ["data/published/two_passages", "data/published/forest", "data/published/maze",
                "data/published/bugtrap", "data/published/rooms"]
 
@@ -57,8 +58,9 @@ def add_parser(sub) -> None:
                    help="groups of k runs per (workspace, planner) at most (default: "
                         "%(default)s)")
     p.add_argument("--train-groups", type=int, default=None, metavar="N",
-                   help="groups per (workspace, planner) in the training sets at most "
-                        "(default: --max-groups; fewer make retraining cheaper)")
+                   help="groups per (workspace, planner) in the training sets for k > 1 at "
+                        "most (default: --max-groups; fewer make retraining cheaper; k = 1 "
+                        "trains on every run)")
     p.add_argument("--train-opt", action="append", default=[], metavar="METHOD.KEY=VALUE",
                    help="a training option of a retrained method, e.g. dos.members=2 or "
                         "dos.min_steps=150 (repeatable; default: the shipped models' "
@@ -76,7 +78,8 @@ def add_parser(sub) -> None:
                         "normaliser's predictions here; a rerun does only what is missing")
     p.add_argument("--ship-models", default=None, metavar="DIR",
                    help="copy the per-k model sets into DIR/<k>/policies/<planner>/ (e.g. "
-                        "models/instances): fixed_time and best_fixed_time, and each retrained "
+                        "models/instances), through the shipping gate: fixed_time and "
+                        "best_fixed_time, and each retrained "
                         "method whose mean U over the planner's held-out cells beats the "
                         "shipped one's; k = 1 is skipped (the shipped set is its own)")
     p.add_argument("--json", default=None, metavar="OUT.json", help="write all numbers here")
@@ -88,7 +91,7 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from ..core.evaluation.parallel import markdown, parallel_study, ship_models
+    from ..core.evaluation.parallel import markdown, parallel_study
     from .common import dump_json, finite
 
     for opt, path in (("--json", args.json), ("--out", args.out)):
@@ -104,6 +107,9 @@ def run(args) -> int:
         if not os.path.isdir(os.path.join(args.models, "policies")):
             raise ValueError(f"--models: {args.models} has no policies/ folder (give the "
                              "shipped model set, e.g. models)")
+        if args.ship_models and not args.json:
+            raise ValueError("--ship-models: give --json too (the shipped manifests name the "
+                             "evaluation their gate record comes from)")
         if args.workers < 1:
             raise ValueError(f"--workers: {args.workers} is not a number of processes; give "
                              "1 or more")
@@ -117,7 +123,7 @@ def run(args) -> int:
                                progress=not args.no_progress, argv=list(sys.argv),
                                workers=args.workers)
         if args.ship_models:
-            study["shipped_model_sets"] = ship_models(study, args.ship_models)
+            study["shipped_model_sets"] = ship(study, args.ship_models, args.json)
         study = json.loads(dump_json(finite(study)))
     if args.json:
         with open(args.json, "w", encoding="utf-8") as f:
@@ -128,6 +134,51 @@ def run(args) -> int:
             f.write(report + "\n")
     print(report)
     return 0
+
+
+def ship(study: dict, dest: str, evaluation: str, checks: str = CHECKS, log=print) -> list:
+    """Write the per-k model sets, ``dest/<k>/policies/<planner>/<method>.npz``, through the
+    shipping gate (cli/shipping.py: the manifest's ``held_out`` record; ``reports/checks.json``
+    each file's outcome); a retrained method only where it beats the single-run model (else a
+    file left from an earlier run is removed). The manifest gains ``instances``: k, the groups
+    and the held-out mean U beside the single-run model's."""
+    from ..core.evaluation.gate import judge
+    from ..core.evaluation.parallel import ship_candidates
+    from ..core.modelfiles import load_model, manifest_path, save_model
+    from .shipping import held_out_block, record
+
+    rows, outcomes = [], {}
+    for c in ship_candidates(study):
+        k, planner, m = c["k"], c["planner"], c["method"]
+        k_dest = os.path.join(dest, str(k))
+        dst = os.path.join(k_dest, "policies", planner, f"{m}.npz")
+        r = judge(manifest_path(dst), m, planner, c["cells"])
+        row = {"k": k, "planner": planner, "method": m, "U": c["U"],
+               "U_shipped": c["U_shipped"], "written": None}
+        if not c["better"]:
+            row["why"] = "not better than the single-run model on the held-out cells"
+        elif not r.ships:
+            row["why"] = f"refused by the gate: {r.message()}"
+            log(f"gate: {r.message()}")
+        elif not os.path.exists(c["src"]):
+            row["why"] = f"no model file at {c['src']}"
+        else:
+            man, arrays = load_model(c["src"], method=m)
+            man = {key: v for key, v in man.items() if key not in (
+                "arrays", "arrays_sha256", "format", "format_version")}
+            man["held_out"] = held_out_block(r, evaluation)
+            man["instances"] = c["instances"]
+            os.makedirs(os.path.dirname(dst), exist_ok=True)
+            save_model(dst, man, arrays)
+            row["written"] = manifest_path(dst)
+            outcomes.setdefault(k_dest, []).append({**r.to_dict(), "shipped": True,
+                                                    "candidate": manifest_path(c["src"])})
+        if row["written"] is None and os.path.exists(dst):
+            os.remove(dst)  # an earlier run's file: this study does not offer it
+        rows.append(row)
+    for k_dest, outs in outcomes.items():
+        record(checks, outs, k_dest)
+    return rows
 
 
 def _train_opts(items, methods) -> dict:
@@ -166,4 +217,4 @@ def _read_study(path: str) -> dict:
     return study
 
 
-__all__ = ["add_parser", "run"]
+__all__ = ["add_parser", "run", "ship"]

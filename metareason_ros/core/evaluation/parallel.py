@@ -430,11 +430,12 @@ def parallel_study(dataset_dirs, ks=DEFAULT_KS, ws=DEFAULT_WS, planners=None,
                    progress: bool = True, argv=None, workers: int = 1) -> dict:
     """Score every method on the k-instance profiles for each k (module docstring); a
     JSON-ready dict (pass it through ``cli.common.finite``). ``train_groups``: at most this
-    many groups per (workspace, planner) in the training sets (default ``max_groups``: fewer
-    make retraining cheaper). ``method_opts``: {method: training options}. At k = 1 the shipped
-    models stand for the retrained ones (they were trained on single runs) unless
-    ``retrain_k1``. ``checkpoint``: a directory where each finished (k, planner) stage, each
-    model file and each policy's stops are kept, so a rerun does only what is missing."""
+    many groups per (workspace, planner) in the training sets for k > 1 (default
+    ``max_groups``: fewer make retraining cheaper; k = 1 trains on every run).
+    ``method_opts``: {method: training options}. At k = 1 the shipped models stand for the
+    retrained ones (they were trained on single runs) unless ``retrain_k1``. ``checkpoint``:
+    a directory where each finished (k, planner) stage, each model file and each policy's
+    stops are kept, so a rerun does only what is missing."""
     from ..data.datasets import ProfileDataset
     from ..modelfiles import manifest_path
     from ..policies.data import planners_in, profile_set
@@ -482,7 +483,9 @@ def parallel_study(dataset_dirs, ks=DEFAULT_KS, ws=DEFAULT_WS, planners=None,
     tasks, groups_per_ws = [], {}
     for k in ks:
         sets = {}
-        for part, n_groups in (("test", int(max_groups)), ("train", train_groups)):
+        # k = 1: every run trains (its groups are the runs; Table III's training set)
+        for part, n_groups in (("test", int(max_groups)),
+                               ("train", train_groups if k > 1 else int(max_groups))):
             if part == "train" and n_groups == int(max_groups):
                 sets["train"] = sets["test"]
                 continue
@@ -631,15 +634,15 @@ def _say(enabled: bool, text: str) -> None:
 
 
 # ----------------------------------------------------------------------------- model sets
-def ship_models(study: dict, dest: str) -> dict:
-    """Write the per-k model sets, ``dest/<k>/policies/<planner>/<method>.npz`` (k > 1): the
-    baselines fitted on that k's profiles, and each retrained method whose mean U over the
-    planner's held-out cells beats the shipped one's. The manifest gains ``instances`` (k, the
-    groups) and ``held_out`` (the method's and the shipped one's U and G per w). Returns what
-    was written and what was not, and why."""
-    from ..modelfiles import load_model, save_model
+def ship_candidates(study: dict) -> list:
+    """The per-k model files a study offers for shipping (k > 1), each with its held-out cells
+    for the gate (``gate.CellDiff``: the paired difference to fixed time) and, for a retrained
+    method, whether its mean U over the planner's held-out cells beats the shipped one's (only
+    then is it offered: ``better``). The baselines (fitted on that k's profiles) are always
+    offered."""
+    from .gate import CellDiff
 
-    out = {}
+    out = []
     for kk, per_planner in study["instances"].items():
         if int(kk) <= 1:
             continue
@@ -647,37 +650,30 @@ def ship_models(study: dict, dest: str) -> dict:
             cells = st["cells"]
             src_dir = os.path.join(study["meta"]["models_out"], kk, "policies", planner)
             for m in BASELINES + tuple(st["training"]):
-                u = _mean([c[m]["mean"] for c in cells.values() if m in c])
                 ref = m + SHIPPED_SUFFIX
+                u = _mean([c[m]["mean"] for c in cells.values() if m in c])
                 u_ref = _mean([c[ref]["mean"] for c in cells.values() if ref in c])
-                rec = {"U": u, "U_shipped": u_ref if np.isfinite(u_ref) else None}
-                src = os.path.join(src_dir, f"{m}.npz")
-                if m not in BASELINES and not u > u_ref:
-                    rec["written"] = None
-                    rec["why"] = "not better than the shipped one on the held-out cells"
-                elif not os.path.exists(src):
-                    rec["written"] = None
-                    rec["why"] = f"no model file at {src}"
-                else:
-                    man, arrays = load_model(src, method=m)
-                    man["instances"] = {"k": int(kk),
-                                        "max_groups": study["meta"]["max_groups"],
-                                        "groups_per_workspace":
-                                            study["meta"]["groups_per_workspace"][kk],
-                                        "group_seed": study["meta"]["seed"]}
-                    man["held_out"] = {w: {key: c[name][f] for key, name, f in (
-                        ("U", m, "mean"), ("G_fixed_time", m, "G_fixed_time"),
-                        ("G_best_fixed_time", m, "G_best_fixed_time"),
-                        ("U_shipped", ref, "mean")) if name in c}
-                        for w, c in cells.items()}
-                    path = os.path.join(dest, kk, "policies", planner, f"{m}.npz")
-                    os.makedirs(os.path.dirname(path), exist_ok=True)
-                    for key in ("arrays", "arrays_sha256"):
-                        man.pop(key, None)
-                    save_model(path, man, arrays)
-                    rec["written"] = path
-                out.setdefault(kk, {}).setdefault(planner, {})[m] = rec
+                diffs = [CellDiff(planner, float(w), _num(c[m].get("diff_fixed_time")),
+                                  _num(c[m].get("diff_fixed_time_ci")), _num(c[m]["mean"]),
+                                  _num(c["fixed_time"]["mean"]))
+                         for w, c in cells.items() if m in c and "fixed_time" in c]
+                out.append({"k": int(kk), "planner": planner, "method": m,
+                            "src": os.path.join(src_dir, f"{m}.npz"), "cells": diffs,
+                            "U": u, "U_shipped": u_ref if np.isfinite(u_ref) else None,
+                            "better": m in BASELINES or bool(u > u_ref),
+                            "instances": {
+                                "k": int(kk), "max_groups": study["meta"]["max_groups"],
+                                "train_groups": study["meta"].get("train_groups"),
+                                "groups_per_workspace":
+                                    study["meta"]["groups_per_workspace"][kk],
+                                "group_seed": study["meta"]["seed"],
+                                "held_out_U": u, "held_out_U_single_run_model":
+                                    u_ref if np.isfinite(u_ref) else None}})
     return out
+
+
+def _num(x) -> float:
+    return float(x) if isinstance(x, (int, float)) and x is not None else math.nan
 
 
 # ----------------------------------------------------------------------------- report
@@ -744,14 +740,15 @@ def markdown(study: dict) -> str:
             lines.append("")
     ship = study.get("shipped_model_sets")
     if ship:
-        lines += ["## Model sets per k", "", "| k | planner | method | U | U shipped | "
-                  "written |", "|---|---|---|---|---|---|"]
-        for k, per in ship.items():
-            for planner, ms in per.items():
-                for name, r in ms.items():
-                    lines.append(f"| {k} | {planner} | {name} | {f(r['U'])} | "
-                                 f"{f(r.get('U_shipped'))} | "
-                                 f"{r['written'] or r.get('why', '')} |")
+        lines += ["## Model sets per k", "", "Each file through the shipping gate (not below "
+                  "fixed time beyond the noise in any held-out cell); a retrained method only "
+                  "where its mean U over the planner's held-out cells beats the shipped "
+                  "single-run model's.", "",
+                  "| k | planner | method | U | U of the single-run model | written |",
+                  "|---|---|---|---|---|---|"]
+        for r in ship:
+            lines.append(f"| {r['k']} | {r['planner']} | {r['method']} | {f(r['U'])} | "
+                         f"{f(r.get('U_shipped'))} | {r['written'] or r.get('why', '')} |")
         lines.append("")
     lines += [f"Data: {', '.join(m['datasets'])}; w {', '.join(m['ws'])}; seed {m['seed']}; "
               f"{m['wall_s']:.0f} s on {m['machine']['machine']} ({m['machine']['cpus']} "
@@ -763,4 +760,4 @@ def markdown(study: dict) -> str:
 __all__ = ["best_of_k", "draw_groups", "group_optimum", "instance_groups", "at_instances",
            "instances_model_dir", "instances_model_dirs", "instances_model_choice",
            "parallel_study", "run_stage", "targets", "DEFAULT_KS",
-           "INSTANCES_DIR", "markdown", "ship_models"]
+           "INSTANCES_DIR", "markdown", "ship_candidates"]
