@@ -254,3 +254,50 @@ def test_on_a_published_dataset_k1_is_its_runs_and_k2_never_worse():
     assert (two.optimum <= ref).all()
     # leaving out both runs of a pair can only raise the optimum above the single runs' one
     assert (two.optimum >= ds.optimum[groups].min(axis=1) - 1e-9).all()
+
+
+def _cell(mean, diff, ci):
+    return {"mean": mean, "diff_fixed_time": diff, "diff_fixed_time_ci": ci}
+
+
+def test_ship_writes_through_the_gate_and_only_what_beats_the_single_run_model(tmp_path):
+    import json
+    import os
+    import shutil
+
+    from metareason_ros.cli.parallel_study import ship
+    from metareason_ros.core.modelfiles import read_manifest
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    src = tmp_path / "out" / "2" / "policies" / "RRTstar"
+    src.mkdir(parents=True)
+    for m in ("fixed_time", "best_fixed_time", "dos", "model_based"):
+        shutil.copy(os.path.join(root, "models", "policies", "RRTstar", f"{m}.npz"), src)
+    cells = {w: {"fixed_time": _cell(0.30, 0.0, 0.0),
+                 "best_fixed_time": _cell(0.25, -0.05, 0.01),  # below fixed time: refused
+                 "dos": _cell(0.33, 0.03, 0.01), "dos_shipped": _cell(0.32, 0.02, 0.01),
+                 "model_based": _cell(0.31, 0.01, 0.01),
+                 "model_based_shipped": _cell(0.32, 0.02, 0.01)}
+             for w in ("0.8", "0.2")}
+    study = {"meta": {"models_out": str(tmp_path / "out"), "max_groups": 6,
+                      "train_groups": 2, "groups_per_workspace": {"2": 6.0}, "seed": 2021},
+             "instances": {"1": {}, "2": {"RRTstar": {"cells": cells, "training": {
+                 "dos": {}, "model_based": {}}}}}}
+    dest = tmp_path / "instances"
+    stale = dest / "2" / "policies" / "RRTstar" / "model_based.npz"
+    stale.parent.mkdir(parents=True)
+    shutil.copy(src / "model_based.npz", stale)  # an earlier run's file
+    checks = tmp_path / "checks.json"
+    said = []
+    rows = ship(study, str(dest), "parallel.json", checks=str(checks), log=said.append)
+    written = {r["method"]: r["written"] for r in rows}
+    assert written["fixed_time"] and written["dos"]
+    assert written["best_fixed_time"] is None and "refused by the gate" in [
+        r for r in rows if r["method"] == "best_fixed_time"][0]["why"]
+    assert written["model_based"] is None and not stale.exists()
+    assert said and "best_fixed_time" in said[0]
+    man = read_manifest(str(dest / "2" / "policies" / "RRTstar" / "dos.npz"))
+    assert man["held_out"]["passed"] and len(man["held_out"]["cells"]) == 2
+    assert man["instances"]["k"] == 2 and man["instances"]["held_out_U"] == pytest.approx(0.33)
+    gate = json.load(open(checks))["gate"]
+    assert sorted(os.path.basename(k) for k in gate) == ["dos.npz", "fixed_time.npz"]
