@@ -375,6 +375,37 @@ def _speed(r: Reports) -> tuple:
             n["prepare_ms_p99"] / 1000)
 
 
+def _map_scale(r: Reports) -> tuple:
+    """16 M-cell building in band mode: build, 1% update, MB; slope; the paper maps' builds."""
+    d = r["bench_map.json"]
+    big = next(x for x in d["synthetic"] if x["kind"] == "building" and x["mode"] == "band"
+               and x["cells"] == 16_000_000)
+    paper = {x["mode"]: x for x in d["paper_maps"] if x["distribution"] == "two_passages"}
+    return (big["build_s"], big["update_1pct_s"], big["structure_bytes"] / 1e6,
+            d["loglog_slopes_band"]["building"]["build_s"], paper["cube"]["build_s"],
+            paper["band"]["build_s"])
+
+
+def _map_node(r: Reports) -> tuple:
+    row = next(x for x in r["bench_map_node.json"]["runs"] if x["cells"] == 16_000_000)
+    return (row["first_answer_after_map_s"], row["first_planning_s"],
+            row["answer_after_update_s"], row["update_planning_s"],
+            row["peak_rss_bytes_total"] / 1e6)
+
+
+def _parallel(r: Reports) -> tuple:
+    """Shipped DOS's mean U at k = 1, 2, 4; the retrained DOS's G at k = 4."""
+    u, g = r["parallel.json"]["mean_U"], r["parallel.json"]["mean_G"]
+    return (u["1"]["dos_shipped"], u["2"]["dos_shipped"], u["4"]["dos_shipped"],
+            u["2"]["fixed_time"] - u["1"]["fixed_time"], g["4"]["dos"])
+
+
+def _instances_node(r: Reports) -> tuple:
+    s = r["bench_instances.json"]["summary"]
+    return (s["1"]["mean_U"], s["2"]["mean_U"], s["1"]["worker_cpu_per_planning_s"],
+            s["2"]["worker_cpu_per_planning_s"])
+
+
 README, DESIGN, RESULTS, BENCH = "README.md", "docs/design.md", "docs/results.md", \
     "docs/benchmarks.md"
 
@@ -470,6 +501,17 @@ FIGURES = (
            "fixed time", _models_5s),
     # timings (reports/REPORT.md, reports/bench_*.json)
     Figure(README, "took {0:,d} s ({1:.1f} h) on 2 cores", _reproduce_s),
+    Figure(README, "build in {0:.2f} s and take a 1% change in {1:.2f} s ({2:.1f} MB; log-log "
+           "slope of build time against cells {3:.2f}); the paper's 500 x 500 maps keep their "
+           "FFT cube ({4:.2f} s; band mode: {5:.2f} s", _map_scale),
+    Figure(README, "answered {0:.2f} s after the map's publication (planning {1:.2f} s of it) "
+           "and {2:.2f} s after a 1% update (planning {3:.2f} s), its processes peaking at "
+           "{4:.0f} MB", _map_node),
+    Figure(README, "shipped DOS's mean U is {0:.3f} / {1:.3f} / {2:.3f} at k = 1 / 2 / 4 "
+           "(fixed time gains {3:.3f} at k = 2); retrained on 4-instance profiles its G is "
+           "{4:.3f}", _parallel),
+    Figure(README, "mean U {0:.3f} with one instance and {1:.3f} with two; the workers used "
+           "{2:.2f} and {3:.2f} CPU seconds per second of planning", _instances_node),
     Figure(RESULTS, "(2026-12-20/21: {0:,d} s ({1:.1f} h) once the datasets existed",
            _reproduce_s),
     Figure(README, "model estimation {0:.2f} s; stop round trip {1:.1f} ms p99; CNN {2:.1f} ms "
