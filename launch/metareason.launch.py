@@ -26,92 +26,32 @@ import os
 from ament_index_python.packages import get_package_share_directory
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
-from launch.conditions import IfCondition
-from launch.substitutions import LaunchConfiguration, PythonExpression
+from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
+
+from metareason_ros.launch_plan import LAUNCH_ARGUMENTS, node_specs
+
+
+def _bond_available() -> bool:
+    try:
+        import bond.msg  # noqa: F401
+        return True
+    except ImportError:
+        return False
 
 
 def _nodes(context):
-    params_file = LaunchConfiguration("params_file").perform(context)
-    namespace = LaunchConfiguration("namespace").perform(context)
-    log_level = LaunchConfiguration("log_level").perform(context)
-    overrides_planner, overrides_mr = {}, {}
-    for name, target in (("w", overrides_mr), ("policy", overrides_mr),
-                         ("planner", overrides_planner)):
-        value = LaunchConfiguration(name).perform(context)
-        if value:
-            target[name] = float(value) if name == "w" else value
-    if "planner" in overrides_planner:
-        overrides_mr["planner"] = overrides_planner["planner"]
-    footprint = LaunchConfiguration("footprint").perform(context)
-    if footprint:  # one footprint for both nodes: "x0 y0 x1 y1 ..." (commas and brackets allowed)
-        values = footprint.replace(",", " ").replace("[", " ").replace("]", " ").split()
-        overrides_planner["footprint"] = overrides_mr["footprint"] = [float(v) for v in values]
-    managed = LaunchConfiguration("managed").perform(context).lower() in ("true", "1")
-    with_map = bool(LaunchConfiguration("map").perform(context))
-    if managed:
-        overrides_planner["autostart"] = overrides_mr["autostart"] = False
-    costmap = LaunchConfiguration("costmap").perform(context).lower() in ("true", "1")
-    remappings = []
-    if costmap:
-        overrides_planner["map_kind"] = overrides_mr["map_kind"] = "costmap"
-        remappings = [("map", "global_costmap/costmap")]
-    common = dict(namespace=namespace, output="screen", emulate_tty=True,
-                  remappings=remappings, arguments=["--ros-args", "--log-level", log_level])
-    nodes = [
-        Node(package="metareason_ros", executable="planner_node", name="planner_node",
-             parameters=[params_file, overrides_planner], **common),
-        Node(package="metareason_ros", executable="metareasoner_node",
-             name="metareasoner_node", parameters=[params_file, overrides_mr], **common),
-    ]
-    if managed or with_map:
-        names = (["map_server"] if with_map else []) + \
-            (["planner_node", "metareasoner_node"] if managed else [])
-        nodes.append(Node(package="nav2_lifecycle_manager", executable="lifecycle_manager",
-                          name="lifecycle_manager_metareason", namespace=namespace,
-                          output="screen",
-                          parameters=[{"autostart": True, "node_names": names,
-                                       "bond_timeout": _bond_timeout()}]))
-    return nodes
-
-
-def _bond_timeout() -> float:
-    """Nav2's default (4 s) where these nodes send bond heartbeats, else 0.0 (bonds off on this
-    manager only)."""
-    try:
-        import bond.msg  # noqa: F401
-        return 4.0
-    except ImportError:
-        return 0.0
+    """The nodes for the arguments' values: metareason_ros.launch_plan decides (tested)."""
+    args = {name: LaunchConfiguration(name).perform(context) for name, _, _ in LAUNCH_ARGUMENTS}
+    return [Node(output="screen", emulate_tty=spec["executable"] != "lifecycle_manager", **spec)
+            for spec in node_specs(args, bond_available=_bond_available())]
 
 
 def generate_launch_description():
     share = get_package_share_directory("metareason_ros")
-    map_yaml = LaunchConfiguration("map")
-    with_map = IfCondition(PythonExpression(["'", map_yaml, "' != ''"]))
-    return LaunchDescription([
-        DeclareLaunchArgument("params_file",
-                              default_value=os.path.join(share, "config", "metareason.yaml"),
-                              description="parameters of both nodes"),
-        DeclareLaunchArgument("namespace", default_value="", description="robot namespace"),
-        DeclareLaunchArgument("map", default_value="",
-                              description="map_server YAML to publish on map (needs "
-                                          "nav2_map_server); empty: use the robot's map"),
-        DeclareLaunchArgument("w", default_value="", description="override w"),
-        DeclareLaunchArgument("policy", default_value="", description="override the policy"),
-        DeclareLaunchArgument("planner", default_value="", description="override the planner"),
-        DeclareLaunchArgument("footprint", default_value="",
-                              description="robot footprint for both nodes, 'x0 y0 x1 y1 ...' "
-                                          "in metres (default: the params file's)"),
-        DeclareLaunchArgument("log_level", default_value="info"),
-        DeclareLaunchArgument("managed", default_value="false",
-                              description="true: a nav2_lifecycle_manager of their own brings "
-                                          "the nodes up (autostart false)"),
-        DeclareLaunchArgument("costmap", default_value="false",
-                              description="true: plan on Nav2's global_costmap/costmap "
-                                          "(map_kind costmap)"),
-        OpaqueFunction(function=_nodes),
-        Node(package="nav2_map_server", executable="map_server", name="map_server",
-             namespace=LaunchConfiguration("namespace"), output="screen",
-             parameters=[{"yaml_filename": map_yaml}], condition=with_map),
-    ])
+    defaults = {"params_file": os.path.join(share, "config", "metareason.yaml")}
+    return LaunchDescription(
+        [DeclareLaunchArgument(name, default_value=defaults.get(name, default),
+                               description=description)
+         for name, default, description in LAUNCH_ARGUMENTS]
+        + [OpaqueFunction(function=_nodes)])

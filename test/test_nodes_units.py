@@ -174,8 +174,66 @@ def test_shipped_config_matches_the_nodes_parameters():
                 assert type(v) is type(default) and v == default, (node, k, v, default)
 
 
-def test_launch_file_compiles():
-    py_compile.compile(os.path.join(ROOT, "launch", "metareason.launch.py"), doraise=True)
+def test_launch_file_compiles_and_declares_every_argument_of_the_launch_plan():
+    """launch / launch_ros have no PyPI wheels: the file is compiled, and its structure read,
+    while what it starts is metareason_ros.launch_plan's (tested below)."""
+    import ast
+
+    from metareason_ros.launch_plan import LAUNCH_ARGUMENTS
+
+    path = os.path.join(ROOT, "launch", "metareason.launch.py")
+    py_compile.compile(path, doraise=True)
+    tree = ast.parse(open(path, encoding="utf-8").read())
+    names = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
+    assert {"LAUNCH_ARGUMENTS", "node_specs", "DeclareLaunchArgument", "OpaqueFunction"} <= names
+    funcs = {n.name for n in tree.body if isinstance(n, ast.FunctionDef)}
+    assert "generate_launch_description" in funcs
+    assert len({a[0] for a in LAUNCH_ARGUMENTS}) == len(LAUNCH_ARGUMENTS) == 10
+
+
+def _spec(specs, name):
+    return next(s for s in specs if s["name"] == name)
+
+
+def test_launch_plan_per_argument():
+    from metareason_ros.launch_plan import node_specs
+
+    base = node_specs({"params_file": "p.yaml"}, bond_available=True)
+    assert [s["name"] for s in base] == ["planner_node", "metareasoner_node"]
+    for s in base:
+        assert s["parameters"] == ["p.yaml", {}] and s["remappings"] == []
+        assert s["namespace"] == "" and s["arguments"] == ["--ros-args", "--log-level", "info"]
+    got = node_specs({"params_file": "p.yaml", "w": "0.6", "policy": "dos",
+                      "planner": "PRMstar", "namespace": "robot1", "log_level": "debug",
+                      "footprint": "[-0.25, -0.2], [0.25, -0.2], [0.25, 0.2]"},
+                     bond_available=True)
+    pl, mr = _spec(got, "planner_node"), _spec(got, "metareasoner_node")
+    fp = [-0.25, -0.2, 0.25, -0.2, 0.25, 0.2]
+    assert pl["parameters"][1] == {"planner": "PRMstar", "footprint": fp}
+    assert mr["parameters"][1] == {"w": 0.6, "policy": "dos", "planner": "PRMstar",
+                                   "footprint": fp}
+    assert pl["namespace"] == mr["namespace"] == "robot1"
+    assert pl["arguments"][-1] == "debug"
+    costmap = node_specs({"costmap": "true"}, bond_available=True)
+    for s in costmap:
+        assert s["remappings"] == [("map", "global_costmap/costmap")]
+        assert s["parameters"][1]["map_kind"] == "costmap"
+    managed = node_specs({"managed": "true", "map": "m.yaml"}, bond_available=False)
+    assert [s["name"] for s in managed] == ["planner_node", "metareasoner_node", "map_server",
+                                            "lifecycle_manager_metareason"]
+    lm = _spec(managed, "lifecycle_manager_metareason")["parameters"][0]
+    assert lm == {"autostart": True, "bond_timeout": 0.0,
+                  "node_names": ["map_server", "planner_node", "metareasoner_node"]}
+    assert _spec(managed, "planner_node")["parameters"][1] == {"autostart": False}
+    assert _spec(managed, "map_server")["parameters"] == [{"yaml_filename": "m.yaml"}]
+    only_map = node_specs({"map": "m.yaml"}, bond_available=True)
+    lm = _spec(only_map, "lifecycle_manager_metareason")["parameters"][0]
+    assert lm["node_names"] == ["map_server"] and lm["bond_timeout"] == 4.0
+    assert "autostart" not in _spec(only_map, "planner_node")["parameters"][1]
+    with pytest.raises(ValueError, match="unknown launch arguments"):
+        node_specs({"nope": "1"}, bond_available=True)
+    with pytest.raises(ValueError, match="footprint"):
+        node_specs({"footprint": "a b c"}, bond_available=True)
 
 
 def test_a_model_file_of_another_planner_and_a_w_out_of_range_are_refused(tmp_path):
