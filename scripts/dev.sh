@@ -2,7 +2,7 @@
 # One entry point for a fresh Debian machine with Python 3.11:
 #   bash scripts/dev.sh demo   set up .venv/ and run the main job
 #   bash scripts/dev.sh test   set up .venv/ and run the test suite
-# Set-up is idempotent: it reinstalls only when requirements.txt or setup.py changed.
+# Set-up is idempotent: it reinstalls only when the requirements files or setup.py changed.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 PY="${PYTHON:-$(command -v python3.11 || command -v python3)}"
@@ -10,12 +10,12 @@ if [ ! -x .venv/bin/python ]; then
   "$PY" -m venv .venv
 fi
 stamp=.venv/.metareason-installed
-want="$(cat requirements.txt setup.py | sha256sum | cut -d' ' -f1)"
+want="$(cat requirements.txt requirements-analysis.txt setup.py | sha256sum | cut -d' ' -f1)"
 if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
   .venv/bin/python -m pip install -q --upgrade pip
   # torch first, pinned: a looser request would make pip download a multi-GB CUDA build.
   .venv/bin/python -m pip install -q torch==2.13.0
-  .venv/bin/python -m pip install -q -r requirements.txt
+  .venv/bin/python -m pip install -q -r requirements.txt -r requirements-analysis.txt
   .venv/bin/python -m pip install -q --no-deps -e .
   echo "$want" > "$stamp"
 fi

@@ -44,7 +44,7 @@ def test_one_decision_stops_both_instances_and_the_best_path_returns(pool, two_p
     # both instances ran and were stopped: each reports its own final cost
     costs = [float(n.split("cost ")[1]) for n in res.notes if n.startswith("instance ")]
     assert len(costs) == 2
-    assert res.cost == pytest.approx(min(costs))
+    assert res.cost == pytest.approx(min(costs), abs=1e-3)  # the notes round to 3 decimals
     # stopped at step 12 of 30: well before either instance's own (longer) running time
     assert took < res.profile.first_solution_time + CFG.running_time + 5.0
     # the instances are free again at once: a second request is served
