@@ -406,6 +406,12 @@ def _instances_node(r: Reports) -> tuple:
             s["2"]["worker_cpu_per_planning_s"])
 
 
+def _costmap(r: Reports) -> tuple:
+    c = r["bench_costmap.json"]
+    return (c["answer_s_p50"], c["answer_s_p95"], c["static_answer_s_p50"],
+            c["static_answer_s_p95"])
+
+
 README, DESIGN, RESULTS, BENCH = "README.md", "docs/design.md", "docs/results.md", \
     "docs/benchmarks.md"
 
@@ -501,6 +507,8 @@ FIGURES = (
            "fixed time", _models_5s),
     # timings (reports/REPORT.md, reports/bench_*.json)
     Figure(README, "took {0:,d} s ({1:.1f} h) on 2 cores", _reproduce_s),
+    Figure("docs/ros.md", "p50 / p95: {0:.2f} / {1:.2f} s while the costmap updated, against "
+           "{2:.2f} / {3:.2f} s", _costmap),
     Figure(README, "build in {0:.2f} s and take a 1% change in {1:.2f} s ({2:.1f} MB; log-log "
            "slope of build time against cells {3:.2f}); the paper's 500 x 500 maps keep their "
            "FFT cube ({4:.2f} s; band mode: {5:.2f} s", _map_scale),
