@@ -107,3 +107,48 @@ def test_k_instances_need_the_steady_clock(pool, two_passage_problem):
     with pytest.raises(ValueError):
         PlanningWorkerPool(0)
     assert math.isfinite(pool.build(p.workspace))  # unchanged map: nothing rebuilt
+
+
+def _shared_maps(pid: int) -> set:
+    """(file name, inode) of the shared map files a process has mapped."""
+    out = set()
+    with open(f"/proc/{pid}/maps", encoding="utf-8") as f:
+        for line in f:
+            parts = line.split()
+            if len(parts) >= 6 and "metareason-map-" in parts[5]:
+                out.add((parts[5].rsplit("/", 1)[-1], parts[4]))
+    return out
+
+
+def _inode(maps: set, name: str) -> set:
+    return {inode for n, inode in maps if n == name}
+
+
+def test_the_instances_map_one_copy_of_the_collision_structures():
+    """A band-mode map (1.4 M cells) is built once: both workers map the same files (same
+    inodes, their names already removed), plan on them, and after a change map the new ones;
+    an unchanged map is not built or loaded again."""
+    from metareason_ros.bench import maps
+    from metareason_ros.core.world.robot import Robot
+
+    ws = maps.building(1200, 0.05, seed=5)
+    base = Robot(np.array([[-0.25, -0.2], [0.25, -0.2], [0.25, 0.2], [-0.25, 0.2]]))
+    pool = PlanningWorkerPool(2, base)
+    try:
+        pool.build(ws)
+        a, b = (_shared_maps(pid) for pid in pool.pids)
+        assert _inode(a, "pref.npy") and _inode(a, "cells.npy"), a
+        assert a == b, (a, b)  # the same inodes: one copy in memory
+        res = pool.plan((4.0, 4.0, 0.0), (12.0, 4.0, 0.0), PlannerSpec("RRTstar"),
+                        RunConfig(running_time=0.3, steps=10, phase1_time=20.0, seed=1))
+        assert res.status == "solved", res.stop_reason
+        assert pool.build(ws) == 0.0  # unchanged: nothing built, nothing loaded
+        assert _shared_maps(pool.pids[0]) == a
+        pool.build(maps.change(ws, 0.01, seed=3))
+        a2, b2 = (_shared_maps(pid) for pid in pool.pids)
+        assert a2 == b2, (a2, b2)
+        assert len(_inode(a2, "pref.npy")) == 1 and _inode(a2, "pref.npy") != _inode(a, "pref.npy")
+        assert not any(os.scandir("/dev/shm")) or not [
+            e for e in os.scandir("/dev/shm") if e.name.startswith("metareason-map-")]
+    finally:
+        pool.close()

@@ -343,10 +343,10 @@ class PlanningContext:
         counter = self._counter  # not ctx itself: see _WorkCounter
         if cs.mode == "band":
             # One byte a cell decides most states; a band cell's class is the compiled check's.
-            table, hw = cs.cmap[1].tobytes(), 0
+            table, hw = memoryview(cs.cmap[1]).cast("B"), 0  # no copy: may be shared memory
             check = functools.partial(self._state_free, cs.cmap)
         else:
-            table, hw = cs.cube.tobytes(), h * w
+            table, hw = memoryview(cs.cube).cast("B"), h * w
             check = self._exact_free
 
         def is_valid(s):
@@ -470,31 +470,42 @@ class PlanningContext:
         return s
 
 
+_VALIDATOR_CLASS = []
+
+
+def _validator_class():
+    """One MotionValidator subclass for every context, made once: a class made per context
+    sits in a reference cycle (class <-> its methods) that only the cyclic collector frees, and
+    its closure would keep that context's C-space arrays (a map's worth of memory) until then."""
+    if not _VALIDATOR_CLASS:
+        from ._ompl import ob
+
+        class CompiledMotionValidator(ob.MotionValidator):
+            def checkMotion(self, s1, s2, *last_valid):
+                r = self.motion(*self.args, s1.getX(), s1.getY(), s1.getYaw(), s2.getX(),
+                                s2.getY(), s2.getYaw())
+                self.counter.n += r if r > 0 else -r
+                if r > 0:
+                    return True
+                if last_valid:  # the (State*, double) overload: report the start as last valid
+                    lv = last_valid[0]
+                    lv.second = 0.0
+                    if lv.first is not None:
+                        self.si().copyState(lv.first, s1)
+                return False
+
+        _VALIDATOR_CLASS.append(CompiledMotionValidator)
+    return _VALIDATOR_CLASS[0]
+
+
 def _make_motion_validator(ctx: PlanningContext):
     """A MotionValidator whose whole motion check is one compiled call."""
-    from ._ompl import ob
-
-    cs = ctx.cspace
-    args = cs.kernel_args()
-    motion = ctx._motion_free
-    counter = ctx._counter
-    si = weakref.ref(ctx.si)  # the validator is owned by si: a strong reference is a cycle
-
-    class CompiledMotionValidator(ob.MotionValidator):
-        def checkMotion(self, s1, s2, *last_valid):
-            r = motion(*args, s1.getX(), s1.getY(), s1.getYaw(), s2.getX(), s2.getY(),
-                       s2.getYaw())
-            counter.n += r if r > 0 else -r
-            if r > 0:
-                return True
-            if last_valid:  # the (State*, double) overload: report the start as last valid
-                lv = last_valid[0]
-                lv.second = 0.0
-                if lv.first is not None:
-                    si().copyState(lv.first, s1)
-            return False
-
-    return CompiledMotionValidator(ctx.si)
+    mv = _validator_class()(ctx.si)
+    mv.args = ctx.cspace.kernel_args()
+    mv.motion = ctx._motion_free
+    mv.counter = ctx._counter
+    mv.si = weakref.ref(ctx.si)  # the validator is owned by si: a strong reference is a cycle
+    return mv
 
 
 class _Run:

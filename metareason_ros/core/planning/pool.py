@@ -12,13 +12,17 @@ That is the elementwise best of the instances' profiles aligned on the time sinc
 The instances run until the pool stops them all: on the caller's stop (a meta-reasoner's
 decision), on ``on_sample`` returning True, or when the pool's running time ends. The best
 verified path is returned. An instance whose worker dies mid-request leaves the others'
-answer, and the result's ``notes`` say so. Only the steady clock is supported for k > 1: work
-clocks of several processes do not share one time line.
+answer, and the result's ``notes`` say so. The collision structures are built once and mapped
+by every instance from one RAM-backed copy (``build_async``). Only the steady clock is
+supported for k > 1: work clocks of several processes do not share one time line.
 """
 from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import shutil
+import tempfile
 import threading
 import time
 
@@ -70,11 +74,23 @@ class PlanningWorkerPool:
 
     def build_async(self, workspace: Workspace, on_done) -> None:
         """As ``PlanningWorker.build_async``; ``on_done(seconds, error)`` once every instance
-        has reported (the slowest one's seconds; the first error)."""
-        state = {"left": self.k, "seconds": 0.0, "error": None}
+        plans on the new map. The first worker builds it (from its last map) and saves the
+        structures in a RAM-backed folder; the others map them from there, so all instances
+        read one copy in memory. The folder's names go once every worker has mapped them (the
+        mappings stay valid); seconds: the build plus the slowest load."""
+        if self.k == 1:
+            self.workers[0].build_async(workspace, on_done)
+            return
+        share = tempfile.mkdtemp(prefix="metareason-map-",
+                                 dir="/dev/shm" if os.path.isdir("/dev/shm") else None)
+        state = {"left": self.k - 1, "seconds": 0.0, "error": None}
         lock = threading.Lock()
 
-        def one(seconds, error):
+        def finish(seconds, error):
+            shutil.rmtree(share, ignore_errors=True)
+            on_done(seconds, error)
+
+        def loaded(seconds, error):
             with lock:
                 state["left"] -= 1
                 state["seconds"] = max(state["seconds"], seconds)
@@ -82,10 +98,20 @@ class PlanningWorkerPool:
                     state["error"] = error
                 last = state["left"] == 0
             if last:
-                on_done(state["seconds"], state["error"])
+                finish(state["built"] + state["seconds"], state["error"])
 
-        for w in self.workers:
-            w.build_async(workspace, one)
+        def built(report):
+            if report["error"] is not None or report.get("unchanged"):
+                finish(float(report["seconds"]), report["error"])  # nothing new to map
+                return
+            state["built"] = float(report["seconds"])
+            for w in self.workers[1:]:
+                try:
+                    w.build_async(None, loaded, share_dir=share, load=True)
+                except PlanningError as exc:
+                    loaded(0.0, exc.message)
+
+        self.workers[0].build_async(workspace, None, share_dir=share, on_report=built)
 
     @staticmethod
     def _gather(done: threading.Event) -> dict:

@@ -149,37 +149,53 @@ class _Builder:
         self._cond = threading.Condition()
         threading.Thread(target=self._loop, name="map-builder", daemon=True).start()
 
-    def submit(self, generation: int, ws: Workspace) -> None:
+    def submit(self, generation: int, ws: Workspace | None, share_dir: str | None = None,
+               load: bool = False) -> None:
+        """Queue a map: ``ws`` to build (from the last one built), and with ``share_dir`` also
+        saved there and used memory-mapped from there; or with ``load`` the structures another
+        worker saved in ``share_dir`` (k instances: one build, one copy in memory)."""
         with self._cond:
             if self._queued is not None:
                 self._report(self._queued[0], 0.0, "superseded", False)
-            self._queued = (generation, ws)
+            self._queued = (generation, ws, share_dir, load)
             self._cond.notify()
 
     def _report(self, generation, seconds, error, unchanged) -> None:
         self.send(_pack({"call": -1, "built": generation, "seconds": seconds, "error": error,
                          "unchanged": unchanged}))
 
-    def _loop(self) -> None:
+    def _context(self, ws, share_dir, load):
+        """(the PlanningContext of the queued map, whether its content was unchanged)."""
+        from ..world.collision import CSpaceMap
         from .planner import PlanningContext
 
+        last = self._last
+        if load:
+            cs = CSpaceMap.load_shared(share_dir)
+            ws = Workspace(np.asarray(cs.occupied, dtype=bool), cs.resolution, cs.origin_x,
+                           cs.origin_y)
+        elif last is None:
+            cs = CSpaceMap.build(ws, self.robot, n_yaw=self.n_yaw, margin=self.margin)
+        else:
+            cs = last.cspace.update(ws)
+            if cs is last.cspace:
+                return last, True
+        if share_dir and not load:  # the others load it; this process maps it too
+            cs.save_shared(share_dir)
+            cs = CSpaceMap.load_shared(share_dir)
+        return PlanningContext(ws, self.robot, n_yaw=self.n_yaw, margin=self.margin,
+                               cspace=cs), False
+
+    def _loop(self) -> None:
         while True:
             with self._cond:
                 while self._queued is None:
                     self._cond.wait()
-                generation, ws = self._queued
+                generation, ws, share_dir, load = self._queued
                 self._queued = None
             t0 = time.monotonic()
             try:
-                last = self._last
-                if last is None:
-                    ctx, unchanged = PlanningContext(ws, self.robot, n_yaw=self.n_yaw,
-                                                     margin=self.margin), False
-                else:
-                    cs = last.cspace.update(ws)
-                    unchanged = cs is last.cspace
-                    ctx = last if unchanged else PlanningContext(
-                        ws, self.robot, n_yaw=self.n_yaw, margin=self.margin, cspace=cs)
+                ctx, unchanged = self._context(ws, share_dir, load)
             except Exception as exc:  # noqa: BLE001 - reported to the caller
                 self._report(generation, time.monotonic() - t0,
                              f"{type(exc).__name__}: {exc}", False)
@@ -221,9 +237,11 @@ def _worker_main(conn, shared_stop, footprint, n_yaw, margin) -> None:
                 break
             try:
                 if op == "build":
-                    ws = Workspace(arrays["occupied"].astype(bool), header["resolution"],
-                                   header["origin_x"], header["origin_y"])
-                    builder.submit(header["generation"], ws)
+                    ws = None if header.get("load") else Workspace(
+                        arrays["occupied"].astype(bool), header["resolution"],
+                        header["origin_x"], header["origin_y"])
+                    builder.submit(header["generation"], ws, header.get("share_dir"),
+                                   bool(header.get("load")))
                     send(_pack({"call": call, "ok": True}))
                     continue
                 with serving:
@@ -253,6 +271,7 @@ def _worker_main(conn, shared_stop, footprint, n_yaw, margin) -> None:
                         send(_pack({"call": call, "ok": True, **rh}, ra))
                     else:
                         raise PlanningError("PLANNER_ERROR", f"unknown worker request {op!r}")
+                    ctx = None  # a map swapped in meanwhile frees the old one at once
             except PlanningError as exc:
                 send(_pack({"call": call, "ok": False, "code": exc.code,
                             "message": exc.message}))
@@ -348,22 +367,32 @@ class PlanningWorker:
             raise PlanningError("INVALID_MAP", out["error"])
         return float(out["seconds"])
 
-    def build_async(self, workspace: Workspace, on_done) -> None:
+    def build_async(self, workspace: Workspace | None, on_done, *, share_dir: str | None = None,
+                    load: bool = False, on_report=None) -> None:
         """Start building ``workspace``'s collision structures and return at once.
 
         The worker goes on planning on its current structures; once the new ones are built it
         swaps them in between two requests and ``on_done(seconds, error)`` runs (on this
         object's reader thread; error None on success). A map queued behind a build in
         progress and replaced by a newer one before its turn gets error "superseded". A map
-        whose content equals the last one built costs nothing (its seconds are 0)."""
+        whose content equals the last one built costs nothing (its seconds are 0).
+
+        For k instances (``PlanningWorkerPool``): ``share_dir`` also saves the structures
+        there and maps them from there; ``load`` (no workspace) maps the ones another worker
+        saved in ``share_dir``; ``on_report(header)``, if given, gets the whole report instead
+        of ``on_done`` (its ``unchanged`` flag included)."""
         with self._calls_lock:
             self._next_generation += 1
             generation = self._next_generation
-            self._builds[generation] = on_done
+            self._builds[generation] = on_report or (
+                lambda h: on_done(float(h["seconds"]), h["error"]))
+        header = {"op": "build", "generation": generation, "share_dir": share_dir,
+                  "load": bool(load)}
+        if not load:
+            header.update(resolution=workspace.resolution, origin_x=workspace.origin_x,
+                          origin_y=workspace.origin_y)
         try:
-            self._request({"op": "build", "generation": generation,
-                           "resolution": workspace.resolution,
-                           "origin_x": workspace.origin_x, "origin_y": workspace.origin_y},
+            self._request(header, None if load else
                           {"occupied": workspace.occupied.astype(np.uint8)}, 30.0)
         except Exception:
             with self._calls_lock:
@@ -497,10 +526,10 @@ class PlanningWorker:
 
     def _built(self, header: dict) -> None:
         with self._calls_lock:
-            on_done = self._builds.pop(header["built"], None)
-        if on_done is not None:
+            on_report = self._builds.pop(header["built"], None)
+        if on_report is not None:
             try:
-                on_done(float(header["seconds"]), header["error"])
+                on_report(header)
             except Exception:  # noqa: BLE001 - a caller's callback must not end the reader
                 traceback.print_exc()
 
@@ -513,8 +542,8 @@ class PlanningWorker:
             self._builds.clear()
         for call in calls:
             call.done.set()
-        for on_done in builds:
+        for on_report in builds:
             try:
-                on_done(0.0, reason)
+                on_report({"seconds": 0.0, "error": reason, "unchanged": False})
             except Exception:  # noqa: BLE001
                 traceback.print_exc()

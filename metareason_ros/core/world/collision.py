@@ -263,6 +263,40 @@ class CSpaceMap:
                          self.resolution, self.origin_x, self.origin_y, self.margin,
                          self.sub_angles)
 
+    # The arrays of cmap[:11] and the grid, by file name, for sharing between processes.
+    _SHARED = ("cube", "cells", "pref", "optr", "ody", "ox0", "ox1", "iptr", "idy", "ix0", "ix1")
+
+    def save_shared(self, directory: str) -> None:
+        """Write the structures as .npy files into ``directory`` (a RAM-backed /dev/shm folder),
+        for ``load_shared`` in other processes: one copy in memory for all of them."""
+        import json
+        import os
+
+        for name, a in zip(self._SHARED, self.cmap[:11]):
+            np.save(os.path.join(directory, f"{name}.npy"), np.ascontiguousarray(a))
+        np.save(os.path.join(directory, "occupied.npy"), self.occupied)
+        with open(os.path.join(directory, "meta.json"), "w", encoding="utf-8") as f:
+            json.dump({"R": int(self.cmap[11]), "footprint": self.footprint.tolist(),
+                       "resolution": self.resolution, "origin_x": self.origin_x,
+                       "origin_y": self.origin_y, "margin": self.margin,
+                       "sub_angles": self.sub_angles}, f)
+
+    @classmethod
+    def load_shared(cls, directory: str) -> "CSpaceMap":
+        """The map ``save_shared`` wrote, its arrays memory-mapped (MAP_SHARED): every process
+        that loads it reads the same pages. Nothing writes them (``update`` copies first)."""
+        import json
+        import os
+
+        with open(os.path.join(directory, "meta.json"), encoding="utf-8") as f:
+            meta = json.load(f)
+        arrays = tuple(np.load(os.path.join(directory, f"{name}.npy"), mmap_mode="r+")
+                       for name in cls._SHARED)
+        occ = np.load(os.path.join(directory, "occupied.npy"), mmap_mode="r+")
+        return cls(arrays + (int(meta["R"]),), occ, np.asarray(meta["footprint"], dtype=float),
+                   float(meta["resolution"]), float(meta["origin_x"]), float(meta["origin_y"]),
+                   float(meta["margin"]), int(meta["sub_angles"]))
+
     def free_states(self, x, y, yaw) -> np.ndarray:
         """Vectorised exact state check through the fast path: True where collision-free."""
         x, y, yaw = np.broadcast_arrays(np.asarray(x, float), np.asarray(y, float),
