@@ -1,7 +1,8 @@
 """Print Table III of docs/results.md (one row per planner and w, the paper's value in brackets)
 and the mean-G table below it, from the JSON that `metareason reproduce` writes: the methods of
-the shipped set (a method the shipping gate refused, such as the RNN, has no column; the
-paper's best G still counts the paper's own figures for it).
+the shipped set, and the paper's fixed quality rule from the rows the gate refused (marked "not
+shipped": `not_shipped` in the JSON); a refused method without kept rows, such as the RNN, has no
+column, and the paper's best G still counts the paper's own figures for it.
 
     .venv/bin/python scripts/readme_table3.py [reports/table3.json]
     .venv/bin/python scripts/readme_table3.py --table2 [reports/table3.json]   # Table IIb
@@ -18,10 +19,15 @@ PAPER_METHODS = ("model_based", "mlp", "rnn", "fixed_quality")
 
 
 def main(path: str) -> None:
-    t3 = json.load(open(path, encoding="utf-8"))["table3"]
+    ev = json.load(open(path, encoding="utf-8"))
+    apart = ev.get("not_shipped") or {}
+    t3 = {p: {w: {**rows, **(apart.get("table3", {}).get(p, {}).get(w, {}))}
+              for w, rows in per_w.items()} for p, per_w in ev["table3"].items()}
     methods = [m for m in METHODS if all(m in rows for per_w in t3.values()
                                          for rows in per_w.values())]
-    print("| planner | w | " + " | ".join(methods) + " | dos G [95%] (ours) | paper's best G |")
+    label = lambda m: f"{m} (not shipped)" if m in apart.get("summary", {}) else m  # noqa: E731
+    print("| planner | w | " + " | ".join(map(label, methods))
+          + " | dos G [95%] (ours) | paper's best G |")
     print("|---|---|" + "---|" * (len(methods) + 2))
     for planner in ("RRTstar", "PRMstar", "LazyPRMstar"):
         for w in (0.8, 0.6, 0.4, 0.2):
@@ -40,7 +46,8 @@ def main(path: str) -> None:
             best = max(paper.table_3_gap(planner, w, m) for m in PAPER_METHODS if m in pc)
             print(f"| {planner} | {w:g} | " + " | ".join(cells) + f" | {g} | {best:.2f} |")
     print()
-    summary = json.load(open(path, encoding="utf-8"))["summary"]
+    summary = {**ev["summary"], **{m: {**r, "method": label(m)}
+                                   for m, r in (apart.get("summary") or {}).items()}}
     print("| method | mean G vs fixed time | mean G vs best fixed time | mean G over the cells "
           "whose oracle gain is clear of noise (n) | cells below fixed time (paired "
           "difference's 95% CI below 0) |")

@@ -144,9 +144,13 @@ def test_the_gate_is_the_paired_test_of_table_iii(profiles):
     assert "RRTstar w=0.4: -0.050 ± 0.010 against fixed time (U 0.100 vs 0.150)" in r.message()
     none = judge_table3("f.npz", "mlp", "PRMstar", {"RRTstar": {}})
     assert not none.passed and "no held-out cells" in none.problem
-    # a comparison baseline ships with its record, the cells named as below fixed time
+    # a comparison baseline below fixed time is refused like any other file, and says that
+    # Table III keeps its rows apart
     base = judge("f.npz", "fixed_quality", PLANNER, [CellDiff(PLANNER, 0.4, -0.05, 0.01)])
-    assert base.ships and not base.passed and "comparison baseline" in base.message()
+    assert not base.ships and not base.passed and base.baseline
+    assert "refused (a comparison baseline: Table III keeps its rows as not shipped)" \
+        in base.message()
+    assert judge("f.npz", "fixed_quality", PLANNER, [CellDiff(PLANNER, 0.4, 0.0, 0.01)]).ships
 
 
 def _man(method, cells):
@@ -193,8 +197,8 @@ def test_the_loader_warns_by_name_and_auto_passes_over_such_a_file(profiles, tmp
 
 def test_only_gate_removes_the_refused_files_and_their_rows(profiles, tmp_path):
     """`metareason reproduce --only gate` on a shipped set and its evaluation: the refused file
-    goes, Table III (JSON and report) loses its rows, and every other method's figures and
-    summary stay exactly those of the evaluation."""
+    goes, Table III (JSON and report) loses its rows, which move apart (``not_shipped``), and
+    every other method's figures and summary stay exactly those of the evaluation."""
     from metareason_ros.cli.reproduce import gate_shipped, table3_markdown
     from metareason_ros.core.evaluation.protocol import summarise
 
@@ -224,8 +228,15 @@ def test_only_gate_removes_the_refused_files_and_their_rows(profiles, tmp_path):
             before["table3"][PLANNER][w]["model_based"]
     assert set(after["summary"]) == {"fixed_time", "model_based"}
     assert after["summary"]["model_based"] == before["summary"]["model_based"]
+    for w in map(str, WS):
+        assert after["not_shipped"]["table3"][PLANNER][w] == \
+            {"best_fixed_time": before["table3"][PLANNER][w]["best_fixed_time"]}
+    assert after["not_shipped"]["summary"]["best_fixed_time"] == \
+        before["summary"]["best_fixed_time"]
     md = (out / "table3.md").read_text()
-    assert md == table3_markdown(after)[0] and "best_fixed_time" not in md.split("## Table")[1]
+    assert md == table3_markdown(after)[0]
+    assert "best_fixed_time" not in md.split("## Evaluated, not shipped")[0].split("## Table")[1]
+    assert "| best_fixed_time | 4 |" in md.split("## Evaluated, not shipped")[1]
     assert "| model_based | 4 |" in md
     assert "removed from the shipped set the policy files" in (out / "REPORT.md").read_text()
     gate = json.loads((out / "checks.json").read_text())["gate"]

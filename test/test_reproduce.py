@@ -122,8 +122,16 @@ def test_reproduce_quick_end_to_end(tmp_path):
     # the Table III report reproduce writes from a JSON (--only gate) is evaluate's own
     from metareason_ros.cli.reproduce import table3_markdown
 
-    assert table3_markdown(json.load(open(out / "table3.json")))[0] == \
-        (out / "table3.md").read_text()
+    ev = json.load(open(out / "table3.json"))
+    assert table3_markdown(ev)[0] == (out / "table3.md").read_text()
+    # a refused file has no row in Table III; its rows from the candidates' evaluation are kept
+    # apart, as not shipped
+    apart = (ev.get("not_shipped") or {}).get("table3", {})
+    for o in gate.values():
+        if not o["shipped"]:
+            for rows in ev["table3"][o["planner"]].values():
+                assert o["method"] not in rows, o["message"]
+            assert all(o["method"] in rows for rows in apart[o["planner"]].values()), o
 
     # the ceiling study on the same data: rules fitted on the held-out profiles themselves.
     # The in-sample best fixed time maximises mean held-out utility over all fixed steps, so

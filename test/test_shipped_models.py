@@ -13,8 +13,7 @@ from metareason_ros.core.policies import EpisodeContext, load_policy_for
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 MODELS = os.path.join(ROOT, "models")
 PLANNERS = ("RRTstar", "PRMstar", "LazyPRMstar")
-REQUIRED = ("model_based", "mlp", "dos", "fixed_time", "fixed_quality", "best_fixed_time",
-            "cost_convergence_tuned")
+REQUIRED = ("model_based", "mlp", "dos", "fixed_time", "best_fixed_time")
 LEARNED = ("model_based", "mlp", "rnn", "dos")
 RECORDED = json.load(open(os.path.join(ROOT, "test", "data", "recorded_profiles.json")))
 
@@ -38,8 +37,7 @@ def _rescaled(step, trained, steps):
 def _expected_stop(method, planner, w, man, arrays, costs, ctx):
     """The stop step recomputed another way than the node's per-step reset/decide calls: from
     the file's own arrays for the table rules, the batched computation for the learned ones."""
-    from metareason_ros.core.policies.simple import CostConvergencePolicy
-    from metareason_ros.core.planning.profile import normalised_time, quality
+    from metareason_ros.core.planning.profile import normalised_time
 
     T = len(costs) - 1
     if method in LEARNED:
@@ -48,24 +46,11 @@ def _expected_stop(method, planner, w, man, arrays, costs, ctx):
     if method == "fixed_time":
         k = _row(arrays["ws"], w)
         return min(T, _rescaled(arrays["values"][k], man["params"].get("steps"), T))
-    if method == "fixed_quality":
-        k = _row(arrays["ws"], w)
-        threshold = int(arrays["values"][k])
-        trained_q = man["params"].get("levels") or ctx.levels
-        if trained_q != ctx.levels:
-            threshold = int(np.ceil(threshold * ctx.levels / trained_q - 1e-9))
-        q = quality(costs, ctx.first_cost, ctx.predicted_optimum, ctx.levels)
-        hit = np.flatnonzero(np.rint(q * ctx.levels) >= threshold)
-        return int(hit[0]) if len(hit) else T
     if method == "best_fixed_time":
         mean_q = arrays["mean_q"]
         trained = len(mean_q) - 1
         best = int(np.argmax(w * mean_q - (1 - w) * normalised_time(trained)))
         return min(T, _rescaled(best, trained, T))
-    if method == "cost_convergence_tuned":
-        k = _row(arrays["ws"], w)
-        return int(CostConvergencePolicy._stops(costs[None], int(arrays["windows"][k]),
-                                                float(arrays["epsilons"][k]))[0])
     raise AssertionError(f"no recomputation for {method}")
 
 
@@ -181,10 +166,9 @@ def _policy_files():
 
 def test_no_shipped_policy_is_below_fixed_time_and_each_records_the_gate():
     """Every shipped policy file carries the shipping gate's record (manifest ``held_out``: the
-    paired test against fixed time on its set's held-out profiles), and none but the comparison
-    baselines is below fixed time in any cell; reports/checks.json names each file's outcome,
-    and `policy: auto` offers only methods that pass."""
-    from metareason_ros.core.evaluation.gate import COMPARISON_BASELINES
+    paired test against fixed time on its set's held-out profiles), and none is below fixed
+    time in any cell, the comparison baselines included; reports/checks.json names each file's
+    outcome, and `policy: auto` offers only methods that pass."""
     from metareason_ros.nodes.loading import AUTO_POLICIES
 
     checks = json.load(open(os.path.join(ROOT, "reports", "checks.json")))["gate"]
@@ -199,11 +183,25 @@ def test_no_shipped_policy_is_below_fixed_time_and_each_records_the_gate():
             assert c["below_fixed_time"] == (c["diff_fixed_time"] + c["diff_fixed_time_ci"] < 0)
         outcome = checks[os.path.relpath(path, ROOT)]
         assert outcome["shipped"] and outcome["method"] == man["method"]
-        if man["method"] in COMPARISON_BASELINES:
-            assert outcome["baseline"] and man["method"] not in AUTO_POLICIES
-        else:
-            assert not below and held["passed"] and outcome["passed"], (path, below)
+        assert not below and held["passed"] and outcome["passed"], (path, below)
     # the refused files are not shipped (the RNN: below fixed time in 5 cells of Table III)
     refused = [k for k, o in checks.items() if not o["shipped"]]
     assert all(not os.path.exists(os.path.join(ROOT, k)) for k in refused)
     assert "rnn" not in AUTO_POLICIES
+
+
+def test_table_iii_of_the_shipped_set_has_no_method_below_fixed_time():
+    """reports/table3.json is the evaluation of the files that ship: no method there but random
+    stopping (no file) is below fixed time in any cell; the comparison baselines the gate
+    refused keep their rows under ``not_shipped``, each with a cell below fixed time, and no
+    file of theirs is in the shipped set."""
+    ev = json.load(open(os.path.join(ROOT, "reports", "table3.json")))
+    for m, s in ev["summary"].items():
+        assert m == "random" or not s["cells_below_fixed_time"], (m, s["cells_below_fixed_time"])
+    apart = ev["not_shipped"]["summary"]
+    assert {"fixed_quality", "cost_convergence_tuned", "projection"} <= set(apart)
+    for m, s in apart.items():
+        assert s["cells"] == 12 and s["cells_below_fixed_time"], m
+        assert m not in ev["summary"]
+        for planner in PLANNERS:
+            assert not os.path.exists(os.path.join(MODELS, "policies", planner, f"{m}.npz"))

@@ -265,20 +265,23 @@ def report(out: str, meta: dict) -> str:
               "the paper's fixed time)", ""]
     try:
         t3 = json.load(open(os.path.join(out, "table3.json")))
-        rows = []
+        rows, apart = [], t3.get("not_shipped") or {}
         for planner, w, methods in _cells(t3):
             pc = paper.TABLE_3.get(planner, {}).get(w, {})
-            for m, r in methods.items():
+            extra = {f"{m} (not shipped)": r for key, more in
+                     (apart.get("table3", {}).get(planner) or {}).items() if float(key) == w
+                     for m, r in more.items()}
+            for m, r in {**methods, **extra}.items():
                 if not isinstance(r, dict) or "mean" not in r:
                     continue
+                pm = pc.get(m.split(" ")[0])
                 g = r.get("G_fixed_time")
                 gci = r.get("G_fixed_time_ci95")
                 gtxt = f"{g:.2f}" if isinstance(g, (int, float)) else "-"
                 if gci and m not in ("oracle", "fixed_time") and all(
                         isinstance(x, (int, float)) and math.isfinite(x) for x in gci):
                     gtxt += f" [{gci[0]:.2f}, {gci[1]:.2f}]"
-                pm = pc.get(m)
-                pg = (paper.table_3_gap(planner, w, m) if pm and m not in
+                pg = (paper.table_3_gap(planner, w, m.split(" ")[0]) if pm and m not in
                       ("oracle", "fixed_time") else None)
                 rows.append(f"| {planner} | {w:g} | {m} | {r['mean']:.3f} ± "
                             f"{r.get('ci', float('nan')):.3f} | " + gtxt + " | "
@@ -291,7 +294,9 @@ def report(out: str, meta: dict) -> str:
         lines += ["", "Mean G over the (planner, w) cells, per method (ours: dos):", "",
                   "| method | mean G vs fixed time | mean G vs best fixed time | cells below fixed "
                   "time (paired difference's 95% CI below 0) |", "|---|---|---|---|"]
-        for m, r in sorted(t3.get("summary", {}).items(),
+        summary = {**t3.get("summary", {}), **{f"{m} (not shipped)": r for m, r in
+                                                (apart.get("summary") or {}).items()}}
+        for m, r in sorted(summary.items(),
                            key=lambda kv: -kv[1].get("mean_G_fixed_time", -1e9)):
             lines.append(f"| {m} | {r.get('mean_G_fixed_time', float('nan')):.3f} | "
                          f"{r.get('mean_G_best_fixed_time', float('nan')):.3f} | "
@@ -330,17 +335,51 @@ NO_FILE = ("oracle", "random")  # Table III's methods that need no model file
 
 def restrict_evaluation(ev: dict, shipped: dict) -> dict:
     """``evaluate``'s JSON with only the methods of ``shipped`` ({planner: methods}) and the
-    oracle and random stopping: each method's figures are its own on the same test profiles,
-    so what is left is what an evaluation of the shipped files gives. The summary is
-    recomputed from the kept cells."""
+    oracle and random stopping in ``table3`` and ``summary``: each method's figures are its own
+    on the same test profiles, so what is left is what an evaluation of the shipped files
+    gives. The other methods' rows move to ``not_shipped`` (``table3`` and ``summary``, merged
+    with those already there): evaluated, refused by the gate, kept so that Table III still
+    compares with the paper's baselines."""
     from ..core.evaluation.protocol import summarise
 
-    table3 = {p: {w: {m: r for m, r in rows.items() if m in NO_FILE or m in shipped.get(p, ())}
+    keep = lambda p, m: m in NO_FILE or m in shipped.get(p, ())  # noqa: E731
+    table3 = {p: {w: {m: r for m, r in rows.items() if keep(p, m)}
                   for w, rows in per_w.items()} for p, per_w in ev["table3"].items()}
+    apart = {p: {w: dict(rows) for w, rows in per_w.items()}
+             for p, per_w in ((ev.get("not_shipped") or {}).get("table3") or {}).items()}
+    for p, per_w in ev["table3"].items():
+        for w, rows in per_w.items():
+            out = {m: r for m, r in rows.items() if not keep(p, m)}
+            if out:
+                apart.setdefault(p, {}).setdefault(w, {}).update(out)
     methods = sorted({m for per_w in table3.values() for rows in per_w.values() for m in rows
                       if m != "oracle"})
     nan3 = _nan(table3)
-    return {**ev, "table3": table3, "summary": {m: summarise(nan3, m) for m in methods}}
+    result = {**ev, "table3": table3, "summary": {m: summarise(nan3, m) for m in methods}}
+    result.pop("not_shipped", None)
+    if apart:
+        both = _nan({p: {w: {**rows, **apart.get(p, {}).get(w, {})} for w, rows in per_w.items()}
+                     for p, per_w in table3.items()})
+        names = sorted({m for per_w in apart.values() for rows in per_w.values() for m in rows})
+        result["not_shipped"] = {"table3": apart,
+                                 "summary": {m: summarise(both, m) for m in names}}
+    return result
+
+
+def with_refused_rows(ev: dict, candidates_ev: dict, refused: list) -> dict:
+    """``ev`` (an evaluation of the shipped set) with the rows of the gate's ``refused``
+    (planner, method) pairs taken from the candidates' evaluation on the same test profiles,
+    under ``not_shipped`` (see :func:`restrict_evaluation`)."""
+    merged = {p: {w: dict(rows) for w, rows in per_w.items()} for p, per_w in ev["table3"].items()}
+    for planner, method in refused:
+        for w, rows in (candidates_ev.get("table3", {}).get(planner) or {}).items():
+            if method in rows and w in merged.get(planner, {}):
+                merged[planner][w][method] = rows[method]
+    shipped = {}
+    for p, per_w in ev["table3"].items():
+        for rows in per_w.values():
+            shipped.setdefault(p, set()).update(m for m in rows if m not in NO_FILE)
+    return restrict_evaluation({**ev, "table3": merged}, shipped)
 
 
 def table3_markdown(ev: dict, ours: str = "dos") -> tuple:
@@ -374,6 +413,24 @@ def table3_markdown(ev: dict, ours: str = "dos") -> tuple:
     lines += ["Test sets: " + "; ".join(f"{p}: {d['test_profiles']} profiles from "
                                         f"{d['test_workspaces']} workspaces"
                                         for p, d in ev["test"].items()), ""]
+    apart = ev.get("not_shipped") or {}
+    if apart.get("table3"):
+        names = [m for m in order if m in apart["summary"]]
+        both = {p: {w: {**rows, **apart["table3"].get(p, {}).get(w, {})}
+                    for w, rows in per_w.items()} for p, per_w in results.items()}
+        lines += ["## Evaluated, not shipped", "",
+                  "The shipping gate (core/evaluation/gate.py) refused these files: below fixed "
+                  "time beyond the noise in some cell. Their rows are kept here for the "
+                  "comparison (the paper's fixed quality among them); the meta-reasoner cannot "
+                  "load them.", "",
+                  "| method | cells | mean G vs fixed time | mean G vs best fixed time | cells "
+                  "below fixed time |", "|---|---|---|---|---|"]
+        for m in names:
+            s = apart["summary"][m]
+            lines.append(f"| {m} | {s['cells']} | {s['mean_G_fixed_time']:.3f} | "
+                         f"{s['mean_G_best_fixed_time']:.3f} | "
+                         f"{', '.join(s['cells_below_fixed_time']) or 'none'} |")
+        lines += ["", markdown_table(both, ["oracle", "fixed_time", *names]), ""]
     if ev.get("table2"):
         lines += ["## Table II: transition models per feature set", "",
                   markdown_table2(ev["table2"]), ""]
@@ -392,11 +449,22 @@ def _write_checks(out: str, result: dict) -> None:
         f.write(dump_json(result) + "\n")
 
 
+def write_table3(out: str, ev: dict) -> None:
+    """``<out>/table3.json``, its report ``table3.md`` and picture ``table3.png`` from ``ev``."""
+    from ..core.evaluation.protocol import plot_utilities
+    from .common import finite
+
+    with open(os.path.join(out, "table3.json"), "w", encoding="utf-8") as f:
+        f.write(json.dumps(json.loads(dump_json(finite(ev))), indent=1) + "\n")
+    text, cols = table3_markdown(ev)
+    with open(os.path.join(out, "table3.md"), "w", encoding="utf-8") as f:
+        f.write(text)
+    plot_utilities(_nan(ev["table3"]), os.path.join(out, "table3.png"), cols)
+
+
 def gate_shipped(models: str, out: str, argv: list) -> int:
     """``--only gate``: the gate on the shipped set from ``<out>/table3.json``, refused files
     removed, Table III and the report rewritten without them, checks.json with the outcome."""
-    from ..core.evaluation.protocol import plot_utilities
-    from .common import finite
     from .shipping import gate_in_place, record
 
     path = os.path.join(out, "table3.json")
@@ -412,12 +480,7 @@ def gate_shipped(models: str, out: str, argv: list) -> int:
     ev["gate"] = {"command": "metareason " + " ".join(argv), "date": time.strftime("%Y-%m-%d"),
                   "removed": sorted(set(removed) | set((ev.get("gate") or {}).get("removed",
                                                                                  [])))}
-    with open(path, "w", encoding="utf-8") as f:
-        f.write(json.dumps(json.loads(dump_json(finite(ev))), indent=1) + "\n")
-    text, cols = table3_markdown(ev)
-    with open(os.path.join(out, "table3.md"), "w", encoding="utf-8") as f:
-        f.write(text)
-    plot_utilities(_nan(ev["table3"]), os.path.join(out, "table3.png"), cols)
+    write_table3(out, ev)
     header, notes = None, []
     try:  # the evaluation's own date and command stay at the top of the report
         with open(os.path.join(out, "REPORT.md"), encoding="utf-8") as f:
@@ -468,10 +531,17 @@ def run(args) -> int:
     if args.only in (None, "evaluate"):
         from .shipping import gate_in_place, record, ship
 
-        shipped = []
+        shipped, cand_eval = [], None
         if os.path.isdir(os.path.join(candidates, "policies")):
-            shipped = ship(candidates, models, _evaluate_candidates(train_dirs, candidates))
+            cand_eval = _evaluate_candidates(train_dirs, candidates)
+            shipped = ship(candidates, models, cand_eval)
         _evaluate(train_dirs, pred_dirs, models, out)
+        refused = [(o["planner"], o["method"]) for o in shipped if not o["shipped"]]
+        if refused:  # Table III keeps the refused files' rows apart, as not shipped
+            with open(os.path.join(out, "table3.json"), encoding="utf-8") as f:
+                ev = json.load(f)
+            with open(cand_eval, encoding="utf-8") as f:
+                write_table3(out, with_refused_rows(ev, json.load(f), refused))
         meta = {"sizes": sizes, "date": time.strftime("%Y-%m-%d"),
                 "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, Python "
                            f"{platform.python_version()}",

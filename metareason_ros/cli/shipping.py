@@ -67,7 +67,7 @@ def _write_stamped(src: str, dst: str, block: dict) -> None:
 
 def ship(candidates: str, dest: str, evaluation: str, log=print) -> list:
     """Copy the files of ``candidates`` that pass the gate on ``evaluation`` into ``dest``
-    (comparison baselines pass through with their record); also its normaliser files, which
+    (comparison baselines included: a refused one is left out too); also its normaliser files, which
     Table I checks, not this gate. Returns one outcome dict per file."""
     t3 = load_evaluation(evaluation)["table3"]
     outcomes = []
@@ -126,7 +126,7 @@ def record(checks_path: str, outcomes: list, dest: str, keep_refused: bool = Fal
         gate[_key(o, dest)] = o
     checks["gate"] = dict(sorted(gate.items()))
     bad = [f"gate: {o['message']}" for o in gate.values()
-           if o.get("shipped") and not o.get("passed") and not o.get("baseline")]
+           if o.get("shipped") and not o.get("passed")]
     failures = [f for f in checks.get("failures", []) if not f.startswith("gate: ")] + bad
     checks["failures"] = failures
     checks["ok"] = not failures

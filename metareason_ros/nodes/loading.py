@@ -75,8 +75,10 @@ def load_policy_for(model_dir: str, method: str, planner: str, w: float):
 
     path = policy_path(model_dir, method, planner)
     if not os.path.isfile(path):
-        raise FileNotFoundError(f"{path}: no such file (train it with `metareason train "
-                                f"--method {method} ...`)")
+        raise FileNotFoundError(f"{path}: no such file (a shipped set holds only the files "
+                                "that pass the shipping gate: reports/checks.json names the "
+                                f"refused ones; train it with `metareason train --method "
+                                f"{method} ...`)")
     return core_load(model_dir, method, planner, w)
 
 

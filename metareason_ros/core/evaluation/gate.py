@@ -10,10 +10,10 @@ reported as untested. A file with no fixed-time figures for its planner is refus
 nothing to compare it with.
 
 The comparison baselines (:data:`COMPARISON_BASELINES`: the paper's fixed quality rule,
-OMPL's cost convergence, online projection) are rules Table III compares against, not policies
-offered for use: they ship whatever the gate says, so that Table III can be rebuilt from the
-shipped files, and their manifests record the cells where they fall below fixed time (the
-meta-reasoner warns when one is asked for). ``policy: auto`` never picks them.
+OMPL's cost convergence, online projection) are rules Table III compares against. They pass the
+same gate as every other file: one below fixed time in some cell does not ship, and Table III
+keeps its rows apart, as evaluated but not shipped (``not_shipped`` in ``reports/table3.json``),
+so the comparison with the paper stays without offering a rule worse than a timeout.
 """
 from __future__ import annotations
 
@@ -68,7 +68,7 @@ class GateResult:
     planner: str
     cells: tuple = ()
     problem: str = ""  # why the file could not be judged (then it does not pass)
-    baseline: bool = False  # a comparison baseline: ships whatever the verdict
+    baseline: bool = False  # a comparison baseline (Table III keeps its rows if refused)
     failures: tuple = field(init=False)
 
     def __post_init__(self):
@@ -80,7 +80,7 @@ class GateResult:
 
     @property
     def ships(self) -> bool:
-        return self.passed or (self.baseline and not self.problem)
+        return self.passed
 
     def message(self) -> str:
         if self.problem:
@@ -89,10 +89,11 @@ class GateResult:
             untested = [c for c in self.cells if not c.tested]
             return (f"{self.path}: passes (not below fixed time in any of {len(self.cells)} "
                     f"cells" + (f"; {len(untested)} untested" if untested else "") + ")")
-        what = ("shipped as a comparison baseline, below" if self.baseline else
-                "refused: significantly below")
-        return (f"{self.path}: {what} fixed time in {len(self.failures)} of {len(self.cells)} "
-                "cells: " + "; ".join(c.describe() for c in self.failures))
+        what = " (a comparison baseline: Table III keeps its rows as not shipped)" \
+            if self.baseline else ""
+        return (f"{self.path}: refused{what}: significantly below fixed time in "
+                f"{len(self.failures)} of {len(self.cells)} cells: "
+                + "; ".join(c.describe() for c in self.failures))
 
     def to_dict(self) -> dict:
         return {"method": self.method, "planner": self.planner, "passed": self.passed,
