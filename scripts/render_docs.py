@@ -248,11 +248,36 @@ def _prm_shares(r: Reports) -> tuple:
             *_span_values(top_orig))
 
 
+def hybridization_table(r: Reports) -> str:
+    """scripts/hybridization_study.py: what OMPL's path hybridization of k instances' paths adds
+    to the best one, and what it costs, beside simplifying the best path alone."""
+    h = r["hybridization.json"]["headline"]
+    rows = []
+    for planner in PLANNERS:
+        for k in sorted(h[planner], key=int):
+            c = h[planner][k]
+            pp, dg = c["parallelplan"], c["dense_gaps"]
+            rows.append([f"{PLANNER_MD[planner]}, k = {k}"] + [
+                f"{100 * v['mean_rel_improvement']:.2f}% / {100 * v['share_improved']:.0f}% / "
+                f"{1e3 * v['hybrid_cpu_s_mean']:.1f} ({1e3 * v['hybrid_cpu_s_p95']:.1f}) ms"
+                for v in (pp, dg)] + [
+                f"{100 * pp['best_simplified_rel_improvement']:.2f}% "
+                f"({1e3 * pp['simplify_cpu_s_mean']:.0f} ms)",
+                f"{100 * pp['late_planning_gain_per_0.1s']:.2f}% / "
+                f"{100 * pp['dataset_gain_per_0.1s_at_0.9_1']:.2f}%",
+                f"{pp['dU']['0.8']:+.4f} / {dg['dU']['0.8']:+.4f} / {dg['dU']['0.2']:+.4f}"])
+    return _table(["planner, k", "ParallelPlan's hybrid: shorter by / cases improved / CPU mean "
+                   "(p95)", "dense, across gaps: the same", "simplifying the best path alone",
+                   "0.1 s more planning, late: these runs / datasets",
+                   "U gained: ParallelPlan w 0.8 / dense w 0.8 / dense w 0.2"], rows)
+
+
 BLOCKS: dict[str, Callable[[Reports], str]] = {
     "table1": table1, "table2a": table2a, "table3": table3, "table3-mean-g": table3_mean_g,
     "table2b": table2b, "budget-g": budget_g_table, "budget-time": budget_time_table,
     "budget-shape": budget_shape_table, "bench-clock": bench_clock_table,
     "bench-normaliser": bench_normaliser_table, "prm-profiles": prm_profiles_table,
+    "hybridization": hybridization_table,
 }
 
 # ----------------------------------------------------------------------------- inline figures
@@ -483,6 +508,8 @@ FIGURES = (
            "five study distributions (chance 6.25%; the original runs: {2:.0f}-{3:.0f}%) and no "
            "first-improvement step holds more than {4:.0f}% of the runs (original runs: step "
            "{5:d}, {6:.0f}-{7:.0f}%)", _prm_shares),
+    Figure(RESULTS, "this 2-core VM shared with a CI run; {0:.0f} CPU s)",
+           lambda r: (r["hybridization.json"]["meta"]["cpu_s"],)),
     Figure(RESULTS, "RRT\\* and Lazy PRM\\* show {0:.0f}-{1:.0f}%", lambda r: _span_values([
         100 * v[p]["on_multiples_of_16"] for v in _profile_stats(r).values()
         for p in ("RRTstar", "LazyPRMstar")])),
