@@ -200,3 +200,41 @@ def test_cli_writes_reports_and_rejects_a_longer_budget(dataset, tmp_path, capsy
     assert rc == 2
     assert "--budgets" in err and "0.8" in err and "Traceback" not in err
     assert len(err.strip().splitlines()) == 1 and not (tmp_path / "x.json").exists()
+
+
+def test_k_instances_at_a_budget_are_the_best_of_k_runs_cut_to_it(dataset):
+    """``instances=2``: each budget's profiles are the best of 2 runs of a workspace
+    (parallel.at_instances) of the runs cut to that budget, scored with the optimum of the
+    recorded budget; the study's oracle and timeout utilities are those of the profiles built
+    directly that way, one per held-out workspace (2 runs each: one pair)."""
+    import dataclasses
+    from types import SimpleNamespace
+
+    from metareason_ros.core.data.datasets import load_dataset
+    from metareason_ros.core.evaluation.budget import _per_row, budget_study
+    from metareason_ros.core.evaluation.parallel import at_instances
+    from metareason_ros.core.evaluation.protocol import mean_utilities
+    from metareason_ros.core.policies.data import profile_set
+
+    study2 = budget_study([dataset], budgets=(0.2,), methods=["fixed_time"], progress=False,
+                          seed=0, instances=2)
+    ds = load_dataset(dataset)
+    cut = dataclasses.replace(ds.at_budget(0.2, ds.steps), final_cost=ds.final_cost, ok=ds.ok)
+    pairs = profile_set(at_instances(cut, 2, 6, 0)[0], None, "RRTstar")
+    test = pairs.subset(pairs.held_out)
+    held_ws = len(set(test.workspace_id.tolist()))
+    assert len(test) == held_ws and study2["meta"]["splits"]["RRTstar"]["test_profiles"] == held_ws
+    assert study2["meta"]["instances"] == 2
+    for w, cell in study2["budgets"]["0.2"]["RRTstar"].items():
+        u = mean_utilities(test, float(w))
+        assert cell["methods"]["oracle"]["U"] == pytest.approx(u["oracle"]), w
+        u_end = float(w) * test.q_true[:, -1] - (1.0 - float(w))
+        assert cell["methods"]["full_budget"]["U"] == pytest.approx(float(u_end.mean())), w
+    with pytest.raises(ValueError, match="--instances"):
+        budget_study([dataset], budgets=(0.2,), methods=["fixed_time"], progress=False,
+                     instances=0)
+    # a normaliser's per-run predictions follow the rows by workspace
+    full = SimpleNamespace(workspace_id=np.array([3, 3, 5, 5]))
+    rows = SimpleNamespace(workspace_id=np.array([5, 3]))
+    np.testing.assert_array_equal(_per_row(np.array([1.0, 1.0, 2.0, 2.0]), full, rows), [2, 1])
+    assert _per_row(None, full, rows) is None

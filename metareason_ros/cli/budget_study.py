@@ -45,6 +45,13 @@ def add_parser(sub) -> None:
                                           "(the baselines of G) (default: all: "
                                           + ", ".join(METHODS) + ")")
     p.add_argument("--seed", type=int, default=0, help="training seed (default: 0)")
+    p.add_argument("--instances", type=int, default=1, metavar="K",
+                   help="study k planner instances per request: each budget's profiles are the "
+                        "best of k runs of a workspace (`metareason parallel-study`'s alignment) "
+                        "(default: 1)")
+    p.add_argument("--max-groups", type=int, default=6, metavar="N",
+                   help="with --instances: groups of k runs per (workspace, planner) at most, "
+                        "drawn with --seed (default: 6, every pair of 4 runs)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="run the (budget, planner) stages on N processes, one torch thread "
                         "each (default: the CPU count, at most the number of stages; 1 runs "
@@ -82,7 +89,8 @@ def run(args) -> int:
                              normaliser=args.normaliser, seed=args.seed, methods=args.methods,
                              progress=not args.no_progress,
                              normaliser_models=args.normaliser_models,
-                             argv=list(sys.argv), workers=_workers(args.workers))
+                             argv=list(sys.argv), workers=_workers(args.workers),
+                             instances=args.instances, max_groups=args.max_groups)
         study = json.loads(dump_json(finite(study)))
     if args.json:
         with open(args.json, "w", encoding="utf-8") as f:

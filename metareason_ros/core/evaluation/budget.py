@@ -65,8 +65,14 @@ def check_budgets(parts, dataset_dirs, budgets) -> None:
                     f"s of {p} (only shorter budgets can be derived from its events)")
 
 
-def _derive(parts, dataset_dirs, budget: float):
-    """The concatenated dataset at ``budget`` (each part at its own T)."""
+def _derive(parts, dataset_dirs, budget: float, instances: int = 1, max_groups: int = 6,
+            seed: int = 0, full=None):
+    """The concatenated dataset at ``budget`` (each part at its own T); with ``instances`` k > 1
+    the profiles of k instances derived from its runs (``parallel.at_instances``: groups of k
+    runs of one workspace and planner, aligned on the time since the request), scored with the
+    optimum of the recorded budget (``full``'s final costs), as the single runs are."""
+    import dataclasses
+
     from ..data.datasets import DatasetError, ProfileDataset
 
     out = []
@@ -75,7 +81,22 @@ def _derive(parts, dataset_dirs, budget: float):
             out.append(ds.at_budget(budget, ds.steps))
         except DatasetError as exc:
             raise DatasetError(f"--data: {p}: {exc}") from exc
-    return ProfileDataset.concat(out)
+    derived = ProfileDataset.concat(out)
+    if instances > 1:
+        from .parallel import at_instances
+
+        if full is not None:  # the other runs' final costs at the recorded budget
+            derived = dataclasses.replace(derived, final_cost=full.final_cost, ok=full.ok)
+        derived = at_instances(derived, instances, max_groups, seed)[0]
+    return derived
+
+
+def _per_row(pred, full, derived):
+    """The per-run predictions of ``full`` for the rows of ``derived`` (by workspace)."""
+    if pred is None or derived is full:
+        return pred
+    per_ws = dict(zip(np.asarray(full.workspace_id).tolist(), np.asarray(pred).tolist()))
+    return np.array([per_ws.get(int(i), np.nan) for i in derived.workspace_id], dtype=float)
 
 
 class _Progress:
@@ -188,11 +209,13 @@ def budget_study(dataset_dirs, budgets=DEFAULT_BUDGETS, ws=DEFAULT_WS, planners=
                  normaliser: str = "ground_truth", seed: int = 0, methods=None,
                  progress: bool = True, normaliser_models: str | None = None,
                  val_fraction: float = 0.2, argv=None, method_opts: dict | None = None,
-                 workers: int = 1) -> dict:
+                 workers: int = 1, instances: int = 1, max_groups: int = 6) -> dict:
     """Train and evaluate every method at every budget (see the module docstring); a JSON-ready
     dict (NaN may remain: pass it through ``cli.common.finite`` before writing). ``workers`` > 1
     runs the (budget, planner) stages on a process pool, one torch thread each: the networks are
-    small, so two processes use two cores better than one process with two threads."""
+    small, so two processes use two cores better than one process with two threads.
+    ``instances`` k > 1: every budget's profiles are those of k instances (at most
+    ``max_groups`` groups of k runs per workspace and planner, drawn with ``seed``)."""
     from ..policies.data import planners_in, predicted_optima, profile_set
     from ..policies.registry import METHODS
     from ..data.datasets import ProfileDataset
@@ -221,7 +244,10 @@ def budget_study(dataset_dirs, budgets=DEFAULT_BUDGETS, ws=DEFAULT_WS, planners=
     spec = {"data": [manifest_path(p) for p in dataset_dirs],  # as load_many records it
             "fingerprints": [d.spec.get("fingerprint") for d in parts],
             "normaliser": normaliser or "ground_truth"}
-    derived = {budget_key(b): _derive(parts, dataset_dirs, b) for b in budgets}  # errors first
+    if isinstance(instances, bool) or not isinstance(instances, int) or instances < 1:
+        raise ValueError(f"--instances: must be an integer >= 1, got {instances!r}")
+    derived = {budget_key(b): _derive(parts, dataset_dirs, b, instances, max_groups, seed, full)
+               for b in budgets}  # errors first
     workers = max(1, int(workers or 1))
     splits, shapes = {}, {}
 
@@ -229,7 +255,7 @@ def budget_study(dataset_dirs, budgets=DEFAULT_BUDGETS, ws=DEFAULT_WS, planners=
     for b in budgets:
         key = budget_key(b)
         for planner in planners:
-            data = profile_set(derived[key], pred, planner)
+            data = profile_set(derived[key], _per_row(pred, full, derived[key]), planner)
             data.spec = {**spec, "budget": b}
             if len(data):  # every complete profile of the planner, training and held-out
                 shapes.setdefault(key, {})[planner] = profile_shape(data.q_true)
@@ -322,7 +348,8 @@ def budget_study(dataset_dirs, budgets=DEFAULT_BUDGETS, ws=DEFAULT_WS, planners=
         "meta": {"datasets": meta_data, "budgets": [budget_key(b) for b in budgets],
                  "ws": [str(w) for w in ws], "planners": planners, "methods": methods,
                  "normaliser": normaliser or "ground_truth", "seed": seed,
-                 "val_fraction": val_fraction, "splits": splits,
+                 "val_fraction": val_fraction, "splits": splits, "instances": instances,
+                 "max_groups": max_groups if instances > 1 else None,
                  "train_seconds": train_seconds, "workers": workers,
                  "date": datetime.now(timezone.utc).isoformat(timespec="seconds"),
                  "machine": {"machine": platform.machine(), "cpus": os.cpu_count()},
