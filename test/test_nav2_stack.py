@@ -76,6 +76,19 @@ def _through(stack, start, goals, **kw):
     return stack.mon.compute_path_through(start, goals, timeout=120.0, **kw)
 
 
+def _plan_on_fresh_tf(stack, start, goal, timeout=10.0, **kw):
+    """_plan, asked again while the only complaint is a stale odom -> base_link: the test's
+    20 Hz publisher shares the machine with the nodes, and a loaded host can delay it past
+    transform_tolerance (0.1 s); that is TF's answer to a late transform, not what is tested."""
+    deadline = time.monotonic() + timeout
+    while True:
+        result, fb = _plan(stack, start, goal, **kw)
+        if result.error_code != 202 or "stale" not in result.error_msg \
+                or time.monotonic() > deadline:
+            return result, fb
+        time.sleep(0.1)
+
+
 def _same_pose(a, b, tol=1e-6) -> bool:
     return (abs(a[0] - b[0]) < tol and abs(a[1] - b[1]) < tol
             and abs(math.remainder(a[2] - b[2], math.tau)) < tol)
@@ -84,7 +97,8 @@ def _same_pose(a, b, tol=1e-6) -> bool:
 def test_use_start_false_starts_at_the_tf_pose_and_a_goal_in_odom_ends_at_its_map_pose(stack):
     robot = compose(MAP_ODOM, ODOM_BASE)  # where TF says the robot is, in map
     goal_in_odom = compose(invert(MAP_ODOM), GOAL)
-    result, _ = _plan(stack, (0.0, 0.0, 0.0), goal_in_odom, use_start=False, frame_id="odom")
+    result, _ = _plan_on_fresh_tf(stack, (0.0, 0.0, 0.0), goal_in_odom, use_start=False,
+                                  frame_id="odom")
     assert result.error_code == 0, result.error_msg
     assert result.path.header.frame_id == "map"
     poses = conv.path_from_msg(result.path)
@@ -104,8 +118,7 @@ def test_a_stale_or_unknown_transform_is_tf_error_naming_the_frames(stack):
         stack.tf.moving = ("odom", "base_link", ODOM_BASE)
     result, _ = _plan(stack, START, GOAL, frame_id="nowhere")
     assert result.error_code == 202 and "'nowhere'" in result.error_msg, result.error_msg
-    time.sleep(0.3)
-    result, _ = _plan(stack, START, GOAL, use_start=False)  # odometry back: served
+    result, _ = _plan_on_fresh_tf(stack, START, GOAL, use_start=False)  # odometry back: served
     assert result.error_code == 0, result.error_msg
 
 
