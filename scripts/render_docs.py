@@ -154,6 +154,24 @@ def budget_time_table(r: Reports) -> str:
     return _table(["budget", *(label for _, label in README_BUDGET)], rows)
 
 
+def budget_instances_table(r: Reports) -> str:
+    """The budget study for k instances (`budget-study --instances k`) beside the single-run
+    one: mean U over the 12 cells (G against fixed time / the best fixed time), and DOS's
+    planning time."""
+    studies = {"1": r["budget_study.json"], "2": r["budget_study_k2.json"],
+               "4": r["budget_study_k4.json"]}
+    rows = []
+    for k, s in studies.items():
+        for b in sorted(s["mean_G"], key=float):
+            g = lambda m: f"{s['mean_G'][b][m]:.2f} / {s['mean_G_best_fixed_time'][b][m]:.2f}"  # noqa: E731
+            rows.append([k, f"{b} s"] + [f"{_mean_u(s, b, m):.3f}" for m in
+                                         ("oracle", "fixed_time", "full_budget")]
+                        + [f"{_mean_u(s, b, m):.3f} ({g(m)})" for m in ("dos", "model_based")]
+                        + [f"{s['mean_planning_time_s'][b]['dos']:.2f} s"])
+    return _table(["k", "budget", "oracle", "fixed time", "timeout", "DOS (G / G best fixed)",
+                   "model-based (G / G best fixed)", "DOS planning time"], rows)
+
+
 def budget_shape_table(r: Reports) -> str:
     shape = r["budget_study.json"]["profile_shape"]
     lo, hi = min(shape, key=float), max(shape, key=float)
@@ -277,7 +295,7 @@ BLOCKS: dict[str, Callable[[Reports], str]] = {
     "table2b": table2b, "budget-g": budget_g_table, "budget-time": budget_time_table,
     "budget-shape": budget_shape_table, "bench-clock": bench_clock_table,
     "bench-normaliser": bench_normaliser_table, "prm-profiles": prm_profiles_table,
-    "hybridization": hybridization_table,
+    "hybridization": hybridization_table, "budget-instances": budget_instances_table,
 }
 
 # ----------------------------------------------------------------------------- inline figures
@@ -508,6 +526,9 @@ FIGURES = (
            "five study distributions (chance 6.25%; the original runs: {2:.0f}-{3:.0f}%) and no "
            "first-improvement step holds more than {4:.0f}% of the runs (original runs: step "
            "{5:d}, {6:.0f}-{7:.0f}%)", _prm_shares),
+    Figure(RESULTS, "2026-12-24, this 2-core VM; {0:.0f} and {1:.0f} s), scored with the recorded",
+           lambda r: (r["budget_study_k4.json"]["meta"]["wall_s"],
+                      r["budget_study_k2.json"]["meta"]["wall_s"])),
     Figure(RESULTS, "this 2-core VM shared with a CI run; {0:.0f} CPU s)",
            lambda r: (r["hybridization.json"]["meta"]["cpu_s"],)),
     Figure(RESULTS, "RRT\\* and Lazy PRM\\* show {0:.0f}-{1:.0f}%", lambda r: _span_values([

@@ -376,6 +376,11 @@ def markdown(study: dict) -> str:
              "`metareason evaluate`. Mean over the (planner, w) cells; G = gap closed vs fixed "
              "time (oracle = 1, fixed time = 0). Time saved: share of the budget not planned.",
              ""]
+    k = study["meta"].get("instances") or 1
+    if k > 1:
+        lines += [f"Profiles of {k} planner instances: the best of {k} runs of a workspace at each "
+                  "step, aligned on the time since the request (`parallel.at_instances`), at most "
+                  f"{study['meta'].get('max_groups')} groups per workspace and planner.", ""]
     for key, cells in study["budgets"].items():
         names = _order(list(study["mean_G"][key]))
         b = float(key)
