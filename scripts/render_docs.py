@@ -172,6 +172,35 @@ def budget_instances_table(r: Reports) -> str:
                    "model-based (G / G best fixed)", "DOS planning time"], rows)
 
 
+def parallel_u_table(r: Reports) -> str:
+    """`metareason parallel-study`: mean U per k (G against fixed time / the best fixed time)
+    and the first solution's time from the request."""
+    d = r["parallel.json"]
+    u, g, gb = d["mean_U"], d["mean_G"], d["mean_G_best_fixed_time"]
+    rows = []
+    for k in sorted(u, key=int):
+        rows.append([k, f"{u[k]['oracle']:.3f}", f"{u[k]['fixed_time']:.3f}"] + [
+            f"{u[k][m]:.3f} ({g[k][m]:.3f} / {gb[k][m]:.3f})"
+            for m in ("best_fixed_time", "dos_shipped", "dos", "model_based_shipped",
+                      "model_based")] + [f"{d['mean_first_solution_time_s'][k]:.3f} s"])
+    return _table(["k", "oracle", "fixed time", "best fixed time", "DOS shipped",
+                   "DOS retrained", "model-based shipped", "model-based retrained",
+                   "first solution"], rows)
+
+
+def parallel_cost_table(r: Reports) -> str:
+    """Path cost over the optimum at the stop, planning time after the first solution (from
+    the request)."""
+    d = r["parallel.json"]
+    c, t, tr = d["mean_cost_over_optimum"], d["mean_planning_time_s"], \
+        d["mean_time_from_request_s"]
+    methods = ("oracle", "fixed_time", "best_fixed_time", "dos_shipped", "dos", "model_based")
+    rows = [[k] + [f"{c[k][m]:.3f}, {t[k][m]:.3f} s ({tr[k][m]:.3f} s)" for m in methods]
+            for k in sorted(c, key=int)]
+    return _table(["k", "oracle", "fixed time", "best fixed time", "DOS shipped",
+                   "DOS retrained", "model-based retrained"], rows)
+
+
 def budget_shape_table(r: Reports) -> str:
     shape = r["budget_study.json"]["profile_shape"]
     lo, hi = min(shape, key=float), max(shape, key=float)
@@ -296,6 +325,7 @@ BLOCKS: dict[str, Callable[[Reports], str]] = {
     "budget-shape": budget_shape_table, "bench-clock": bench_clock_table,
     "bench-normaliser": bench_normaliser_table, "prm-profiles": prm_profiles_table,
     "hybridization": hybridization_table, "budget-instances": budget_instances_table,
+    "parallel-u": parallel_u_table, "parallel-cost": parallel_cost_table,
 }
 
 # ----------------------------------------------------------------------------- inline figures
