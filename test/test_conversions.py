@@ -203,6 +203,21 @@ def test_episode_messages_round_trip():
         proto.parse_episode(other)
 
 
+def test_a_map_differs_by_its_obstacles_not_its_stamp():
+    info = proto.parse_episode(proto.episode_msg("request", {
+        "episode_id": 1, "map_stamp": 12.5, "map_fingerprint": "da373837a417cdf3"}))
+    assert info["map_fingerprint"] == "da373837a417cdf3"
+    # a costmap republished: another stamp, the same obstacles
+    assert proto.map_mismatch(info, "da373837a417cdf3", 13.5) is None
+    why = proto.map_mismatch(info, "0123456789abcdef", 12.5)
+    assert "da373837a417cdf3" in why and "0123456789abcdef" in why
+    # a planner that sends no fingerprint: the stamps decide
+    old = {"episode_id": 1, "map_stamp": 12.5}
+    assert proto.map_mismatch(old, "0123456789abcdef", 12.5) is None
+    assert "stamp 12.5" in proto.map_mismatch(old, "0123456789abcdef", 13.5)
+    assert proto.map_mismatch({"episode_id": 1, "map_stamp": math.nan}, None, 13.5) is None
+
+
 def test_episode_ids_are_exact_in_float64():
     eid = (2**31 - 1 << 20) + 999_999
     assert proto.parse_profile(proto.profile_msg(eid, 0, 1, 0, 1, 1, 1)).episode_id == eid

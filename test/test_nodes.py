@@ -987,6 +987,8 @@ def test_shipped_models_plan_inside_the_nodes(make_stack, bundled):
     # the CNN's prediction for this map, start and goal, as this process makes it
     cnn = load_normaliser("cnn", MODELS)
     events = stack.mon.episode_events(eid)
+    # the planner names its map by its obstacles' hash: the one this process computes
+    assert events["request"]["map_fingerprint"] == ws.fingerprint()
     predicted = cnn.predict(ws, events["request"]["start"], events["request"]["goal"])
     decisions = stack.mon.wait_for(lambda: stack.mon.decisions_for(eid), WAIT)
     assert decisions[0].predicted_optimum == pytest.approx(predicted, rel=1e-5)

@@ -90,6 +90,7 @@ class MetareasonerNode(ManagedNode):
         self._pending_config = None
         self._workspace = None
         self._map_stamp = math.nan
+        self._map_fingerprint: str | None = None  # of self._workspace
         self._current: _Ep | None = None
         self._finished = collections.OrderedDict()  # episode ids that ended (bounded)
         self._orphans = collections.OrderedDict()  # samples of episodes not announced yet
@@ -301,7 +302,7 @@ class MetareasonerNode(ManagedNode):
 
     # ------------------------------------------------------------------ map
     def _map_rejected(self, reason: str, stamp: float, source: str) -> None:
-        self._workspace, self._map_stamp = None, stamp
+        self._workspace, self._map_stamp, self._map_fingerprint = None, stamp, None
         self.get_logger().warning(f"map rejected ({reason}); the normaliser works without a "
                                   "map until a valid one arrives")
         self._diag("map", DiagnosticStatus.WARN, f"INVALID_MAP: {reason}", {"stamp": stamp})
@@ -314,7 +315,7 @@ class MetareasonerNode(ManagedNode):
                        f"{ws.resolution:g} from {source} (unchanged)", {"stamp": repr(stamp)})
             return
         t0 = time.monotonic()
-        self._workspace, self._map_stamp = ws, stamp
+        self._workspace, self._map_stamp, self._map_fingerprint = ws, stamp, ws.fingerprint()
         prepare_normaliser(self._normaliser.obj, ws)
         self.get_logger().info(f"map received: {ws.width} x {ws.height} cells of "
                                f"{ws.resolution:g} m (normaliser prepared in "
@@ -382,11 +383,11 @@ class MetareasonerNode(ManagedNode):
                                             "using the straight line")
                     ep.predicted = StraightLine().predict(None, start, goal)
                     ep.normaliser_note = f"straight_line ({self._normaliser.name} failed)"
-        stamp = info.get("map_stamp", math.nan)
-        if self._workspace is not None and math.isfinite(stamp) and stamp != self._map_stamp:
-            ep.normaliser_note += f" [map stamp {self._map_stamp} != episode's {stamp}]"
-            self.get_logger().warning(f"episode {eid}: planner's map (stamp {stamp}) is not the "
-                                      f"one this node holds (stamp {self._map_stamp})")
+        mismatch = None if self._workspace is None else proto.map_mismatch(
+            info, self._map_fingerprint, self._map_stamp)
+        if mismatch:
+            ep.normaliser_note += f" [{mismatch}]"
+            self.get_logger().warning(f"episode {eid}: {mismatch}")
         self._current = ep
         budget = budget_note(ep.policy, running_time, cfg["model_dir"])
         if budget:

@@ -113,6 +113,7 @@ class EpisodeRunner:
                 "steps": cfg.steps, "running_time_s": cfg.running_time,
                 "phase1_time_s": cfg.phase1_time, "start": start, "goal": goal,
                 "frame_id": node.frame_id, "map_stamp": state.stamp, "map_size": state.size,
+                "map_fingerprint": state.fingerprint,
                 "instances": node.maps.instances}
         if leg:
             info["leg"] = leg

@@ -48,6 +48,7 @@ EPISODE_EVENTS = ("request", "start", "end")
 EPISODE_KEYS = (
     "episode_id", "event", "source", "planner", "planner_params", "steps", "running_time_s",
     "phase1_time_s", "start", "goal", "frame_id", "map_stamp", "map_size",
+    "map_fingerprint",  # Workspace.fingerprint of the map planned on (same obstacles, same hash)
     "leg",  # "i/n" for leg i of a path through n poses
     "instances",  # planner instances on the request (the profile is their best cost)
     "first_cost", "first_solution_s",  # from "start" on
@@ -269,3 +270,21 @@ def parse_episode(msg: DiagnosticStatus) -> dict:
     if "episode_id" not in out or out["episode_id"] is None:
         raise ValueError("episode: no episode_id")
     return out
+
+
+def map_mismatch(info: dict, fingerprint: str | None, stamp: float) -> str | None:
+    """Why the planner's map of an episode is not the map held here, or None when it is.
+
+    Obstacles decide, not stamps: a costmap republished at 1 Hz reaches the two nodes at
+    different moments, so equal obstacles under different stamps are the same map. Without a
+    fingerprint in ``info`` (an older planner) the stamps are compared."""
+    theirs = info.get("map_fingerprint")
+    if theirs and fingerprint:
+        if theirs == fingerprint:
+            return None
+        return (f"planner's map (fingerprint {theirs}, stamp {info.get('map_stamp')}) has other "
+                f"obstacles than this node's (fingerprint {fingerprint}, stamp {stamp})")
+    theirs_stamp = info.get("map_stamp", math.nan)
+    if isinstance(theirs_stamp, float) and math.isfinite(theirs_stamp) and theirs_stamp != stamp:
+        return f"planner's map (stamp {theirs_stamp}) is not the one this node holds (stamp {stamp})"
+    return None
