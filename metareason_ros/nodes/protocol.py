@@ -276,8 +276,8 @@ def map_mismatch(info: dict, fingerprint: str | None, stamp: float) -> str | Non
     """Why the planner's map of an episode is not the map held here, or None when it is.
 
     Obstacles decide, not stamps: a costmap republished at 1 Hz reaches the two nodes at
-    different moments, so equal obstacles under different stamps are the same map. Without a
-    fingerprint in ``info`` (an older planner) the stamps are compared."""
+    different moments, so equal obstacles under different stamps are the same map. When either
+    side has no fingerprint (a planner that sends none) the stamps are compared."""
     theirs = info.get("map_fingerprint")
     if theirs and fingerprint:
         if theirs == fingerprint:
