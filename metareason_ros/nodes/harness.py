@@ -358,7 +358,12 @@ class Monitor:
                   timeout: float = 30.0) -> str | bool | None:
         """With ``transition`` (configure, activate, deactivate, cleanup, shutdown): request it
         through /<node>/change_state and return whether it succeeded; without: the node's state
-        label from /<node>/get_state. None if the service did not answer in time."""
+        label from /<node>/get_state. None if the service did not answer in time.
+
+        get_state is asked again every few seconds until ``timeout``: a request that reaches a
+        new server before its reply path to this client is matched gets no reply ("failed to
+        send response" in the server's log). It is a read, so asking again is safe; a
+        transition is sent once, since a second one would be a different request."""
         from lifecycle_msgs.msg import Transition
         from lifecycle_msgs.srv import ChangeState, GetState
 
@@ -372,8 +377,14 @@ class Monitor:
         if not client.wait_for_service(timeout_sec=timeout):
             return None
         if transition is None:
-            res = self._wait(client.call_async(GetState.Request()), timeout)
-            return None if res is None else res.current_state.label
+            deadline = time.monotonic() + timeout
+            while True:
+                left = deadline - time.monotonic()
+                res = self._wait(client.call_async(GetState.Request()), max(min(3.0, left), 0.0))
+                if res is not None:
+                    return res.current_state.label
+                if time.monotonic() >= deadline:
+                    return None
         ids = {"configure": Transition.TRANSITION_CONFIGURE,
                "activate": Transition.TRANSITION_ACTIVATE,
                "deactivate": Transition.TRANSITION_DEACTIVATE,
