@@ -367,13 +367,13 @@ class Monitor:
         from lifecycle_msgs.msg import Transition
         from lifecycle_msgs.srv import ChangeState, GetState
 
-        key = (node_name, transition is None)
         clients = self._param_clients
-        if key not in clients:
-            clients[key] = (self.node.create_client(GetState, f"/{node_name}/get_state")
-                            if transition is None else
-                            self.node.create_client(ChangeState, f"/{node_name}/change_state"))
-        client = clients[key]
+        if (node_name, True) not in clients:  # both at once: discovery of one runs beside the other
+            clients[(node_name, True)] = self.node.create_client(
+                GetState, f"/{node_name}/get_state")
+            clients[(node_name, False)] = self.node.create_client(
+                ChangeState, f"/{node_name}/change_state")
+        client = clients[(node_name, transition is None)]
         if not client.wait_for_service(timeout_sec=timeout):
             return None
         if transition is None:
