@@ -1,20 +1,16 @@
 """The figures of README.md and docs/ that come from reports/ are what scripts/render_docs.py
 renders from the committed JSON: a doc edited by hand, or a report regenerated without
 re-rendering, fails here."""
-import importlib.util
 import json
 import os
 import shutil
-import sys
 
 import pytest
 
+from _scripts import load_script
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-_spec = importlib.util.spec_from_file_location(
-    "render_docs", os.path.join(ROOT, "scripts", "render_docs.py"))
-render_docs = importlib.util.module_from_spec(_spec)
-sys.modules["render_docs"] = render_docs  # its dataclass looks its module up there
-_spec.loader.exec_module(render_docs)
+render_docs = load_script("render_docs")
 
 
 def test_committed_docs_are_what_the_reports_render():

@@ -4,12 +4,13 @@ exact footprint check) from the start into the goal region, never longer than th
 paths it was made from (what OMPL's PathHybridization guarantees: each input is a path of its
 graph, new edges only where checkMotion passes, Dijkstra on path length), and the report's
 figures exist and are finite."""
-import importlib.util
 import json
 import math
 import os
 
 import pytest
+
+from _scripts import load_script
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DATA = os.path.join(ROOT, "data", "published", "two_passages")
@@ -17,11 +18,7 @@ pytestmark = pytest.mark.slow  # real planning runs (about 10 s)
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location(
-        "hybridization_study", os.path.join(ROOT, "scripts", "hybridization_study.py"))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("hybridization_study")
 
 
 def test_hybrid_is_valid_never_longer_than_its_best_input_and_the_report_is_finite():

@@ -8,7 +8,6 @@ ActionServer/ActionClient round trip); the tf2_msgs and bond stand-ins have Jazz
 Skipped only where the set-up could not build the packages because no compiler (or no Python
 headers) exists, and then only outside CI: under CI=true a missing build fails. With a
 toolchain present, a missing or stale build fails."""
-import importlib.util
 import json
 import os
 import re
@@ -18,12 +17,10 @@ import uuid
 
 import pytest
 
+from _scripts import load_script
+
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-_spec = importlib.util.spec_from_file_location(
-    "build_msgs", os.path.join(ROOT, "scripts", "build_msgs.py"))
-build_msgs = importlib.util.module_from_spec(_spec)
-sys.modules["build_msgs"] = build_msgs  # its dataclasses resolve their module through it
-_spec.loader.exec_module(build_msgs)
+build_msgs = load_script("build_msgs")
 
 DOMAIN_ID = "87"  # this file's own; the names below are unique per run on top of that
 HOW_TO_BUILD = ("rebuild it with `bash scripts/dev.sh` "

@@ -1,15 +1,10 @@
 """The stopping analysis: the variance decomposition on data whose answer is known, and the
 continuation learner's rule reads only the past."""
-import importlib.util
-import os
-import sys
-
 import numpy as np
 import pytest
 
+from _scripts import load_script
 from metareason_ros.core.evaluation.variance import variance_components, within_share_ci
-
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def _groups(sizes):
@@ -61,12 +56,7 @@ def test_bad_input_names_the_problem():
 
 
 def _script():
-    spec = importlib.util.spec_from_file_location(
-        "stopping_analysis", os.path.join(ROOT, "scripts", "stopping_analysis.py"))
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod  # its dataclasses look their module up
-    spec.loader.exec_module(mod)
-    return mod
+    return load_script("stopping_analysis")
 
 
 def test_features_at_a_step_see_no_later_sample():
