@@ -201,6 +201,31 @@ def parallel_cost_table(r: Reports) -> str:
                    "DOS retrained", "model-based retrained"], rows)
 
 
+K4_VARIANTS = ("parallel_k4/default.json", "parallel_k4/min_steps_1000.json",
+               "parallel_k4/min_steps_1000_members_8.json", "parallel.json")
+
+
+def parallel_k4_training_table(r: Reports) -> str:
+    """The k = 4 DOS training options tried: out-of-fold validation G against best fixed time
+    per planner (the steps its last member ran), their mean, and the held-out mean G."""
+    rows = []
+    for name in K4_VARIANTS:
+        d = r[name]
+        st = d["instances"]["4"]
+        vals, cells = [], []
+        for p in PLANNERS:
+            t = st[p]["training"]["dos"]
+            vals.append(t["validation_G_best_fixed_time"])
+            cells.append(f"{t['validation_G_best_fixed_time']:.3f} ({t['steps_run']})")
+        opts = st[PLANNERS[0]]["training"]["dos"].get("opts") or {}
+        label = ", ".join(f"{k}={v}" for k, v in sorted(opts.items())) or "shipped settings"
+        rows.append([f"`{name}`", label] + cells + [f"{sum(vals) / len(vals):.3f}",
+                                                   f"{d['mean_G']['4']['dos']:.3f}"])
+    return _table(["report", "DOS options at k = 4"] + [f"validation G {p} (steps)"
+                                                         for p in PLANNERS]
+                  + ["validation mean", "held-out mean G vs fixed time"], rows)
+
+
 def budget_shape_table(r: Reports) -> str:
     shape = r["budget_study.json"]["profile_shape"]
     lo, hi = min(shape, key=float), max(shape, key=float)
@@ -326,6 +351,7 @@ BLOCKS: dict[str, Callable[[Reports], str]] = {
     "bench-normaliser": bench_normaliser_table, "prm-profiles": prm_profiles_table,
     "hybridization": hybridization_table, "budget-instances": budget_instances_table,
     "parallel-u": parallel_u_table, "parallel-cost": parallel_cost_table,
+    "parallel-k4-training": parallel_k4_training_table,
 }
 
 # ----------------------------------------------------------------------------- inline figures

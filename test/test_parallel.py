@@ -194,7 +194,9 @@ def test_targets():
 
 
 @pytest.mark.parametrize("argv, message", [
-    (["--train-opt", "dos.members"], "METHOD.KEY=VALUE"),
+    (["--train-opt", "dos.members"], "[K:]METHOD.KEY=VALUE"),
+    (["--train-opt", "0:dos.members=2"], "must be an instance count"),
+    (["--train-opt", "four:dos.members=2"], "must be an instance count"),
     (["--train-opt", "rnn.members=2"], "not a retrained method"),
     (["--train-opt", "dos.members=two"], "must be a number"),
     (["--data", "no/such/dir"], "--data: no/such/dir is not a directory"),
@@ -206,6 +208,25 @@ def test_cli_errors_name_the_option(argv, message, capsys):
 
     assert main(["parallel-study", *argv, "--no-progress"]) == 2
     assert message in capsys.readouterr().err
+
+
+def test_train_opts_for_every_k_and_for_one_k():
+    from metareason_ros.cli.parallel_study import _train_opts
+    from metareason_ros.core.evaluation.parallel import opts_for_k, split_method_opts
+
+    got = _train_opts(["dos.members=2", "4:dos.min_steps=1000", "4:dos.members=3",
+                       "2:model_based.alpha=0.5"], ["dos", "model_based"])
+    assert got == {"dos": {"members": 2}, 4: {"dos": {"min_steps": 1000, "members": 3}},
+                   2: {"model_based": {"alpha": 0.5}}}
+    common, per_k = split_method_opts(got)
+    assert common == {"dos": {"members": 2}}
+    assert opts_for_k(common, per_k, 1) == {"dos": {"members": 2}}
+    assert opts_for_k(common, per_k, 4) == {"dos": {"members": 3, "min_steps": 1000}}
+    assert opts_for_k(common, per_k, 2) == {"dos": {"members": 2},
+                                            "model_based": {"alpha": 0.5}}
+    assert common == {"dos": {"members": 2}}  # merging copies, never edits the common ones
+    with pytest.raises(ValueError, match="neither a method name nor a k"):
+        split_method_opts({2.0: {}})
 
 
 def test_instances_model_choice_falls_back_to_the_nearest_smaller_k(tmp_path):
@@ -301,3 +322,33 @@ def test_ship_writes_through_the_gate_and_only_what_beats_the_single_run_model(t
     assert man["instances"]["k"] == 2 and man["instances"]["held_out_U"] == pytest.approx(0.33)
     gate = json.load(open(checks))["gate"]
     assert sorted(os.path.basename(k) for k in gate) == ["dos.npz", "fixed_time.npz"]
+
+
+def test_training_record_reads_the_manifests_validation_and_steps():
+    from metareason_ros.core.evaluation.parallel import _training_record
+
+    man = {"validation": {"G_vs_best_fixed_time": 0.31, "profiles": 1475},
+           "params": {"steps_run": 560, "members": 4}}
+    assert _training_record(man) == {"validation_G_best_fixed_time": 0.31, "steps_run": 560}
+    assert _training_record({"validation": {"utility": {"0.8": 0.5}}, "params": {}}) == {}
+    assert _training_record({}) == {}
+
+
+def test_the_shipped_report_is_what_its_json_renders():
+    """reports/parallel.md is markdown() of reports/parallel.json, the retrained models'
+    validation record included (the figures the training options were chosen on)."""
+    import json
+    import os
+
+    from metareason_ros.core.evaluation.parallel import markdown
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    with open(os.path.join(root, "reports", "parallel.json"), encoding="utf-8") as f:
+        study = json.load(f)
+    with open(os.path.join(root, "reports", "parallel.md"), encoding="utf-8") as f:
+        shipped = f.read()
+    assert markdown(study) + "\n" == shipped
+    assert "## Retrained models" in shipped
+    for k in ("2", "4"):
+        for st in study["instances"][k].values():
+            assert "validation_G_best_fixed_time" in st["training"]["dos"], k

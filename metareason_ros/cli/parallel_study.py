@@ -61,10 +61,11 @@ def add_parser(sub) -> None:
                    help="groups per (workspace, planner) in the training sets for k > 1 at "
                         "most (default: --max-groups; fewer make retraining cheaper; k = 1 "
                         "trains on every run)")
-    p.add_argument("--train-opt", action="append", default=[], metavar="METHOD.KEY=VALUE",
-                   help="a training option of a retrained method, e.g. dos.members=2 or "
-                        "dos.min_steps=150 (repeatable; default: the shipped models' "
-                        "settings)")
+    p.add_argument("--train-opt", action="append", default=[],
+                   metavar="[K:]METHOD.KEY=VALUE",
+                   help="a training option of a retrained method, e.g. dos.members=2, or "
+                        "for one instance count only, e.g. 4:dos.min_steps=1000 (repeatable; "
+                        "default: the shipped models' settings)")
     p.add_argument("--retrain-k1", action="store_true",
                    help="retrain at k = 1 too (default: the shipped models, trained on single "
                         "runs, stand for it)")
@@ -182,14 +183,19 @@ def ship(study: dict, dest: str, evaluation: str, checks: str = CHECKS, log=prin
 
 
 def _train_opts(items, methods) -> dict:
-    """{method: {key: number}} from --train-opt METHOD.KEY=VALUE items."""
+    """{method: {key: number}} from --train-opt METHOD.KEY=VALUE items, and {k: {method: {key:
+    number}}} from K:METHOD.KEY=VALUE ones."""
     out = {}
     for item in items:
         head, sep, value = item.partition("=")
+        k, colon, head = head.rpartition(":")
         method, dot, key = head.partition(".")
         if not sep or not dot or not key:
-            raise ValueError(f"--train-opt: expected METHOD.KEY=VALUE (e.g. dos.members=2), "
-                             f"got {item!r}")
+            raise ValueError(f"--train-opt: expected [K:]METHOD.KEY=VALUE (e.g. dos.members=2 "
+                             f"or 4:dos.min_steps=1000), got {item!r}")
+        if colon and not (k.isdigit() and int(k) >= 1):
+            raise ValueError(f"--train-opt: {item!r}: {k!r} before ':' must be an instance "
+                             "count (1 or more)")
         if method not in methods:
             raise ValueError(f"--train-opt: {method!r} is not a retrained method (--retrain "
                              f"{' '.join(methods) or 'is empty'})")
@@ -197,7 +203,8 @@ def _train_opts(items, methods) -> dict:
             num = float(value)
         except ValueError:
             raise ValueError(f"--train-opt: {item!r}: the value must be a number") from None
-        out.setdefault(method, {})[key] = int(num) if num.is_integer() else num
+        dest = out.setdefault(int(k), {}) if colon else out
+        dest.setdefault(method, {})[key] = int(num) if num.is_integer() else num
     return out
 
 

@@ -316,7 +316,8 @@ def run_stage(task: dict):
             same = shipped_hash == train.hash()
             info[m] = {"source": "shipped" + (f" (data hash {shipped_hash}: these training "
                                               "profiles)" if same else " (single runs)"),
-                       "seconds": 0.0}
+                       "seconds": 0.0, **_training_record(
+                           getattr(pols[m + SHIPPED_SUFFIX], "manifest", None) or {})}
             continue
         path = os.path.join(out_dir, f"{m}.npz")
         opts = dict((task.get("method_opts") or {}).get(m) or {})
@@ -326,7 +327,7 @@ def run_stage(task: dict):
                     man.get("study_opts", {}) == opts:
                 pols[m] = pol
                 info[m] = {"source": path, "seconds": man.get("train_seconds"),
-                           "opts": opts, "reused": True}
+                           "opts": opts, "reused": True, **_training_record(man)}
                 continue
         os.makedirs(out_dir, exist_ok=True)
         _, pol, tinfo = train_and_save(m, train, path, ws, seed=task["seed"],
@@ -338,9 +339,10 @@ def run_stage(task: dict):
             for key in ("arrays", "arrays_sha256"):
                 man.pop(key, None)
             save_model(path, {**man, "study_opts": opts}, arrays)
-        pol, _ = load_policy(path, method=m)
+        pol, man = load_policy(path, method=m)
         pols[m] = pol
-        info[m] = {"source": path, "seconds": tinfo["seconds"], "opts": opts}
+        info[m] = {"source": path, "seconds": tinfo["seconds"], "opts": opts,
+                   **_training_record(man)}
     cache = task.get("stops_dir")
     cache = os.path.join(cache, f"k{k}", planner) if cache else None
     stops = {"oracle": _stops("oracle", OraclePolicy(), test, ws, None, "")}
@@ -359,6 +361,20 @@ def run_stage(task: dict):
             "training_profiles": len(train),
             "training_workspaces": int(len(np.unique(train.workspace_id))),
             "wall_s": round(time.monotonic() - t0, 2)}
+
+
+def _training_record(manifest: dict) -> dict:
+    """What a retrained file's manifest says of its training: the out-of-fold validation G
+    against best fixed time (DOS: the members' mean, each on its own fold) and the steps run,
+    so options can be chosen on the training workspaces, never on the held-out ones."""
+    val = manifest.get("validation") or {}
+    out = {}
+    if isinstance(val.get("G_vs_best_fixed_time"), (int, float)):
+        out["validation_G_best_fixed_time"] = float(val["G_vs_best_fixed_time"])
+    steps = (manifest.get("params") or {}).get("steps_run")
+    if isinstance(steps, (int, float)):
+        out["steps_run"] = int(steps)
+    return out
 
 
 def _cell_summary(stages: list, ks) -> dict:
@@ -417,6 +433,28 @@ def targets(summary: dict, gain: float = 0.03, g_min: float = 0.3, k_gain: str =
     return out
 
 
+def split_method_opts(method_opts) -> tuple:
+    """({method: opts} for every k, {k: {method: opts}} for one k) from ``method_opts``, whose
+    keys are method names or instance counts (an int key holds that k's {method: opts})."""
+    common, per_k = {}, {}
+    for key, opts in (method_opts or {}).items():
+        if isinstance(key, bool) or not isinstance(key, (str, int)):
+            raise ValueError(f"method_opts: {key!r} is neither a method name nor a k")
+        if isinstance(key, int):
+            per_k[key] = {m: dict(o) for m, o in opts.items()}
+        else:
+            common[key] = dict(opts)
+    return common, per_k
+
+
+def opts_for_k(common: dict, per_k: dict, k: int) -> dict:
+    """The training options of the k stages: the common ones, overridden key by key by k's."""
+    out = {m: dict(o) for m, o in common.items()}
+    for m, o in (per_k.get(int(k)) or {}).items():
+        out.setdefault(m, {}).update(o)
+    return out
+
+
 def _fingerprint(obj) -> str:
     return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
@@ -432,7 +470,8 @@ def parallel_study(dataset_dirs, ks=DEFAULT_KS, ws=DEFAULT_WS, planners=None,
     JSON-ready dict (pass it through ``cli.common.finite``). ``train_groups``: at most this
     many groups per (workspace, planner) in the training sets for k > 1 (default
     ``max_groups``: fewer make retraining cheaper; k = 1 trains on every run).
-    ``method_opts``: {method: training options}. At k = 1 the shipped models stand for the
+    ``method_opts``: {method: training options}, and {k: {method: options}} for one k only
+    (they override the common ones there). At k = 1 the shipped models stand for the
     retrained ones (they were trained on single runs) unless ``retrain_k1``. ``checkpoint``:
     a directory where each finished (k, planner) stage, each model file and each policy's
     stops are kept, so a rerun does only what is missing."""
@@ -464,12 +503,14 @@ def parallel_study(dataset_dirs, ks=DEFAULT_KS, ws=DEFAULT_WS, planners=None,
     train_groups = int(max_groups if train_groups is None else train_groups)
     if train_groups < 1:
         raise ValueError(f"--train-groups: {train_groups} must be 1 or more")
-    method_opts = {m: dict(o) for m, o in (method_opts or {}).items()}
+    method_opts, k_opts = split_method_opts(method_opts)
     config = {**spec, "ws": ws, "seed": seed, "max_groups": int(max_groups),
               "train_groups": train_groups, "models": manifest_path(models)}
     fp = _fingerprint(config)
-    run_key = _fingerprint({"retrain": list(retrain), "method_opts": method_opts,
-                            "retrain_k1": bool(retrain_k1)})
+
+    def run_key(opts):
+        return _fingerprint({"retrain": list(retrain), "method_opts": opts,
+                             "retrain_k1": bool(retrain_k1)})
     ck = os.path.join(checkpoint, fp) if checkpoint else None
     pred_rows = _predicted(full, normaliser, normaliser_models or models, ck, progress)
     if ck:
@@ -514,7 +555,8 @@ def parallel_study(dataset_dirs, ks=DEFAULT_KS, ws=DEFAULT_WS, planners=None,
             tasks.append({"k": k, "planner": planner, "train": train, "test": test, "ws": ws,
                           "seed": seed, "retrain": list(retrain), "shipped": list(SHIPPED),
                           "models": models, "models_out": models_out, "command": command,
-                          "method_opts": method_opts, "run_key": run_key,
+                          "method_opts": opts_for_k(method_opts, k_opts, k),
+                          "run_key": run_key(opts_for_k(method_opts, k_opts, k)),
                           "retrain_k1": bool(retrain_k1),
                           "stops_dir": os.path.join(ck, "stops") if ck else None,
                           "threads": 1 if workers > 1 else None})
@@ -570,6 +612,7 @@ def parallel_study(dataset_dirs, ks=DEFAULT_KS, ws=DEFAULT_WS, planners=None,
                      "ws": [str(w) for w in ws], "planners": planners, "seed": seed,
                      "max_groups": int(max_groups), "train_groups": train_groups,
                      "groups_per_workspace": groups_per_ws, "method_opts": method_opts,
+                     "method_opts_per_k": {str(k): o for k, o in sorted(k_opts.items())},
                      "retrain_k1": bool(retrain_k1),
                      "retrained": list(retrain), "shipped": [m + SHIPPED_SUFFIX
                                                              for m in SHIPPED],
@@ -738,6 +781,23 @@ def markdown(study: dict) -> str:
                                              f" ({f(c[n]['G_fixed_time'], '{:.2f}')})")
                     for n in cn) + " |")
             lines.append("")
+    trained = [(k, planner, name, t) for k in ks
+               for planner, st in study["instances"][k].items()
+               for name, t in (st.get("training") or {}).items()
+               if "validation_G_best_fixed_time" in t]
+    if trained:
+        lines += ["## Retrained models", "", "Out-of-fold validation G against best fixed "
+                  "time on the training workspaces (what chooses training options; the "
+                  "held-out cells above never do), the steps the last member ran, the "
+                  "options given.", "",
+                  "| k | planner | method | validation G | steps | options |",
+                  "|---|---|---|---|---|---|"]
+        for k, planner, name, t in trained:
+            opts = ", ".join(f"{key}={v}" for key, v in sorted((t.get("opts") or {}).items()))
+            lines.append(f"| {k} | {planner} | {name} | "
+                         f"{f(t['validation_G_best_fixed_time'])} | {t.get('steps_run', '')} | "
+                         f"{opts or 'the shipped settings'} |")
+        lines.append("")
     ship = study.get("shipped_model_sets")
     if ship:
         lines += ["## Model sets per k", "", "Each file through the shipping gate (not below "
