@@ -340,12 +340,12 @@ def test_the_shipped_report_is_what_its_json_renders():
     import json
     import os
 
+    from _scripts import ROOT
     from metareason_ros.core.evaluation.parallel import markdown
 
-    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-    with open(os.path.join(root, "reports", "parallel.json"), encoding="utf-8") as f:
+    with open(os.path.join(ROOT, "reports", "parallel.json"), encoding="utf-8") as f:
         study = json.load(f)
-    with open(os.path.join(root, "reports", "parallel.md"), encoding="utf-8") as f:
+    with open(os.path.join(ROOT, "reports", "parallel.md"), encoding="utf-8") as f:
         shipped = f.read()
     assert markdown(study) + "\n" == shipped
     assert "## Retrained models" in shipped

@@ -536,6 +536,7 @@ def parallel_study(dataset_dirs, ks=DEFAULT_KS, ws=DEFAULT_WS, planners=None,
         derived, groups, _ = sets["test"]
         pairs = set(zip(derived.workspace_id.tolist(), np.asarray(derived.planner).tolist()))
         groups_per_ws[str(k)] = round(len(groups) / max(len(pairs), 1), 3)
+        k_method_opts = opts_for_k(method_opts, k_opts, k)
         for planner in planners:
             split = {}
             for part, (derived, groups, pred) in sets.items():
@@ -555,8 +556,7 @@ def parallel_study(dataset_dirs, ks=DEFAULT_KS, ws=DEFAULT_WS, planners=None,
             tasks.append({"k": k, "planner": planner, "train": train, "test": test, "ws": ws,
                           "seed": seed, "retrain": list(retrain), "shipped": list(SHIPPED),
                           "models": models, "models_out": models_out, "command": command,
-                          "method_opts": opts_for_k(method_opts, k_opts, k),
-                          "run_key": run_key(opts_for_k(method_opts, k_opts, k)),
+                          "method_opts": k_method_opts, "run_key": run_key(k_method_opts),
                           "retrain_k1": bool(retrain_k1),
                           "stops_dir": os.path.join(ck, "stops") if ck else None,
                           "threads": 1 if workers > 1 else None})
