@@ -29,10 +29,10 @@ import time
 import numpy as np
 
 from metareason_ros.cli.common import finite
-from metareason_ros.core.evaluation.protocol import evaluate, summarise
-from metareason_ros.core.policies.data import load_many
+from metareason_ros.offline.evaluation.scoring import evaluate, summarise
+from metareason_ros.offline.training.profilesets import load_many
 from metareason_ros.core.policies.registry import load_policy_for
-from metareason_ros.core.evaluation.training import train_method
+from metareason_ros.offline.training.policy_training import train_method
 
 WS = (0.8, 0.6, 0.4, 0.2)
 SHIPPED = ("fixed_time", "best_fixed_time", "model_based", "dos")
@@ -43,7 +43,7 @@ def _log(msg: str) -> None:
 
 
 def ceiling(data_dirs, models: str, planner: str, fractions, seed: int) -> dict:
-    """{w: {column: row}} as core.evaluation.evaluate, for one planner."""
+    """{w: {column: row}} as offline.evaluation.scoring.evaluate, for one planner."""
     t0 = time.monotonic()
     data = load_many(data_dirs, planner=planner, normaliser="cnn", model_dir=models)
     train, test = data.subset(~data.held_out), data.subset(data.held_out)

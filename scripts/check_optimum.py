@@ -6,7 +6,7 @@
 For workspaces drawn evenly from each published dataset (and the bundled sample map with its
 demo start and goal), runs each planner for --time seconds (seeded; the "cpu" clock counts the
 worker process's CPU time, so other load does not shorten a run) and compares the best of those
-long runs with (a) the lattice optimum (core/optimum/lattice.py) computed here and (b) the
+long runs with (a) the lattice optimum (offline/optimum/lattice.py) computed here and (b) the
 optimum the dataset stores and scores with (``best_known_optimum``: the lattice of the method
 that searched it, the reference runs and every run's final cost) and (c) the optimum the
 current method stores (``method_optimum``: the lattice found here, combined with the same
@@ -26,8 +26,9 @@ import time
 
 import numpy as np
 
-from metareason_ros.core.data.datasets import dataset_robot, load_dataset, pool_map
-from metareason_ros.core.optimum.lattice import METHOD, lattice_optimum
+from metareason_ros.core.process_pool import pool_map
+from metareason_ros.offline.generation.datasets import dataset_robot, load_dataset
+from metareason_ros.offline.optimum.lattice import METHOD, lattice_optimum
 from metareason_ros.core.planning.planner import PlannerSpec, PlanningContext, RunConfig
 
 ENVS = ("two_passages", "forest", "maze", "bugtrap", "rooms")

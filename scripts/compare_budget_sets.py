@@ -12,7 +12,7 @@ import json
 
 import numpy as np
 
-from metareason_ros.core.evaluation.protocol import gap_closed
+from metareason_ros.offline.evaluation.scoring import gap_closed
 
 
 def compare(five: dict, one: dict, methods) -> dict:

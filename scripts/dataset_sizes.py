@@ -16,7 +16,7 @@ import sys
 import numpy as np
 
 from metareason_ros.cli.reproduce import TRAINING_ENVS
-from metareason_ros.core.data.datasets import load_dataset
+from metareason_ros.offline.generation.datasets import load_dataset
 
 TARGETS = {"training_profiles": 1000, "held_out_profiles": 250, "held_out_workspaces": 50}
 

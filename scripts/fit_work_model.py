@@ -21,7 +21,7 @@ import time
 
 import numpy as np
 
-from metareason_ros.core.data import distributions
+from metareason_ros.offline.generation import distributions
 from metareason_ros.core.planning.planner import (WORK_MODEL, PlannerSpec, PlanningContext,
                                                   RunConfig, work_model)
 

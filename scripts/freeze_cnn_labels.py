@@ -16,7 +16,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
 def main() -> None:
-    from metareason_ros.core.data.datasets import is_held_out, load_dataset
+    from metareason_ros.offline.generation.datasets import is_held_out, load_dataset
 
     models = sys.argv[1] if len(sys.argv) > 1 else os.path.join(ROOT, "models")
     with open(os.path.join(models, "normaliser", "cnn.json"), encoding="utf-8") as f:

@@ -72,7 +72,7 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 if ROOT not in sys.path:
     sys.path.insert(0, ROOT)
 
-from metareason_ros.core.data.datasets import (GenerateSpec, dataset_robot,  # noqa: E402
+from metareason_ros.offline.generation.datasets import (GenerateSpec, dataset_robot,  # noqa: E402
                                                derive_seed, load_dataset)
 from metareason_ros.core.planning import planner as planning  # noqa: E402
 from metareason_ros.core.planning.planner import (ANYTIME_PLANNERS, PlannerSpec,  # noqa: E402
@@ -453,7 +453,7 @@ def summarise(cases, running_time: float, ws=WS, dataset_gain: dict | None = Non
 def dataset_gains(ds, planners, ks, windows=((0.15, 0.25), (0.4, 0.5), (0.9, 1.0))) -> dict:
     """{planner: {k: {"a-b": mean relative improvement of the best-of-k profile from a to b
     seconds}}} from a dataset's profiles (every workspace; k = 1: the runs themselves)."""
-    from metareason_ros.core.evaluation.parallel import at_instances
+    from metareason_ros.offline.studies.instances import at_instances
 
     out: dict = {}
     dt = ds.running_time / ds.steps

@@ -18,7 +18,7 @@ import numpy as np
 
 W = (0.8, 0.6, 0.4, 0.2)
 
-from metareason_ros.core.data.datasets import (combined_optimum, load_dataset, read_manifest,
+from metareason_ros.offline.generation.datasets import (combined_optimum, load_dataset, read_manifest,
                                                read_optima, searched_optima)
 
 

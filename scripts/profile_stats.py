@@ -13,7 +13,7 @@ from collections import Counter
 
 import numpy as np
 
-from metareason_ros.core.data import datasets
+from metareason_ros.offline.generation import datasets
 
 
 def stats(ds) -> dict:

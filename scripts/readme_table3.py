@@ -11,7 +11,7 @@ import json
 import math
 import sys
 
-from metareason_ros.core.evaluation import paper
+from metareason_ros.offline.evaluation import paper
 
 METHODS = ("oracle", "fixed_time", "best_fixed_time", "fixed_quality", "model_based", "mlp",
            "rnn", "dos")

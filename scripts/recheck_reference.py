@@ -10,7 +10,7 @@ the best route (the label is an upper bound, not the optimum); the dataset is no
 import argparse
 import json
 
-from metareason_ros.core.data.datasets import dataset_robot, load_dataset
+from metareason_ros.offline.generation.datasets import dataset_robot, load_dataset
 from metareason_ros.core.planning.planner import PlannerSpec, PlanningContext, RunConfig
 
 

@@ -93,7 +93,7 @@ def table2b(r: Reports) -> str:
 
 
 def table1(r: Reports) -> str:
-    from metareason_ros.core.evaluation import paper
+    from metareason_ros.offline.evaluation import paper
 
     t1 = r["normaliser.json"]["table_1"]
     names = ("straight_line", "geodesic", "footprint_geodesic", "cnn_net", "cnn", "ground_truth")
@@ -382,7 +382,7 @@ def _acc(r: Reports, name: str, dists) -> list:
 
 
 def _paper_t1() -> list:
-    from metareason_ros.core.evaluation import paper
+    from metareason_ros.offline.evaluation import paper
 
     return list(paper.TABLE_1.values())
 

@@ -1,4 +1,4 @@
-"""Ship a trained model set through the gate (core/evaluation/gate.py), or judge a shipped one.
+"""Ship a trained model set through the gate (offline/evaluation/gate.py), or judge a shipped one.
 
     # copy the candidates that pass into DEST (a refused one leaves DEST's file, or none):
     .venv/bin/python scripts/ship_models.py --candidates DIR --evaluation DIR/table3.json \

@@ -6,7 +6,7 @@ shipped fixed time, best fixed time and DOS scored with q through the floored CN
 
 1. The oracle's stop step and its paired gain over fixed time, decomposed into the variance
    between the seeds of one workspace and between workspaces
-   (``core.evaluation.variance``: the one-way random-effects ANOVA estimator), and the share of
+   (``offline.evaluation.variance``: the one-way random-effects ANOVA estimator), and the share of
    the oracle's gain that comes from runs whose best stop lies after fixed time's.
 2. A flexible learner of the past: fitted continuation values with gradient-boosted trees
    (LightGBM; ``requirements-analysis.txt``). Per (planner,
@@ -45,8 +45,8 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
 from metareason_ros.cli.common import finite  # noqa: E402
-from metareason_ros.core.evaluation.protocol import evaluate, summarise  # noqa: E402
-from metareason_ros.core.evaluation.variance import (variance_components,  # noqa: E402
+from metareason_ros.offline.evaluation.scoring import evaluate, summarise  # noqa: E402
+from metareason_ros.offline.evaluation.variance import (variance_components,  # noqa: E402
                                                      within_share_ci)
 from metareason_ros.core.planning.profile import features as profile_features  # noqa: E402
 from metareason_ros.core.policies.base import gain_ratio, levels_of  # noqa: E402
@@ -263,10 +263,10 @@ def seen_through(args, test):
     """The test profiles as the shipped policies see them in Table III: q through the named
     normaliser (the floored CNN), predicted for the held-out workspaces only (their footprint
     routes: about 3 s of one core each, kept in the route store)."""
-    from metareason_ros.core.data.datasets import ProfileDataset, dataset_robot, load_dataset
-    from metareason_ros.core.normalise.loading import load_normaliser
+    from metareason_ros.offline.generation.datasets import ProfileDataset, dataset_robot, load_dataset
+    from metareason_ros.core.normalise.named import load_normaliser
     from metareason_ros.core.normalise.normalisers import fill_routes
-    from metareason_ros.core.policies.data import held_out_rows, profile_set
+    from metareason_ros.offline.training.profilesets import held_out_rows, profile_set
 
     ds = ProfileDataset.concat([load_dataset(p) for p in args.data])
     held = held_out_rows(ds)
@@ -288,7 +288,7 @@ def seen_through(args, test):
 def study(args, planner: str) -> dict:
     """Every figure of one planner: the ground-truth set trains the learner; the shipped
     policies are scored on the test profiles seen through the normaliser, as in Table III."""
-    from metareason_ros.core.policies.data import load_many
+    from metareason_ros.offline.training.profilesets import load_many
     from metareason_ros.core.policies.registry import load_policy_for
 
     t0 = time.monotonic()

@@ -12,8 +12,8 @@ import argparse
 import json
 import time
 
-from metareason_ros.core.data import distributions
-from metareason_ros.core.data.datasets import (GenerateSpec, derive_seed, profile_run_config,
+from metareason_ros.offline.generation import distributions
+from metareason_ros.offline.generation.datasets import (GenerateSpec, derive_seed, profile_run_config,
                                                read_manifest, reference_run_config)
 from metareason_ros.core.planning.planner import PlannerSpec, PlanningContext
 

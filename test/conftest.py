@@ -19,7 +19,7 @@ atexit.register(shutil.rmtree, os.environ["METAREASON_CACHE_DIR"], True)
 
 @pytest.fixture(scope="session")
 def two_passage_problem():
-    from metareason_ros.core.data.distributions import two_passages
+    from metareason_ros.offline.generation.distributions import two_passages
 
     return two_passages(0)
 

@@ -28,7 +28,7 @@ def dataset(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def study(dataset):
-    from metareason_ros.core.evaluation.budget import budget_study
+    from metareason_ros.offline.studies.budget import budget_study
 
     return budget_study([dataset], budgets=BUDGETS, methods=METHODS, progress=False, seed=0)
 
@@ -73,9 +73,9 @@ def test_the_values_the_study_can_know(dataset, study):
     (G 0); the oracle's U is the best stop of each held-out profile cut to the budget; the
     timeout's U at a budget cut from the recorded run is that run's utility at the step the
     budget ends (its q there, t = 1 of the shorter budget)."""
-    from metareason_ros.core.data.datasets import load_dataset
-    from metareason_ros.core.evaluation.protocol import mean_utilities
-    from metareason_ros.core.policies.data import load_many, profile_set
+    from metareason_ros.offline.generation.datasets import load_dataset
+    from metareason_ros.offline.evaluation.scoring import mean_utilities
+    from metareason_ros.offline.training.profilesets import load_many, profile_set
 
     ds = load_dataset(dataset)
     full = load_many([dataset], planner="RRTstar")  # the recorded 0.4 s profiles
@@ -97,7 +97,7 @@ def test_the_values_the_study_can_know(dataset, study):
 
 
 def test_profile_shape_tells_one_dominant_jump_from_many_small_rises():
-    from metareason_ros.core.evaluation.budget import profile_shape
+    from metareason_ros.offline.studies.budget import profile_shape
 
     T = 10
     jump = np.r_[np.zeros(4), np.full(T - 3, 0.625)]  # one rise of 0.625 at step 4, then flat
@@ -128,7 +128,7 @@ def _numbers(study):
 def test_a_process_pool_gives_the_numbers_of_one_process(dataset, study):
     """The stages on two processes (one torch thread each) score exactly what one process does,
     a torch-trained method included."""
-    from metareason_ros.core.evaluation.budget import budget_study
+    from metareason_ros.offline.studies.budget import budget_study
 
     kw = dict(budgets=BUDGETS, methods=METHODS + ["dos"], progress=False, seed=0,
               method_opts={"dos": {"epochs": 2, "min_steps": 4, "eval_every": 2}})
@@ -144,8 +144,8 @@ def test_a_process_pool_gives_the_numbers_of_one_process(dataset, study):
 def test_recorded_budget_is_the_identity_and_matches_load_many(dataset):
     """At the recorded budget the derived profiles are the dataset's own, and the sets the study
     trains and tests on are the ones `metareason train` / `evaluate` build (load_many)."""
-    from metareason_ros.core.data.datasets import load_dataset
-    from metareason_ros.core.policies.data import load_many, profile_set
+    from metareason_ros.offline.generation.datasets import load_dataset
+    from metareason_ros.offline.training.profilesets import load_many, profile_set
 
     ds = load_dataset(dataset)
     same = ds.at_budget(0.4, ds.steps)
@@ -210,11 +210,11 @@ def test_k_instances_at_a_budget_are_the_best_of_k_runs_cut_to_it(dataset):
     import dataclasses
     from types import SimpleNamespace
 
-    from metareason_ros.core.data.datasets import load_dataset
-    from metareason_ros.core.evaluation.budget import _per_row, budget_study
-    from metareason_ros.core.evaluation.parallel import at_instances
-    from metareason_ros.core.evaluation.protocol import mean_utilities
-    from metareason_ros.core.policies.data import profile_set
+    from metareason_ros.offline.generation.datasets import load_dataset
+    from metareason_ros.offline.studies.budget import _per_row, budget_study
+    from metareason_ros.offline.studies.instances import at_instances
+    from metareason_ros.offline.evaluation.scoring import mean_utilities
+    from metareason_ros.offline.training.profilesets import profile_set
 
     study2 = budget_study([dataset], budgets=(0.2,), methods=["fixed_time"], progress=False,
                           seed=0, instances=2)

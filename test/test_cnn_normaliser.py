@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from metareason_ros.core.normalise.cnn import (ROUTE_CAP, CNNConfig, CNNNormaliser,
-                                               NormaliserFileError, RouteFeatures, _net,
-                                               accuracy, encode, fit, problem_arrays)
+                                               NormaliserFileError, RouteFeatures, _net, encode)
+from metareason_ros.offline.training.cnn_training import accuracy, fit, problem_arrays
 from metareason_ros.core.normalise.normalisers import Geodesic, StraightLine
 from metareason_ros.core.world.workspace import Workspace
 
@@ -141,8 +141,8 @@ def test_a_pickled_cnn_file_with_a_matching_hash_is_refused_and_never_runs(tmp_p
     import torch
     from _payloads import cnn_files
 
-    from metareason_ros.core.normalise.loading import load_normaliser
-    from metareason_ros.nodes.loading import ModelLoadError, load_normaliser as node_load
+    from metareason_ros.core.normalise.named import load_normaliser
+    from metareason_ros.core.models import ModelLoadError, load_normaliser as node_load
 
     marker = tmp_path / "ran"
     pt = cnn_files(tmp_path, marker)

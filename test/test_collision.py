@@ -8,7 +8,7 @@ import pytest
 
 from metareason_ros.core.world.collision import (BLOCKED, FREE, CSpaceMap, exact_collides,
                                                  squares_touch_polygon, touched_cells)
-from metareason_ros.core.data.distributions import two_passages
+from metareason_ros.offline.generation.distributions import two_passages
 from metareason_ros.core.world.robot import Robot
 from metareason_ros.core.world.workspace import Workspace
 

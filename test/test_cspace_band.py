@@ -13,8 +13,8 @@ import time
 import numpy as np
 import pytest
 
-from metareason_ros.bench import maps
-from metareason_ros.core.data import distributions
+from metareason_ros.offline.bench import maps
+from metareason_ros.offline.generation import distributions
 from metareason_ros.core.planning.planner import PlannerSpec, PlanningContext, RunConfig
 from metareason_ros.core.planning.worker import PlanningWorker
 from metareason_ros.core.world.collision import BLOCKED, FREE, UNCERTAIN, CSpaceMap

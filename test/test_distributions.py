@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from metareason_ros.core.data import distributions as D
+from metareason_ros.offline.generation import distributions as D
 from metareason_ros.core.world.collision import exact_collides
 from metareason_ros.core.world.robot import Robot
 

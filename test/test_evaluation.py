@@ -3,10 +3,10 @@ import math
 
 import numpy as np
 
-from metareason_ros.core.evaluation.protocol import (ci95, evaluate, gap_closed, gap_closed_ci,
+from metareason_ros.offline.evaluation.scoring import (ci95, evaluate, gap_closed, gap_closed_ci,
                                                      summarise)
 from metareason_ros.core.policies.simple import FixedTimePolicy, RandomStopPolicy
-from metareason_ros.core.policies.synthetic import synthetic_profiles
+from metareason_ros.offline.training.synthetic_profiles import synthetic_profiles
 
 
 def test_gap_and_ci_by_hand():

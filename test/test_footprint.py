@@ -8,9 +8,9 @@ import os
 import numpy as np
 import pytest
 
-from metareason_ros.core.data.datasets import (DatasetError, GenerateSpec, ReferenceSpec,
+from metareason_ros.offline.generation.datasets import (DatasetError, GenerateSpec, ReferenceSpec,
                                                dataset_robot)
-from metareason_ros.core.normalise.loading import NormaliserRobotError, load_normaliser
+from metareason_ros.core.normalise.named import NormaliserRobotError, load_normaliser
 from metareason_ros.core.normalise.normalisers import Geodesic, StraightLine
 from metareason_ros.core.world.robot import FootprintError, Robot, same_robot
 from metareason_ros.core.world.workspace import Workspace
@@ -90,8 +90,8 @@ def test_the_geodesic_uses_the_robots_own_disc():
 
 
 def test_a_cnn_of_another_robot_is_refused_and_auto_falls_back(tmp_path):
-    from metareason_ros.nodes.loading import ModelLoadError
-    from metareason_ros.nodes.loading import load_normaliser as node_load
+    from metareason_ros.core.models import ModelLoadError
+    from metareason_ros.core.models import load_normaliser as node_load
 
     models = os.path.join(ROOT, "models")
     small = Robot.from_flat(SMALL)
@@ -107,7 +107,7 @@ def test_a_cnn_of_another_robot_is_refused_and_auto_falls_back(tmp_path):
 
 
 def test_datasets_of_two_robots_are_not_mixed(tmp_path):
-    from metareason_ros.core.data.datasets import common_robot
+    from metareason_ros.offline.generation.datasets import common_robot
 
     class Fake:
         def __init__(self, footprint):

@@ -11,7 +11,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from _procs import children, signal_when, has_parquet
-from metareason_ros.core.data.datasets import (DatasetError, GenerateSpec, ReferenceSpec, generate,
+from metareason_ros.offline.generation.datasets import (DatasetError, GenerateSpec, ReferenceSpec, generate,
                                                load_dataset)
 
 pytestmark = pytest.mark.slow
@@ -205,7 +205,7 @@ def test_ctrl_c_drops_the_queue_and_keeps_what_is_done(tmp_path):
 _POOL_TERMINATED = """
 import signal, sys, threading, time
 from metareason_ros.cli.main import Terminated, _raise_terminated
-from metareason_ros.core.data.datasets import pool_map
+from metareason_ros.core.process_pool import pool_map
 
 signal.signal(signal.SIGTERM, _raise_terminated)
 
@@ -260,7 +260,7 @@ def test_unwritable_output_and_spec_mismatch(tmp_path, own_dataset):
 def test_a_second_writer_of_one_dataset_is_refused_until_the_first_ends(own_dataset):
     """Two generate commands on one directory would both run the units neither has finished
     (duplicates): the second is refused, naming the first's pid, and goes on once it ends."""
-    from metareason_ros.core.data.datasets import DatasetWriter
+    from metareason_ros.offline.generation.datasets import DatasetWriter
 
     first = DatasetWriter(own_dataset, _spec())
     first.prepare()
@@ -299,7 +299,7 @@ def test_a_dataset_grows_but_never_shrinks(tmp_path, local_dataset):
 
 
 def test_scoring_optimum_is_leave_one_out():
-    from metareason_ros.core.data.datasets import scoring_optimum
+    from metareason_ros.offline.generation.datasets import scoring_optimum
 
     wid = np.array([0, 0, 0, 1, 1])
     final = np.array([10.0, 8.0, 9.0, 5.0, np.nan])

@@ -23,7 +23,7 @@ def _script():
 
 def test_hybrid_is_valid_never_longer_than_its_best_input_and_the_report_is_finite():
     hs = _script()
-    from metareason_ros.core.data.datasets import dataset_robot, load_dataset
+    from metareason_ros.offline.generation.datasets import dataset_robot, load_dataset
     from metareason_ros.core.planning.planner import PlanningContext, RunConfig
 
     ds = load_dataset(DATA)

@@ -10,13 +10,13 @@ import pytest
 
 from metareason_ros.cli.common import dump_json, finite
 from metareason_ros.cli.shipping import gate_in_place, record, ship
-from metareason_ros.core.evaluation.gate import CellDiff, cell_diff, judge, judge_table3
-from metareason_ros.core.evaluation.protocol import evaluate
+from metareason_ros.offline.evaluation.gate import CellDiff, cell_diff, judge, judge_table3
+from metareason_ros.offline.evaluation.scoring import evaluate
 from metareason_ros.core.modelfiles import read_manifest
 from metareason_ros.core.policies.registry import load_policy_for, save_policy
 from metareason_ros.core.policies.simple import BestFixedTimePolicy, FixedTimePolicy
-from metareason_ros.core.policies.synthetic import synthetic_profiles
-from metareason_ros.nodes.loading import (AUTO_POLICIES, below_fixed_time_warning, load_policy,
+from metareason_ros.offline.training.synthetic_profiles import synthetic_profiles
+from metareason_ros.core.models import (AUTO_POLICIES, below_fixed_time_warning, load_policy,
                                           shipped_manifests)
 
 WS = (0.8, 0.6, 0.4, 0.2)
@@ -125,7 +125,7 @@ def test_the_gate_is_the_paired_test_of_table_iii(profiles):
     train, test = profiles
     pols = {"fixed_time": FixedTimePolicy.fit(train, WS), "best_fixed_time": stops_at_once()}
     res = evaluate(pols, test, WS)
-    from metareason_ros.core.evaluation.protocol import utilities_of
+    from metareason_ros.offline.evaluation.scoring import utilities_of
 
     u_bad = utilities_of(pols["best_fixed_time"], test, 0.6)
     u_ft = utilities_of(pols["fixed_time"], test, 0.6)
@@ -200,13 +200,13 @@ def test_only_gate_removes_the_refused_files_and_their_rows(profiles, tmp_path):
     goes, Table III (JSON and report) loses its rows, which move apart (``not_shipped``), and
     every other method's figures and summary stay exactly those of the evaluation."""
     from metareason_ros.cli.reproduce import gate_shipped, table3_markdown
-    from metareason_ros.core.evaluation.protocol import summarise
+    from metareason_ros.offline.evaluation.scoring import summarise
 
     train, test = profiles
     models, out = str(tmp_path / "models"), tmp_path / "reports"
     out.mkdir()
     _write(models, FixedTimePolicy.fit(train, WS), "fixed_time")
-    from metareason_ros.core.evaluation.training import train_method
+    from metareason_ros.offline.training.policy_training import train_method
 
     _write(models, train_method("model_based", train, WS)[0], "model_based")
     bad = _write(models, stops_at_once(), "best_fixed_time")

@@ -6,9 +6,8 @@ import signal
 
 from metareason_ros.cli.shipping import gate_in_place
 from metareason_ros.core.policies.simple import FixedTimePolicy
-from metareason_ros.core.policies.synthetic import synthetic_profiles
-from metareason_ros.nodes import harness
-
+from metareason_ros.offline.training.synthetic_profiles import synthetic_profiles
+from metareason_ros.testing import harness
 from test_model_gate import PLANNER, WS, _evaluation, _write, stops_at_once
 
 STARTUP = 60.0

@@ -11,8 +11,8 @@ from metareason_ros.core.modelfiles import (MANIFEST_KEY, ModelFileError, load_m
                                             manifest_path, save_model)
 from metareason_ros.core.policies import load_policy_for
 from metareason_ros.core.policies.registry import METHODS, load_policy
-from metareason_ros.core.policies.synthetic import synthetic_profiles
-from metareason_ros.core.evaluation.training import train_and_save
+from metareason_ros.offline.training.synthetic_profiles import synthetic_profiles
+from metareason_ros.offline.training.policy_training import train_and_save
 
 TINY = {"mlp": dict(epochs=1, hidden=(8, 8), rows_per_epoch=2000),
         "rnn": dict(epochs=1, hidden=8, batch=32),
@@ -165,7 +165,7 @@ def test_a_policy_file_carrying_a_pickle_payload_is_refused_and_never_runs(tmp_p
     pickle allowed: the file is a live payload)."""
     from _payloads import policy_npz
 
-    from metareason_ros.nodes.loading import ModelLoadError, load_policy as node_load_policy
+    from metareason_ros.core.models import ModelLoadError, load_policy as node_load_policy
 
     marker = tmp_path / "ran"
     path = policy_npz(tmp_path / "policies" / "RRTstar" / "dos.npz", marker)

@@ -19,7 +19,8 @@ from metareason_ros.core.world.collision import exact_collides
 from metareason_ros.core.world.robot import Robot
 from metareason_ros.core.world.workspace import Workspace
 from metareason_ros.nodes import conversions as conv
-from metareason_ros.nodes import harness, interfaces
+from metareason_ros.nodes import interfaces
+from metareason_ros.testing import harness
 from metareason_ros.nodes import protocol as proto
 
 pytestmark = pytest.mark.skipif(interfaces.compute_path_to_pose()[0] is None,

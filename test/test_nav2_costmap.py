@@ -11,8 +11,8 @@ The same scenario is `metareason bench costmap`.
 import pytest
 
 from metareason_ros.cli.bench_costmap import scenario
-from metareason_ros.nodes import harness, interfaces
-
+from metareason_ros.nodes import interfaces
+from metareason_ros.testing import harness
 pytestmark = [
     pytest.mark.slow,
     pytest.mark.skipif(interfaces.compute_path_to_pose()[0] is None,

@@ -16,8 +16,9 @@ from metareason_ros.core.world.collision import exact_collides
 from metareason_ros.core.world.robot import L_SHAPE, Robot
 from metareason_ros.core.world.workspace import Workspace
 from metareason_ros.nodes import conversions as conv
-from metareason_ros.nodes import harness, interfaces
-from metareason_ros.nodes.tf_broadcast import TfBroadcaster
+from metareason_ros.nodes import interfaces
+from metareason_ros.testing import harness
+from metareason_ros.testing.tf_broadcast import TfBroadcaster
 from metareason_ros.nodes.tf_lookup import compose, invert, tf_backend
 
 from test_nav2 import FOOTPRINT, GOAL, IN_WALL, START, STARTUP, Nav2Stack, _result

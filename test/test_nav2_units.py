@@ -125,7 +125,7 @@ def test_result_codes_come_from_the_result_types_constants():
 def test_costmap_values_and_the_lethal_only_workspace():
     from metareason_ros.core.world.workspace import Workspace
     from metareason_ros.nodes import conversions as conv
-    from metareason_ros.nodes.nav2_costmap import costmap_msg, inflated_costs, translate
+    from metareason_ros.testing.nav2_costmap import costmap_msg, inflated_costs, translate
 
     assert translate(np.array([0, 1, 128, 252, 253, 254, 255])).tolist() == \
         [0, 1, 50, 98, 99, 100, -1]

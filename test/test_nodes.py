@@ -26,7 +26,7 @@ from _procs import children
 from metareason_ros.core.world.workspace import Workspace
 from metareason_ros.data import SAMPLE_MAP
 from metareason_ros.nodes import conversions as conv
-from metareason_ros.nodes import harness
+from metareason_ros.testing import harness
 from metareason_ros.nodes import protocol as proto
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -960,7 +960,7 @@ def test_shipped_models_plan_inside_the_nodes(make_stack, bundled):
     """The package's models/ (found by default): the DOS policy and the CNN normaliser run in
     the meta-reasoner process; its predicted optimum is the CNN's on this map, and its decisions
     are the DOS policy's on the profile the planner published."""
-    from metareason_ros.core.normalise.loading import load_normaliser
+    from metareason_ros.core.normalise.named import load_normaliser
     from metareason_ros.core.policies import EpisodeContext, load_policy_for
 
     ws, start, goal = bundled  # the bundled sample map, as `metareason demo` publishes it

@@ -10,9 +10,8 @@ import pytest
 import yaml
 
 from metareason_ros.core.policies.base import EpisodeContext
-from metareason_ros.nodes import fallbacks
-from metareason_ros.nodes import loading
-
+from metareason_ros.core.policies import builtin as fallbacks
+from metareason_ros.core import models as loading
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
@@ -252,7 +251,7 @@ def test_a_model_file_of_another_planner_and_a_w_out_of_range_are_refused(tmp_pa
 
 def test_budget_note_says_when_an_episode_runs_another_budget_than_the_policy_learned():
     from metareason_ros.core.policies import load_policy_for
-    from metareason_ros.nodes.loading import budget_note, default_model_dir
+    from metareason_ros.core.models import budget_note, default_model_dir
 
     dos = load_policy_for(default_model_dir(), "dos", "RRTstar", 0.8)
     trained = dos.manifest["data"]["running_time"]
@@ -261,13 +260,13 @@ def test_budget_note_says_when_an_episode_runs_another_budget_than_the_policy_le
     note = budget_note(dos, 3.0, default_model_dir())
     assert "trained for a 1 s budget" in note and "runs 3 s" in note
     assert "No dos model for 3 s" in note and "budgets/3s/policies" in note  # where one goes
-    from metareason_ros.nodes.fallbacks import FractionPolicy
+    from metareason_ros.core.policies.builtin import FractionPolicy
 
     assert budget_note(FractionPolicy(0.5), 5.0) == ""  # a built-in rule learned no budget
 
 
 def test_budget_model_dirs_are_found_by_their_running_time(tmp_path):
-    from metareason_ros.nodes.loading import budget_model_dir, budget_model_dirs
+    from metareason_ros.core.models import budget_model_dir, budget_model_dirs
 
     for name in ("5s", "2.5s", "budget7", "0s"):
         (tmp_path / "budgets" / name).mkdir(parents=True)

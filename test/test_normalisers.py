@@ -40,7 +40,7 @@ def test_geodesic_falls_back_when_inflation_disconnects():
 
 
 def test_coarsened_march_agrees_with_the_full_grid_on_a_large_map():
-    from metareason_ros.core.data import distributions
+    from metareason_ros.offline.generation import distributions
 
     p = distributions.sample("two_passages", 7)  # 500 x 500: marched on 4 x 4 blocks
     coarse, full = Geodesic(), Geodesic(max_cells=10**7)
@@ -55,7 +55,7 @@ def test_coarsened_march_agrees_with_the_full_grid_on_a_large_map():
 def test_load_normaliser_names_and_errors(tmp_path):
     import pytest
 
-    from metareason_ros.core.normalise.loading import load_normaliser
+    from metareason_ros.core.normalise.named import load_normaliser
 
     assert isinstance(load_normaliser("geodesic"), Geodesic)
     with pytest.raises(ValueError, match="unknown name 'nope'"):
@@ -159,9 +159,9 @@ def test_footprint_geodesic_and_the_cnn_floor_on_the_sample_map():
 
     import yaml
 
-    from metareason_ros.core.normalise.loading import load_normaliser
+    from metareason_ros.core.normalise.named import load_normaliser
     from metareason_ros.core.normalise.normalisers import FootprintGeodesic
-    from metareason_ros.core.optimum.lattice import lattice_optimum
+    from metareason_ros.offline.optimum.lattice import lattice_optimum
     from metareason_ros.core.planning.planner import PlanningContext
     from metareason_ros.data import SAMPLE_MAP
 

@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from metareason_ros.core.optimum.lattice import OptimumResult, combine, lattice_optimum
+from metareason_ros.offline.optimum.lattice import OptimumResult, combine, lattice_optimum
 from metareason_ros.core.planning.planner import (PlannerSpec, PlanningContext, PlanningError,
                                                   RunConfig)
 from metareason_ros.core.world.robot import Robot
@@ -86,7 +86,7 @@ def test_combine_takes_the_least_and_says_where_it_came_from():
 def test_vertex_moves_and_partial_shortcuts_straighten_a_bent_path():
     """A path bent away from the straight line on an open map: the single-vertex moves and the
     partial shortcuts (each alone) shorten it toward the straight line, never into a wall."""
-    from metareason_ros.core.optimum import _search
+    from metareason_ros.offline.optimum import _search
 
     ctx = _ctx(_open_map())
     cs = ctx.cspace
@@ -111,7 +111,7 @@ def test_both_searches_find_the_turning_direction_a_weighted_one_misses():
     finds the shorter direction."""
     import os
 
-    from metareason_ros.core.data.datasets import dataset_robot, load_dataset
+    from metareason_ros.offline.generation.datasets import dataset_robot, load_dataset
 
     ds = load_dataset(os.path.join(os.path.dirname(__file__), "..", "data", "published",
                                    "two_passages"))

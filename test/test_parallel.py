@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from metareason_ros.core.data.datasets import ProfileDataset, scoring_optimum
-from metareason_ros.core.evaluation.parallel import (at_instances, best_of_k, draw_groups,
+from metareason_ros.offline.generation.datasets import ProfileDataset, scoring_optimum
+from metareason_ros.offline.studies.instances import (at_instances, best_of_k, draw_groups,
                                                      group_optimum, instance_groups,
                                                      instances_model_dir, targets)
 
@@ -212,7 +212,7 @@ def test_cli_errors_name_the_option(argv, message, capsys):
 
 def test_train_opts_for_every_k_and_for_one_k():
     from metareason_ros.cli.parallel_study import _train_opts
-    from metareason_ros.core.evaluation.parallel import opts_for_k, split_method_opts
+    from metareason_ros.offline.studies.instances import opts_for_k, split_method_opts
 
     got = _train_opts(["dos.members=2", "4:dos.min_steps=1000", "4:dos.members=3",
                        "2:model_based.alpha=0.5"], ["dos", "model_based"])
@@ -230,8 +230,7 @@ def test_train_opts_for_every_k_and_for_one_k():
 
 
 def test_instances_model_choice_falls_back_to_the_nearest_smaller_k(tmp_path):
-    from metareason_ros.core.evaluation.parallel import (instances_model_choice,
-                                                         instances_model_dirs)
+    from metareason_ros.core.models import instances_model_choice, instances_model_dirs
 
     base = str(tmp_path)
     assert instances_model_choice(base, 2) == (1, base)  # no sets: the single-run models
@@ -251,7 +250,7 @@ def test_instances_model_choice_falls_back_to_the_nearest_smaller_k(tmp_path):
 def test_on_a_published_dataset_k1_is_its_runs_and_k2_never_worse():
     import os
 
-    from metareason_ros.core.data.datasets import load_dataset
+    from metareason_ros.offline.generation.datasets import load_dataset
 
     path = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
                         "data", "published", "rooms")
@@ -325,7 +324,7 @@ def test_ship_writes_through_the_gate_and_only_what_beats_the_single_run_model(t
 
 
 def test_training_record_reads_the_manifests_validation_and_steps():
-    from metareason_ros.core.evaluation.parallel import _training_record
+    from metareason_ros.offline.studies.instances import _training_record
 
     man = {"validation": {"G_vs_best_fixed_time": 0.31, "profiles": 1475},
            "params": {"steps_run": 560, "members": 4}}
@@ -341,7 +340,7 @@ def test_the_shipped_report_is_what_its_json_renders():
     import os
 
     from _scripts import ROOT
-    from metareason_ros.core.evaluation.parallel import markdown
+    from metareason_ros.offline.studies.instances import markdown
 
     with open(os.path.join(ROOT, "reports", "parallel.json"), encoding="utf-8") as f:
         study = json.load(f)

@@ -194,7 +194,7 @@ def test_occupied_goal_and_unknown_planner(two_passage_problem, two_passage_cont
 
 
 def test_process_that_imported_the_core_exits_cleanly():
-    code = ("from metareason_ros.core.data.distributions import two_passages\n"
+    code = ("from metareason_ros.offline.generation.distributions import two_passages\n"
             "from metareason_ros.core.planning.planner import PlanningContext, RunConfig, PlannerSpec\n"
             "pr = two_passages(1); ctx = PlanningContext(pr.workspace)\n"
             "r = ctx.plan(pr.start, pr.goal, PlannerSpec('RRTstar'), RunConfig(0.2, steps=10))\n"

@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 from metareason_ros.core.policies.base import EpisodeContext, HistoryTracker, quality_level
-from metareason_ros.core.policies.data import ProfileSet
+from metareason_ros.offline.training.profilesets import ProfileSet
 from metareason_ros.core.policies.model_based import (ModelBasedPolicy, TransitionModel,
                                                       replay_stop_table)
 from metareason_ros.core.policies.simple import (BestFixedTimePolicy, CostConvergencePolicy,
                                                  FixedQualityPolicy, FixedTimePolicy,
                                                  OraclePolicy)
-from metareason_ros.core.policies.synthetic import synthetic_profiles
+from metareason_ros.offline.training.synthetic_profiles import synthetic_profiles
 from metareason_ros.core.planning.profile import features, quality
 
 

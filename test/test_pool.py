@@ -128,7 +128,7 @@ def test_the_instances_map_one_copy_of_the_collision_structures():
     """A band-mode map (1.4 M cells) is built once: both workers map the same files (same
     inodes, their names already removed), plan on them, and after a change map the new ones;
     an unchanged map is not built or loaded again."""
-    from metareason_ros.bench import maps
+    from metareason_ros.offline.bench import maps
     from metareason_ros.core.world.robot import Robot
 
     ws = maps.building(1200, 0.05, seed=5)

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from metareason_ros.core.data import distributions
+from metareason_ros.offline.generation import distributions
 from metareason_ros.core.planning.planner import PlannerSpec, PlanningContext, RunConfig
 
 pytestmark = pytest.mark.slow

@@ -9,9 +9,9 @@ import shutil
 import numpy as np
 import pytest
 
-from metareason_ros.core.data.datasets import (GenerateSpec, ReferenceSpec, generate, load_dataset,
+from metareason_ros.offline.generation.datasets import (GenerateSpec, ReferenceSpec, generate, load_dataset,
                                                read_optima)
-from metareason_ros.core.data.relabel import relabel, rerun
+from metareason_ros.offline.generation.relabel import relabel, rerun
 
 pytestmark = pytest.mark.slow
 
@@ -54,7 +54,7 @@ def test_old_specs_keep_their_fingerprint():
 def test_a_relabel_or_rerun_waits_for_the_datasets_other_writer(old_dataset):
     """generate, optimum and rerun all write a dataset's manifest: while one holds the
     directory, the others are refused (naming its pid) before touching anything."""
-    from metareason_ros.core.data.datasets import DatasetError, take_writer_lock
+    from metareason_ros.offline.generation.datasets import DatasetError, take_writer_lock
 
     def files():
         return sorted((os.path.relpath(os.path.join(d, f), old_dataset), os.path.getsize(
@@ -105,7 +105,7 @@ def test_optima_of_an_older_method_are_counted_and_searched_again_on_request(old
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from metareason_ros.core.optimum.lattice import METHOD
+    from metareason_ros.offline.optimum.lattice import METHOD
 
     relabel(old_dataset, workers=1, progress=False)  # every workspace has an optimum
     d = os.path.join(old_dataset, "optima")
@@ -134,7 +134,7 @@ def test_a_newer_method_is_read_only_once_it_covers_every_workspace(old_dataset)
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from metareason_ros.core.optimum.lattice import METHOD
+    from metareason_ros.offline.optimum.lattice import METHOD
 
     relabel(old_dataset, workers=1, progress=False)
     d = os.path.join(old_dataset, "optima")
@@ -166,7 +166,7 @@ def test_a_terminated_relabel_records_what_it_wrote_and_resumes(tmp_path):
     import sys
 
     from _procs import has_parquet, signal_when
-    from metareason_ros.core.optimum.lattice import METHOD
+    from metareason_ros.offline.optimum.lattice import METHOD
 
     out = str(tmp_path / "three")
     generate(dataclasses.replace(_old_spec(), workspaces=3), out, workers=1, progress=False)
@@ -243,7 +243,7 @@ def test_reproduce_reuses_the_committed_datasets():
     from metareason_ros.cli.generate import spec_from_args
     from metareason_ros.cli.main import build_parser
     from metareason_ros.cli.reproduce import SIZES, generate_argv
-    from metareason_ros.core.data.datasets import read_manifest
+    from metareason_ros.offline.generation.datasets import read_manifest
 
     root = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data",
                         "published")

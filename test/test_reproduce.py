@@ -7,7 +7,7 @@ import sys
 
 from metareason_ros.cli.reproduce import (EXPECTED_FILES, PREDICTOR_ENVS, SIZES, TRAINING_ENVS,
                                           checks)
-from metareason_ros.core.data.datasets import read_manifest
+from metareason_ros.offline.generation.datasets import read_manifest
 from metareason_ros.core.modelfiles import read_manifest as read_policy_manifest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -84,9 +84,9 @@ def test_reproduce_quick_end_to_end(tmp_path):
     # to a built-in stand-in), and the CNN predicts a held-out problem of the quick data
     import math
 
-    from metareason_ros.core.data.datasets import load_dataset
+    from metareason_ros.offline.generation.datasets import load_dataset
     from metareason_ros.core.normalise.normalisers import StraightLine
-    from metareason_ros.nodes.loading import load_normaliser, load_policy
+    from metareason_ros.core.models import load_normaliser, load_policy
 
     models = out / "models"
     cnn = load_normaliser("cnn", model_dir=str(models))

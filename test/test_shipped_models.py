@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from metareason_ros.core.modelfiles import read_manifest
-from metareason_ros.core.normalise.loading import load_normaliser
+from metareason_ros.core.normalise.named import load_normaliser
 from metareason_ros.core.policies import EpisodeContext, load_policy_for
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -88,7 +88,7 @@ def test_the_budget_sets_learned_their_budget_and_decide():
     """models/budgets/<b>s: every policy there learned b s profiles (its manifest says so, as the
     meta-reasoner's choice of set assumes), loads and decides on a recorded profile; the set
     holds every planner's DOS, the method `auto` picks."""
-    from metareason_ros.nodes.loading import budget_model_dirs
+    from metareason_ros.core.models import budget_model_dirs
 
     sets = budget_model_dirs(MODELS)
     assert sets, "no model set for another budget ships"
@@ -113,7 +113,7 @@ def test_the_budget_sets_learned_their_budget_and_decide():
 
 
 def test_cnn_normaliser_loads_and_predicts_sensibly():
-    from metareason_ros.core.data import distributions
+    from metareason_ros.offline.generation import distributions
     from metareason_ros.core.normalise.normalisers import StraightLine
 
     cnn = load_normaliser("cnn", MODELS)
@@ -132,8 +132,8 @@ def test_cnn_held_out_accuracy_is_what_its_manifest_says():
     the held-out problems of two predictor distributions the shipped CNN scores the manifest's
     per-distribution figure, and the overall figure is the problem-weighted mean of the
     per-distribution ones over n_held_out problems."""
-    from metareason_ros.core.normalise.cnn import accuracy
-    from metareason_ros.core.data.datasets import is_held_out, load_dataset
+    from metareason_ros.offline.training.cnn_training import accuracy
+    from metareason_ros.offline.generation.datasets import is_held_out, load_dataset
 
     with open(os.path.join(ROOT, "test", "data", "cnn_held_out_labels.json")) as f:
         frozen = json.load(f)["distributions"]
@@ -169,7 +169,7 @@ def test_no_shipped_policy_is_below_fixed_time_and_each_records_the_gate():
     paired test against fixed time on its set's held-out profiles), and none is below fixed
     time in any cell, the comparison baselines included; reports/checks.json names each file's
     outcome, and `policy: auto` offers only methods that pass."""
-    from metareason_ros.nodes.loading import AUTO_POLICIES
+    from metareason_ros.core.models import AUTO_POLICIES
 
     checks = json.load(open(os.path.join(ROOT, "reports", "checks.json")))["gate"]
     files = list(_policy_files())

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from _scripts import load_script
-from metareason_ros.core.evaluation.variance import variance_components, within_share_ci
+from metareason_ros.offline.evaluation.variance import variance_components, within_share_ci
 
 
 def _groups(sizes):
@@ -83,7 +83,7 @@ def test_follow_values_is_the_utility_of_the_next_stop():
 
 def test_workspace_fixed_time_leaves_the_run_out():
     sa = _script()
-    from metareason_ros.core.policies.data import ProfileSet
+    from metareason_ros.offline.training.profilesets import ProfileSet
 
     # two runs on one map: run 0 improves at step 1, run 1 at step 3 (costs 10 -> 0)
     costs = np.array([[10.0, 0, 0, 0, 0], [10.0, 10, 10, 0, 0]])
@@ -95,7 +95,7 @@ def test_workspace_fixed_time_leaves_the_run_out():
 def _telltale_profiles(n: int, seed: int):
     """Half the runs (by seed, not by map) rise a little at step 3 and jump to the optimum at
     step 60; the others stay at half quality from step 1. The past tells them apart at step 3."""
-    from metareason_ros.core.policies.data import ProfileSet
+    from metareason_ros.offline.training.profilesets import ProfileSet
 
     rng = np.random.default_rng(seed)
     late = rng.random(n) < 0.5

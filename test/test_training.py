@@ -10,11 +10,11 @@ import sys
 import numpy as np
 import pytest
 
-from metareason_ros.core.evaluation.protocol import evaluate
-from metareason_ros.core.policies.data import ProfileSet
+from metareason_ros.offline.evaluation.scoring import evaluate
+from metareason_ros.offline.training.profilesets import ProfileSet
 from metareason_ros.core.policies.simple import RandomStopPolicy
-from metareason_ros.core.policies.synthetic import synthetic_profiles
-from metareason_ros.core.evaluation.training import train_method
+from metareason_ros.offline.training.synthetic_profiles import synthetic_profiles
+from metareason_ros.offline.training.policy_training import train_method
 
 WS = (0.8, 0.4)
 SMALL = {"mlp": dict(epochs=4, hidden=(32, 16), rows_per_epoch=20_000),
@@ -95,7 +95,7 @@ def _metareason(*args, timeout=300):
 
 @pytest.mark.slow
 def test_train_all_and_evaluate_on_a_generated_dataset(tmp_path):
-    from metareason_ros.core.policies.data import load_many
+    from metareason_ros.offline.training.profilesets import load_many
 
     data = str(tmp_path / "data")
     r = _metareason("generate", "--env", "two_passages", "--planner", "RRTstar",
@@ -136,7 +136,7 @@ def test_train_all_and_evaluate_on_a_generated_dataset(tmp_path):
 def test_model_based_chooses_its_feature_set_on_validation(split):
     """Without --features the transition model's feature set is the candidate with the best
     validation utility (each w at its best smoothing); a given set is the only one tried."""
-    from metareason_ros.core.evaluation.training import FEATURE_CANDIDATES
+    from metareason_ros.offline.training.policy_training import FEATURE_CANDIDATES
 
     train, _ = split
     policy, info = train_method("model_based", train, WS, seed=0)
@@ -155,8 +155,8 @@ def test_early_stopping_waits_min_epochs_for_a_net_that_starts_collapsed(split, 
     """A classifier that first stops every profile at one step does not improve for a few
     epochs before it learns; patience alone then keeps the collapsed weights (the RNN's
     failure), ``min_epochs`` keeps training until the learned ones."""
-    from metareason_ros.core.evaluation.protocol import policy_utility
-    from metareason_ros.core.evaluation.training import _early_stopped
+    from metareason_ros.offline.evaluation.scoring import policy_utility
+    from metareason_ros.offline.training.policy_training import _early_stopped
     from metareason_ros.core.policies.simple import FixedTimePolicy
 
     train, _ = split

@@ -47,8 +47,8 @@ def _check_evaluation(rep, data, models):
     """Step 3's report holds what the library computes on the same held-out profiles: their
     counts, the oracle's mean utility (the best stop of each profile), and the utility of the
     model file step 2 wrote, which no method may beat the oracle on."""
-    from metareason_ros.core.evaluation.protocol import mean_utilities, policy_utility
-    from metareason_ros.core.policies.data import load_many
+    from metareason_ros.offline.evaluation.scoring import mean_utilities, policy_utility
+    from metareason_ros.offline.training.profilesets import load_many
     from metareason_ros.core.policies.registry import load_policy_for
 
     profiles = load_many([data], planner="RRTstar", normaliser="geodesic", model_dir=models)
@@ -75,7 +75,7 @@ def test_own_map_generate_train_evaluate_run(tmp_path):
           "--reference-planners", "RRTstar", "--reference-time", "0.6", "--seed", "4",
           "--footprint", *FOOTPRINT, "--no-progress", "--out", data], env)  # seed 4: 2 of the
     # 6 problems fall in the held-out 20% (the split is a hash of map, start and goal)
-    from metareason_ros.core.data.datasets import dataset_robot, load_dataset
+    from metareason_ros.offline.generation.datasets import dataset_robot, load_dataset
 
     ds = load_dataset(data)
     assert dataset_robot(ds).flat() == [float(v) for v in FOOTPRINT]
@@ -101,7 +101,7 @@ def test_own_map_generate_train_evaluate_run(tmp_path):
     # the meta-reasoner's normaliser predicted the small robot's optimum (with the L shape's
     # 6 m disc it would find no route through 1 m doors and fall back to the straight line)
     assert result["normaliser"] == "geodesic" and result["path_length_m"] > 0, result
-    from metareason_ros.core.normalise.loading import load_normaliser
+    from metareason_ros.core.normalise.named import load_normaliser
     from metareason_ros.core.world.robot import Robot
 
     problem = (ds.workspace(2), tuple(w["start"]), tuple(w["goal"]))

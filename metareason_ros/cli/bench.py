@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 
-from .common import emit_json
+from metareason_ros.cli.common import emit_json
 
 BENCH_PLANNERS = ("RRTstar", "PRMstar", "LazyPRMstar", "BITstar", "InformedRRTstar")
 
@@ -59,9 +59,9 @@ def percentile(values, q):
 
 
 def run_planner_bench(args) -> int:
-    from ..core.planning._ompl import ob
-    from ..core.data.distributions import two_passages
-    from ..core.planning.planner import PlannerSpec, PlanningContext, RunConfig, StopHandle
+    from metareason_ros.core.planning._ompl import ob
+    from metareason_ros.offline.generation.distributions import two_passages
+    from metareason_ros.core.planning.planner import PlannerSpec, PlanningContext, RunConfig, StopHandle
 
     quick = args.quick
     t_start = time.monotonic()
@@ -152,7 +152,7 @@ def run_planner_bench(args) -> int:
 
     native = None
     if not args.no_native:
-        from ..bench.native import native_iterations_per_s
+        from metareason_ros.offline.bench.native import native_iterations_per_s
 
         wanted = [p for p in ("RRTstar", "PRMstar", "LazyPRMstar") if p in args.planners]
         native = native_iterations_per_s(ctx.cspace, pr.start, pr.goal, planners=wanted,

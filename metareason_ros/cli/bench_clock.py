@@ -27,7 +27,7 @@ def add_parser(bsub) -> None:
     p.add_argument("--budgets", nargs="+", type=float, default=[1.0, 2.0, 5.0])
     p.add_argument("--problems", type=int, default=4, help=f"how many of {len(PROBLEMS)} "
                    "fixed (distribution, seed) problems (default 4)")
-    from ..core.planning.planner import WORK_MODEL, WORK_MODELS
+    from metareason_ros.core.planning.planner import WORK_MODEL, WORK_MODELS
 
     p.add_argument("--models", nargs="+", default=[WORK_MODEL], choices=sorted(WORK_MODELS),
                    help=f"work models (default {WORK_MODEL})")
@@ -39,10 +39,10 @@ def add_parser(bsub) -> None:
 
 
 def run(args) -> int:
-    from ..core.data import distributions
-    from ..core.planning.planner import PlannerSpec, PlanningContext, RunConfig
-    from .bench import machine_info
-    from .common import emit_json
+    from metareason_ros.offline.generation import distributions
+    from metareason_ros.core.planning.planner import PlannerSpec, PlanningContext, RunConfig
+    from metareason_ros.cli.bench import machine_info
+    from metareason_ros.cli.common import emit_json
 
     if not 1 <= args.problems <= len(PROBLEMS):
         print(f"--problems: give 1..{len(PROBLEMS)}")

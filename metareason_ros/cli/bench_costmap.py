@@ -29,7 +29,7 @@ import time
 
 import numpy as np
 
-from .common import emit_json
+from metareason_ros.cli.common import emit_json
 
 FOOTPRINT = "[[0.25, 0.2], [0.25, -0.2], [-0.25, -0.2], [-0.25, 0.2]]"
 INSCRIBED, INFLATION, SCALING = 0.2, 0.55, 3.0  # Nav2's defaults for such a robot
@@ -64,8 +64,9 @@ def scenario(cells: int, episodes: int, running_time: float, steps: int, rate: f
     """Run the stack; ``static_episodes`` goals on the first costmap alone (a baseline on the
     same machine, at the same time), then the republisher and ``episodes`` goals (and more until
     ``min_seconds`` have passed); the measurements as a dict."""
-    from ..nodes import harness, nav2_costmap
-    from ..nodes import protocol as proto
+    from metareason_ros.testing import harness
+    from metareason_ros.testing import nav2_costmap
+    from metareason_ros.nodes import protocol as proto
 
     ws, centres = nav2_costmap.rooms_map(cells)
     room = 10.0
@@ -175,8 +176,8 @@ def _pct(values, q):
 
 
 def run(args) -> int:
-    from ..nodes import harness
-    from .bench import machine_info
+    from metareason_ros.testing import harness
+    from metareason_ros.cli.bench import machine_info
 
     t_start = time.monotonic()
     domain = args.domain_id if args.domain_id is not None else harness.pick_domain_id()

@@ -4,7 +4,7 @@ from __future__ import annotations
 import tempfile
 import time
 
-from .common import emit_json
+from metareason_ros.cli.common import emit_json
 
 # The fixed small spec the numbers refer to (documented in the README).
 BENCH_SPEC = dict(env="two_passages", planner="RRTstar", workspaces=6, runs_per_workspace=4,
@@ -24,8 +24,8 @@ def add_parser(bsub) -> None:
 
 
 def run(args) -> int:
-    from ..core.data.datasets import GenerateSpec, ReferenceSpec, generate
-    from .bench import machine_info
+    from metareason_ros.offline.generation.datasets import GenerateSpec, ReferenceSpec, generate
+    from metareason_ros.cli.bench import machine_info
 
     spec = GenerateSpec(**BENCH_SPEC, reference=ReferenceSpec(**BENCH_REFERENCE))
     n_profiles = spec.workspaces * spec.runs_per_workspace

@@ -61,9 +61,9 @@ def _children(pid: int) -> list:
 
 
 def _block(k: int, n: int, args, ws, start, goal, domain, log_dir) -> list:
-    from ..core.planning.profile import quality, utility
-    from ..nodes import harness
-    from ..nodes import protocol as proto
+    from metareason_ros.core.planning.profile import quality, utility
+    from metareason_ros.testing import harness
+    from metareason_ros.nodes import protocol as proto
 
     procs = [harness.start_node("planner_node", domain, {
                  "planner": args.planner, "running_time": args.running_time,
@@ -123,11 +123,11 @@ def _mean(rows, key):
 def run(args) -> int:
     import yaml
 
-    from ..core.world.workspace import Workspace
-    from ..data import SAMPLE_MAP
-    from ..nodes import harness
-    from .bench import machine_info
-    from .common import emit_json
+    from metareason_ros.core.world.workspace import Workspace
+    from metareason_ros.data import SAMPLE_MAP
+    from metareason_ros.testing import harness
+    from metareason_ros.cli.bench import machine_info
+    from metareason_ros.cli.common import emit_json
 
     t0 = time.monotonic()
     load_start = os.getloadavg()

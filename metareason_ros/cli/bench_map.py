@@ -57,10 +57,10 @@ def _child(spec: dict) -> dict:
     """One measurement, in this (fresh) process."""
     import resource
 
-    from ..bench import maps
-    from ..core.data import distributions
-    from ..core.world.collision import CSpaceMap
-    from ..core.world.robot import Robot
+    from metareason_ros.offline.bench import maps
+    from metareason_ros.offline.generation import distributions
+    from metareason_ros.core.world.collision import CSpaceMap
+    from metareason_ros.core.world.robot import Robot
 
     # compile (or load from numba's cache) on a small map first: not part of the build time
     warm = maps.building(200, 0.05)
@@ -99,7 +99,7 @@ def _child(spec: dict) -> dict:
 
 def _plan_rate(ws, robot, cs, start, goal, seconds: float) -> dict:
     """RRT* iterations per CPU second of a seeded work-clock run between two free poses."""
-    from ..core.planning.planner import PlannerSpec, PlanningContext, RunConfig
+    from metareason_ros.core.planning.planner import PlannerSpec, PlanningContext, RunConfig
 
     ctx = PlanningContext(ws, robot, cspace=cs)
     if start is None:
@@ -140,9 +140,9 @@ def _slope(rows: list, key: str):
 
 
 def run(args) -> int:
-    from .bench import machine_info
-    from .common import emit_json
-    from ..core.world.collision import BAND_MODE_STATES
+    from metareason_ros.cli.bench import machine_info
+    from metareason_ros.cli.common import emit_json
+    from metareason_ros.core.world.collision import BAND_MODE_STATES
 
     if args.node is not None:
         return run_node(args)
@@ -207,11 +207,11 @@ def run_node(args) -> int:
     the luck of the planner's samples."""
     import tempfile
 
-    from ..bench import maps
-    from ..core.world.workspace import Workspace
-    from ..nodes import harness
-    from .bench import machine_info
-    from .common import emit_json
+    from metareason_ros.offline.bench import maps
+    from metareason_ros.core.world.workspace import Workspace
+    from metareason_ros.testing import harness
+    from metareason_ros.cli.bench import machine_info
+    from metareason_ros.cli.common import emit_json
 
     t_start = time.monotonic()
     load_start = os.getloadavg()[0]

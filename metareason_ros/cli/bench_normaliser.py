@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from .common import emit_json
+from metareason_ros.cli.common import emit_json
 
 
 def add_parser(bsub) -> None:
@@ -30,12 +30,12 @@ def add_parser(bsub) -> None:
 def run(args) -> int:
     import torch
 
-    from ..core.data import distributions
-    from ..core.normalise.cnn import DEFAULT_CLEARANCES, CNNConfig, CNNNormaliser, _net
-    from ..core.normalise.loading import CLASSICAL, CNN_FILE
-    from ..core.world.robot import Robot, same_robot
-    from ..nodes.loading import default_model_dir
-    from .bench import machine_info
+    from metareason_ros.offline.generation import distributions
+    from metareason_ros.core.normalise.cnn import DEFAULT_CLEARANCES, CNNConfig, CNNNormaliser, _net
+    from metareason_ros.core.normalise.named import CLASSICAL, CNN_FILE
+    from metareason_ros.core.world.robot import Robot, same_robot
+    from metareason_ros.core.models import default_model_dir
+    from metareason_ros.cli.bench import machine_info
 
     torch.set_num_threads(1)
     models = args.models or default_model_dir()

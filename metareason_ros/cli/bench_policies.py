@@ -5,7 +5,7 @@ import time
 
 import numpy as np
 
-from .common import emit_json
+from metareason_ros.cli.common import emit_json
 
 
 def add_parser(bsub) -> None:
@@ -24,11 +24,11 @@ def add_parser(bsub) -> None:
 def _train_all(data, ws):
     """Every policy, trained small and fast: the latency of decide() does not depend on how
     well a network was trained, only on its size (kept at the defaults)."""
-    from ..core.evaluation.training import train_method
+    from metareason_ros.offline.training.policy_training import train_method
 
     small = {"mlp": dict(epochs=1, rows_per_epoch=5000), "rnn": dict(epochs=1),
              "dos": dict(epochs=1, min_steps=2, eval_every=2)}
-    from ..core.policies.registry import METHODS
+    from metareason_ros.core.policies.registry import METHODS
 
     out = {}
     sub = data.subset(np.arange(min(len(data), 300)))
@@ -38,9 +38,9 @@ def _train_all(data, ws):
 
 
 def run(args) -> int:
-    from ..core.policies.model_based import FEATURE_SETS, TransitionModel
-    from ..core.policies.synthetic import synthetic_profiles
-    from .bench import machine_info
+    from metareason_ros.core.policies.model_based import FEATURE_SETS, TransitionModel
+    from metareason_ros.offline.training.synthetic_profiles import synthetic_profiles
+    from metareason_ros.cli.bench import machine_info
 
     t_start = time.monotonic()
     n_ws = 90 if args.quick else 450
@@ -70,7 +70,7 @@ def run(args) -> int:
     out["value_iteration_s"] = vi[full]
     out["value_iteration_s_by_features"] = vi
     pols = _train_all(data, (0.8, 0.6, 0.4, 0.2))
-    from ..core.policies.model_based import ModelBasedPolicy
+    from metareason_ros.core.policies.model_based import ModelBasedPolicy
 
     pols["model_based_full"] = ModelBasedPolicy(models[full], [0.6], [0.01])
     p50, p99 = {}, {}

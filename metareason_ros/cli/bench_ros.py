@@ -29,7 +29,7 @@ import time
 
 import numpy as np
 
-from .common import emit_json
+from metareason_ros.cli.common import emit_json
 
 
 def add_parser(bsub) -> None:
@@ -59,10 +59,10 @@ def _pct(values, q):
 def run(args) -> int:
     import yaml
 
-    from ..core.world.workspace import Workspace
-    from ..data import SAMPLE_MAP
-    from ..nodes import harness
-    from .bench import machine_info
+    from metareason_ros.core.world.workspace import Workspace
+    from metareason_ros.data import SAMPLE_MAP
+    from metareason_ros.testing import harness
+    from metareason_ros.cli.bench import machine_info
 
     t_start = time.monotonic()
     ws = Workspace.from_yaml(SAMPLE_MAP)
@@ -152,7 +152,7 @@ def run(args) -> int:
 
 def _core_baseline(ws, start, goal, args) -> list:
     """Lateness / period of each step for the core alone (this process, no ROS)."""
-    from ..core.planning.planner import PlannerSpec, PlanningContext, RunConfig
+    from metareason_ros.core.planning.planner import PlannerSpec, PlanningContext, RunConfig
 
     ctx = PlanningContext(ws)
     period = args.running_time / args.steps

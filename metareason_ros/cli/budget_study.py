@@ -6,7 +6,7 @@ import json
 import os
 import sys
 
-from .common import add_quality_normaliser_args
+from metareason_ros.cli.common import add_quality_normaliser_args
 
 DESCRIPTION = """\
 Does a learned stop gain more, and save more real planning time, at longer budgets?
@@ -26,7 +26,7 @@ budget.
 
 
 def add_parser(sub) -> None:
-    from ..core.policies.registry import METHODS
+    from metareason_ros.core.policies.registry import METHODS
 
     p = sub.add_parser("budget-study", help="stopping policies at several running-time budgets",
                        description=DESCRIPTION,
@@ -68,8 +68,8 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from ..core.evaluation.budget import budget_study, markdown, plot
-    from .common import dump_json, finite
+    from metareason_ros.offline.studies.budget import budget_study, markdown, plot
+    from metareason_ros.cli.common import dump_json, finite
 
     if args.from_json is None:
         if not args.data or not args.json:

@@ -5,7 +5,7 @@ import argparse
 import json
 import math
 
-from ..core.planning.planner import ANYTIME_PLANNERS, PlannerSpec, RunConfig
+from metareason_ros.core.planning.planner import ANYTIME_PLANNERS, PlannerSpec, RunConfig
 
 
 def add_planner_args(p: argparse.ArgumentParser) -> None:
@@ -31,7 +31,7 @@ def add_planner_args(p: argparse.ArgumentParser) -> None:
 
 def add_quality_normaliser_args(p: argparse.ArgumentParser, models_help: str) -> None:
     """--normaliser (what the policies' q is computed with) and --normaliser-models."""
-    from ..core.normalise.loading import names
+    from metareason_ros.core.normalise.named import names
 
     p.add_argument("--normaliser", default="ground_truth", choices=names() + ["ground_truth"],
                    help="what the policies' q is computed with (default: %(default)s)")
@@ -61,7 +61,7 @@ def add_footprint_arg(p: argparse.ArgumentParser, help_text: str = FOOTPRINT_HEL
 
 def robot_from_args(args):
     """The --footprint robot, or the L shape; a bad polygon raises FootprintError naming it."""
-    from ..core.world.robot import Robot
+    from metareason_ros.core.world.robot import Robot
 
     if getattr(args, "footprint", None) is None:
         return Robot.l_shape()

@@ -16,7 +16,7 @@ import time
 
 import numpy as np
 
-from .common import add_footprint_arg, add_planner_args, dump_json, robot_from_args
+from metareason_ros.cli.common import add_footprint_arg, add_planner_args, dump_json, robot_from_args
 
 
 def add_parser(sub) -> None:
@@ -59,8 +59,7 @@ def add_parser(sub) -> None:
 
 
 def _fail(msg: str, procs=(), logs=True) -> int:
-    from ..nodes import harness
-
+    from metareason_ros.testing import harness
     print(f"metareason demo: {msg}", file=sys.stderr)
     if logs:
         for proc in procs:
@@ -72,9 +71,9 @@ def _fail(msg: str, procs=(), logs=True) -> int:
 
 
 def run(args) -> int:
-    from ..core.planning.profile import Profile, quality, utility
-    from ..nodes import harness
-    from .plan import load_map_and_poses
+    from metareason_ros.core.planning.profile import Profile, quality, utility
+    from metareason_ros.testing import harness
+    from metareason_ros.cli.plan import load_map_and_poses
 
     if not (0.0 <= args.w <= 1.0):
         raise ValueError(f"--w: must be in [0, 1], got {args.w}")
@@ -141,7 +140,7 @@ def run(args) -> int:
             if not ok:
                 return _fail(f"{key} node did not get the map", procs)
             ready[key] = True
-        from ..nodes import protocol as proto
+        from metareason_ros.nodes import protocol as proto
 
         # the meta-reasoner's decisions and subscriptions are on the graph
         wait("graph", lambda: mon.node.count_publishers(proto.TOPIC_STOP) >= 1
@@ -172,7 +171,7 @@ def run(args) -> int:
         codes = [harness.stop_node(p, signal.SIGINT, timeout=30.0) for p in procs]
         if mon is not None:
             mon.close()
-    from ..nodes import conversions as conv
+    from metareason_ros.nodes import conversions as conv
 
     path = conv.path_from_msg(path_msg)
     T = int(end.get("steps") or args.steps)
@@ -228,7 +227,7 @@ def run(args) -> int:
         res.path, res.profile = path, prof
         title = (f"{args.planner} over ROS 2, w = {args.w:g}: stop at step {stop_step}/{T} "
                  f"({reason}), cost {first_cost:.1f} -> {final_cost:.1f}, U = {u:.3f}")
-        from ..core.plotting import plan_figure
+        from metareason_ros.offline.plotting import plan_figure
 
         summary["picture"] = plan_figure(args.out, ws, robot, res, start, goal, title,
                                          stop_step=int(stop_step) if stop_step is not None

@@ -7,7 +7,7 @@ import os
 import sys
 import time
 
-from .common import add_quality_normaliser_args
+from metareason_ros.cli.common import add_quality_normaliser_args
 
 DESCRIPTION = """\
 Evaluate trained stopping policies with the paper's protocol.
@@ -50,12 +50,12 @@ def _policy_dir(models):
 
 
 def run(args) -> int:
-    from ..core.evaluation.protocol import (evaluate, feature_set_table, markdown_table, markdown_table2,
+    from metareason_ros.offline.evaluation.scoring import (evaluate, feature_set_table, markdown_table, markdown_table2,
                                             plot_utilities, summarise)
-    from ..core.modelfiles import manifest_path
-    from ..core.policies.data import load_many
-    from ..core.policies.registry import METHODS, load_policy_for
-    from ..core.policies.simple import RandomStopPolicy
+    from metareason_ros.core.modelfiles import manifest_path
+    from metareason_ros.offline.training.profilesets import load_many
+    from metareason_ros.core.policies.registry import METHODS, load_policy_for
+    from metareason_ros.core.policies.simple import RandomStopPolicy
 
     t_start = time.monotonic()
     for w in args.w:  # U = w q - (1 - w) t: a trained policy serves 0 < w < 1 only
@@ -152,7 +152,7 @@ def run(args) -> int:
     if args.plot:
         plot_utilities(results, args.plot, cols)
     if args.json:
-        from .common import dump_json, finite
+        from metareason_ros.cli.common import dump_json, finite
 
         with open(args.json, "w", encoding="utf-8") as f:
             f.write(json.dumps(json.loads(dump_json(finite(out))), indent=1) + "\n")

@@ -11,8 +11,8 @@ import json
 
 import numpy as np
 
-from ..core.modelfiles import manifest_path
-from .common import dump_json, finite
+from metareason_ros.core.modelfiles import manifest_path
+from metareason_ros.cli.common import dump_json, finite
 
 DEFAULT_NORMALISERS = ("straight_line", "geodesic", "footprint_geodesic", "cnn_net", "cnn",
                        "ground_truth")
@@ -44,21 +44,21 @@ def add_parser(sub) -> None:
 
 
 def _normaliser(name: str, models: str, optima: dict, robot=None):
-    from ..core.normalise.normalisers import GroundTruth
-    from ..core.normalise.loading import load_normaliser
+    from metareason_ros.core.normalise.normalisers import GroundTruth
+    from metareason_ros.core.normalise.named import load_normaliser
 
     if name == "ground_truth":
         return GroundTruth(optima)
     if name.startswith("cnn:"):
-        from ..core.normalise.cnn import CNNNormaliser
-        from ..core.normalise.loading import check_robot
+        from metareason_ros.core.normalise.cnn import CNNNormaliser
+        from metareason_ros.core.normalise.named import check_robot
 
         return check_robot(CNNNormaliser.load(name[4:]), robot, name[4:])
     return load_normaliser(name, models, robot=robot)
 
 
 def _problems(datasets, everything: bool):
-    from ..core.data.datasets import is_held_out
+    from metareason_ros.offline.generation.datasets import is_held_out
 
     out = []  # (dataset index, workspace id, workspace, start, goal, optimum, distribution)
     for d, ds in enumerate(datasets):
@@ -75,7 +75,7 @@ def _problems(datasets, everything: bool):
 def table_one(problems, normalisers: dict, progress: bool = True) -> dict:
     """Per normaliser: predictions (per problem) and accuracy per distribution (their speed is
     `metareason bench normaliser`'s: here the footprint routes come from a memo filled first)."""
-    from ..core.normalise.cnn import accuracy
+    from metareason_ros.offline.training.cnn_training import accuracy
 
     opt = np.array([p[5] for p in problems])
     dist = np.array([p[6] for p in problems])
@@ -104,9 +104,9 @@ def table_one(problems, normalisers: dict, progress: bool = True) -> dict:
 
 def table_two(datasets, problems, t1: dict, models: str, planner: str, method: str, ws) -> dict:
     """Utility (mean, CI) of ``method`` on held-out ``planner`` profiles per normaliser."""
-    from ..core.evaluation.protocol import ci95, utilities_of
-    from ..core.policies import load_policy_for
-    from ..core.policies.data import from_dataset
+    from metareason_ros.offline.evaluation.scoring import ci95, utilities_of
+    from metareason_ros.core.policies import load_policy_for
+    from metareason_ros.offline.training.profilesets import from_dataset
 
     out, skipped = {}, []
     for d, ds in enumerate(datasets):
@@ -195,8 +195,8 @@ def plot(t1: dict, problems, path: str) -> None:
 
 def evaluate_normalisers(data_dirs, models: str, names, ws, planner="RRTstar",
                          method="model_based", everything=False, progress=True) -> dict:
-    from ..core.data.datasets import load_dataset
-    from ..core.normalise.normalisers import GroundTruth
+    from metareason_ros.offline.generation.datasets import load_dataset
+    from metareason_ros.core.normalise.normalisers import GroundTruth
 
     datasets = []
     for d in data_dirs:
@@ -209,11 +209,11 @@ def evaluate_normalisers(data_dirs, models: str, names, ws, planner="RRTstar",
         raise ValueError("--data: no held-out problem with a reference optimum in these "
                          "datasets (use --all for data no model was trained on)")
     optima = {GroundTruth.key(p[2], p[3], p[4]): p[5] for p in problems}
-    from ..core.data.datasets import common_robot
+    from metareason_ros.offline.generation.datasets import common_robot
 
     robot = common_robot(datasets, data_dirs)  # the normalisers predict this robot's optima
     norms = {n: _normaliser(n, models, optima, robot) for n in names}
-    from ..core.normalise.normalisers import fill_routes
+    from metareason_ros.core.normalise.normalisers import fill_routes
 
     for norm in norms.values():  # the footprint geodesic's C-space maps on every core first
         fill_routes(norm, [(p[2], p[3], p[4]) for p in problems])

@@ -1,7 +1,7 @@
 """`metareason generate`: datasets of performance profiles, on a process pool or Ray."""
 from __future__ import annotations
 
-from .common import FOOTPRINT_HELP, add_footprint_arg, dump_json, robot_from_args
+from metareason_ros.cli.common import FOOTPRINT_HELP, add_footprint_arg, dump_json, robot_from_args
 
 
 def add_parser(sub) -> None:
@@ -48,7 +48,7 @@ def add_parser(sub) -> None:
     p.add_argument("--no-events", action="store_true",
                    help="keep only the T + 1 samples per run, not its improvement events "
                         "(which derive the profiles of every shorter budget from one run)")
-    from ..core.planning.planner import WORK_MODEL, WORK_MODELS
+    from metareason_ros.core.planning.planner import WORK_MODEL, WORK_MODELS
 
     p.add_argument("--work-model", choices=sorted(WORK_MODELS), default=WORK_MODEL,
                    help=f"work clock model: {WORK_MODEL} (default) stays proportional to CPU "
@@ -68,7 +68,7 @@ def add_parser(sub) -> None:
 
 
 def spec_from_args(args):
-    from ..core.data.datasets import GenerateSpec, ReferenceSpec
+    from metareason_ros.offline.generation.datasets import GenerateSpec, ReferenceSpec
 
     params = {}
     for item in args.param:
@@ -92,7 +92,7 @@ def spec_from_args(args):
 
 
 def run(args) -> int:
-    from ..core.data.datasets import generate, read_manifest
+    from metareason_ros.offline.generation.datasets import generate, read_manifest
 
     spec = spec_from_args(args)
     summary = generate(spec, args.out, workers=args.workers, ray=args.ray,

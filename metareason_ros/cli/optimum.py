@@ -1,5 +1,5 @@
 """`metareason optimum` and `metareason rerun`: relabel or re-run an existing dataset in place
-(resumable; see core/data/relabel.py)."""
+(resumable; see offline/generation/relabel.py)."""
 from __future__ import annotations
 
 import json
@@ -47,7 +47,7 @@ def _check(paths):
 
 
 def run_optimum(args) -> int:
-    from ..core.data.relabel import relabel
+    from metareason_ros.offline.generation.relabel import relabel
 
     _check(args.data)
     for path in args.data:
@@ -57,7 +57,7 @@ def run_optimum(args) -> int:
 
 
 def run_rerun(args) -> int:
-    from ..core.data.relabel import rerun
+    from metareason_ros.offline.generation.relabel import rerun
 
     _check(args.data)
     for path in args.data:

@@ -6,7 +6,7 @@ import json
 import os
 import sys
 
-from .common import add_quality_normaliser_args
+from metareason_ros.cli.common import add_quality_normaliser_args
 
 CHECKS = "reports/checks.json"  # the shipping gate's record of every shipped file
 TABLE3_DATA = ["data/published/two_passages", "data/published/forest", "data/published/maze",
@@ -34,7 +34,7 @@ optimum at the stop, planning time, first-solution time.
 
 
 def add_parser(sub) -> None:
-    from ..core.evaluation.parallel import DEFAULT_MAX_GROUPS, RETRAINED
+    from metareason_ros.offline.studies.instances import DEFAULT_MAX_GROUPS, RETRAINED
 
     p = sub.add_parser("parallel-study", help="stopping policies on the best of k runs",
                        description=DESCRIPTION,
@@ -92,8 +92,8 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from ..core.evaluation.parallel import markdown, parallel_study
-    from .common import dump_json, finite
+    from metareason_ros.offline.studies.instances import markdown, parallel_study
+    from metareason_ros.cli.common import dump_json, finite
 
     for opt, path in (("--json", args.json), ("--out", args.out)):
         parent = os.path.dirname(os.path.abspath(path)) if path else None
@@ -143,10 +143,10 @@ def ship(study: dict, dest: str, evaluation: str, checks: str = CHECKS, log=prin
     each file's outcome); a retrained method only where it beats the single-run model (else a
     file left from an earlier run is removed). The manifest gains ``instances``: k, the groups
     and the held-out mean U beside the single-run model's."""
-    from ..core.evaluation.gate import judge
-    from ..core.evaluation.parallel import ship_candidates
-    from ..core.modelfiles import load_model, manifest_path, save_model
-    from .shipping import held_out_block, record
+    from metareason_ros.offline.evaluation.gate import judge
+    from metareason_ros.offline.studies.instances import ship_candidates
+    from metareason_ros.core.modelfiles import load_model, manifest_path, save_model
+    from metareason_ros.cli.shipping import held_out_block, record
 
     rows, outcomes = [], {}
     for c in ship_candidates(study):

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import yaml
 
-from .common import (add_footprint_arg, add_planner_args, dump_json, planner_from_args, pose,
+from metareason_ros.cli.common import (add_footprint_arg, add_planner_args, dump_json, planner_from_args, pose,
                      robot_from_args)
 
 
@@ -29,8 +29,8 @@ def add_parser(sub) -> None:
 
 
 def load_map_and_poses(path, start, goal):
-    from ..core.world.workspace import Workspace
-    from ..data import SAMPLE_MAP
+    from metareason_ros.core.world.workspace import Workspace
+    from metareason_ros.data import SAMPLE_MAP
 
     path = path or SAMPLE_MAP
     ws = Workspace.from_yaml(path)
@@ -46,8 +46,8 @@ def load_map_and_poses(path, start, goal):
 
 
 def run(args) -> int:
-    from ..core.planning.planner import PlanningContext
-    from ..core.plotting import plan_figure
+    from metareason_ros.core.planning.planner import PlanningContext
+    from metareason_ros.offline.plotting import plan_figure
 
     ws, start, goal, path = load_map_and_poses(args.map, args.start, args.goal)
     spec, cfg = planner_from_args(args)
@@ -55,7 +55,7 @@ def run(args) -> int:
     if args.instances < 1:
         raise ValueError(f"--instances: must be 1 or more, got {args.instances}")
     if args.instances > 1:  # k worker processes; the best cost of any at each step
-        from ..core.planning.pool import PlanningWorkerPool
+        from metareason_ros.core.planning.pool import PlanningWorkerPool
 
         pool = PlanningWorkerPool(args.instances, robot)
         try:

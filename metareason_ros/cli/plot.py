@@ -31,11 +31,11 @@ def add_parser(sub) -> None:
 
 
 def plot_workspaces(args) -> int:
-    from ..core.data import distributions
-    from ..core.data.datasets import derive_seed
-    from ..core.planning.planner import PlannerSpec, PlanningContext, RunConfig, StopHandle
-    from ..core.plotting import _pyplot, draw_workspace
-    from ..core.world.robot import Robot
+    from metareason_ros.offline.generation import distributions
+    from metareason_ros.offline.generation.datasets import derive_seed
+    from metareason_ros.core.planning.planner import PlannerSpec, PlanningContext, RunConfig, StopHandle
+    from metareason_ros.offline.plotting import _pyplot, draw_workspace
+    from metareason_ros.core.world.robot import Robot
 
     if args.per_env < 1:
         raise ValueError(f"--per-env: must be >= 1, got {args.per_env}")
@@ -71,9 +71,9 @@ def plot_workspaces(args) -> int:
 
 
 def plot_profiles(args) -> int:
-    from ..core.data.datasets import load_dataset
-    from ..core.plotting import _pyplot
-    from ..core.planning.profile import normalised_time, quality
+    from metareason_ros.offline.generation.datasets import load_dataset
+    from metareason_ros.offline.plotting import _pyplot
+    from metareason_ros.core.planning.profile import normalised_time, quality
 
     try:
         ds = load_dataset(args.data)

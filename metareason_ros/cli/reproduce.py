@@ -6,7 +6,7 @@ Steps (each resumable or cheap to redo; datasets already complete are reused, no
 2. train every stopping policy on the mixture of the five (``train --method all``) and the CNN
    normaliser on all eight, into ``--candidates`` (build/candidates);
 3. evaluate the candidates (Table III) and ship them through the gate
-   (core/evaluation/gate.py): a policy file is written into ``--models-out`` only if it is not
+   (offline/evaluation/gate.py): a policy file is written into ``--models-out`` only if it is not
    below fixed time beyond the noise in any (planner, w) cell; otherwise the message names the
    file, the cell and by how much, and the previous file (or none) stays;
 4. evaluate the shipped set: Table III (utility, CI, G per method, planner, w; the policies
@@ -33,7 +33,7 @@ import os
 import platform
 import time
 
-from .common import dump_json
+from metareason_ros.cli.common import dump_json
 
 TRAINING_ENVS = ("two_passages", "forest", "maze", "bugtrap", "rooms")
 PREDICTOR_ENVS = ("predictor_1", "predictor_2", "predictor_3")
@@ -90,12 +90,12 @@ def add_parser(sub) -> None:
 
 
 def _cli(argv: list) -> None:
-    from .main import main
+    from metareason_ros.cli.main import main
 
     print("$ metareason " + " ".join(argv), flush=True)
     rc = main(argv)
     if rc in (130, 143):  # the step was interrupted: so is reproduce (no traceback)
-        from .main import Terminated
+        from metareason_ros.cli.main import Terminated
 
         raise Terminated() if rc == 143 else KeyboardInterrupt()
     if rc:
@@ -225,7 +225,7 @@ def checks(out: str) -> dict:
 
 def report(out: str, meta: dict) -> str:
     """REPORT.md: our tables beside the paper's."""
-    from ..core.evaluation import paper
+    from metareason_ros.offline.evaluation import paper
 
     lines = [f"# Reproduction report ({meta['sizes']} sizes)", "",
              meta.get("header") or
@@ -340,7 +340,7 @@ def restrict_evaluation(ev: dict, shipped: dict) -> dict:
     gives. The other methods' rows move to ``not_shipped`` (``table3`` and ``summary``, merged
     with those already there): evaluated, refused by the gate, kept so that Table III still
     compares with the paper's baselines."""
-    from ..core.evaluation.protocol import summarise
+    from metareason_ros.offline.evaluation.scoring import summarise
 
     keep = lambda p, m: m in NO_FILE or m in shipped.get(p, ())  # noqa: E731
     table3 = {p: {w: {m: r for m, r in rows.items() if keep(p, m)}
@@ -384,7 +384,7 @@ def with_refused_rows(ev: dict, candidates_ev: dict, refused: list) -> dict:
 
 def table3_markdown(ev: dict, ours: str = "dos") -> tuple:
     """(the report `metareason evaluate --out` writes, from its JSON; its method columns)."""
-    from ..core.evaluation.protocol import markdown_table, markdown_table2
+    from metareason_ros.offline.evaluation.scoring import markdown_table, markdown_table2
 
     ev = _nan(ev)
     summary, results = ev["summary"], ev["table3"]
@@ -419,7 +419,7 @@ def table3_markdown(ev: dict, ours: str = "dos") -> tuple:
         both = {p: {w: {**rows, **apart["table3"].get(p, {}).get(w, {})}
                     for w, rows in per_w.items()} for p, per_w in results.items()}
         lines += ["## Evaluated, not shipped", "",
-                  "The shipping gate (core/evaluation/gate.py) refused these files: below fixed "
+                  "The shipping gate (offline/evaluation/gate.py) refused these files: below fixed "
                   "time beyond the noise in some cell. Their rows are kept here for the "
                   "comparison (the paper's fixed quality among them); the meta-reasoner cannot "
                   "load them.", "",
@@ -451,8 +451,8 @@ def _write_checks(out: str, result: dict) -> None:
 
 def write_table3(out: str, ev: dict) -> None:
     """``<out>/table3.json``, its report ``table3.md`` and picture ``table3.png`` from ``ev``."""
-    from ..core.evaluation.protocol import plot_utilities
-    from .common import finite
+    from metareason_ros.offline.evaluation.scoring import plot_utilities
+    from metareason_ros.cli.common import finite
 
     with open(os.path.join(out, "table3.json"), "w", encoding="utf-8") as f:
         f.write(json.dumps(json.loads(dump_json(finite(ev))), indent=1) + "\n")
@@ -465,7 +465,7 @@ def write_table3(out: str, ev: dict) -> None:
 def gate_shipped(models: str, out: str, argv: list) -> int:
     """``--only gate``: the gate on the shipped set from ``<out>/table3.json``, refused files
     removed, Table III and the report rewritten without them, checks.json with the outcome."""
-    from .shipping import gate_in_place, record
+    from metareason_ros.cli.shipping import gate_in_place, record
 
     path = os.path.join(out, "table3.json")
     outcomes = gate_in_place(models, path, remove=True)
@@ -488,7 +488,7 @@ def gate_shipped(models: str, out: str, argv: list) -> int:
     except (OSError, IndexError):
         pass
     notes = [f"Then `{ev['gate']['command']}` ({ev['gate']['date']}): the gate "
-             "(core/evaluation/gate.py) removed from the shipped set the policy files below "
+             "(offline/evaluation/gate.py) removed from the shipped set the policy files below "
              "fixed time beyond the noise in some cell (" + (", ".join(ev["gate"]["removed"])
                                                              or "none") + "); the tables "
              "below are those of the files that ship (checks.json, `gate`).", ""]
@@ -529,7 +529,7 @@ def run(args) -> int:
     if args.only in (None, "train"):
         _train(train_dirs, pred_dirs, candidates, args.quick, s["seed"])
     if args.only in (None, "evaluate"):
-        from .shipping import gate_in_place, record, ship
+        from metareason_ros.cli.shipping import gate_in_place, record, ship
 
         shipped, cand_eval = [], None
         if os.path.isdir(os.path.join(candidates, "policies")):

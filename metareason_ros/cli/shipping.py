@@ -1,4 +1,4 @@
-"""Stopping-policy files into a shipped model set, through the gate (core/evaluation/gate.py).
+"""Stopping-policy files into a shipped model set, through the gate (offline/evaluation/gate.py).
 
 A trained set (``<dir>/policies/<planner>/<method>.npz``) is judged on an evaluation of it
 (`metareason evaluate --json`): every file that passes is copied into the shipped set with a
@@ -13,9 +13,9 @@ import json
 import os
 import shutil
 
-from ..core.evaluation.gate import TEST, GateResult, judge_table3
-from ..core.modelfiles import load_model, manifest_path, save_model
-from .common import dump_json, finite
+from metareason_ros.offline.evaluation.gate import TEST, GateResult, judge_table3
+from metareason_ros.core.modelfiles import load_model, manifest_path, save_model
+from metareason_ros.cli.common import dump_json, finite
 
 HELD_OUT_KEY = "held_out"
 

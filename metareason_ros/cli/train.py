@@ -26,7 +26,7 @@ the data (the layout `metareason evaluate --models` and the meta-reasoner node r
 
 
 def add_parser(sub) -> None:
-    from ..core.policies.registry import METHODS
+    from metareason_ros.core.policies.registry import METHODS
 
     p = sub.add_parser("train", help="train stopping policies from datasets",
                        description=DESCRIPTION,
@@ -77,12 +77,12 @@ def _log(msg):
 
 def run(args) -> int:
     if args.method == "cnn":
-        from .train_normaliser import train_cnn_command
+        from metareason_ros.cli.train_normaliser import train_cnn_command
 
         return train_cnn_command(args)
-    from ..core.policies.data import load_many, planners_in
-    from ..core.policies.registry import METHODS
-    from ..core.evaluation.training import train_and_save
+    from metareason_ros.offline.training.profilesets import load_many, planners_in
+    from metareason_ros.core.policies.registry import METHODS
+    from metareason_ros.offline.training.policy_training import train_and_save
 
     for w in args.w:
         if not 0.0 < w < 1.0:

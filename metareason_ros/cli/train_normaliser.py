@@ -9,8 +9,8 @@ import os
 import shlex
 import sys
 
-from ..core.normalise.cnn import DEFAULT_GRID, train_from_datasets
-from .common import dump_json
+from metareason_ros.offline.training.cnn_training import DEFAULT_GRID, train_from_datasets
+from metareason_ros.cli.common import dump_json
 
 
 def out_stem(out: str) -> str:

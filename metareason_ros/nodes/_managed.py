@@ -18,10 +18,10 @@ from rclpy.lifecycle import LifecycleNode, TransitionCallbackReturn
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image
 
-from . import conversions as conv
-from . import protocol as proto
-from ._runner import start_lifecycle
-from .map_input import grid_workspace, image_workspace
+from metareason_ros.nodes import conversions as conv
+from metareason_ros.nodes import protocol as proto
+from metareason_ros.nodes._runner import start_lifecycle
+from metareason_ros.nodes.map_input import grid_workspace, image_workspace
 
 
 class ManagedNode(LifecycleNode):
@@ -120,7 +120,7 @@ class ManagedNode(LifecycleNode):
         bond interface is built: started on activate, as Nav2's servers do."""
         if self._bond is None:
             try:
-                from .bond_heartbeat import BondHeartbeat
+                from metareason_ros.nodes.bond_heartbeat import BondHeartbeat
 
                 self._bond = BondHeartbeat(self, self.get_name(),
                                            callback_group=MutuallyExclusiveCallbackGroup())

@@ -13,7 +13,7 @@ from geometry_msgs.msg import Pose, PoseStamped, PoseWithCovarianceStamped, Quat
 from nav_msgs.msg import OccupancyGrid, Path
 from sensor_msgs.msg import Image
 
-from ..core.world.workspace import Workspace, WorkspaceError
+from metareason_ros.core.world.workspace import Workspace, WorkspaceError
 
 IMAGE_ENCODINGS = ("mono8", "8UC1")
 

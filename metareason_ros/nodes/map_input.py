@@ -12,9 +12,9 @@ import math
 
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange
 
-from ..core.world.robot import L_SHAPE, FootprintError, Robot
-from . import conversions as conv
-from . import protocol as proto
+from metareason_ros.core.world.robot import L_SHAPE, FootprintError, Robot
+from metareason_ros.nodes import conversions as conv
+from metareason_ros.nodes import protocol as proto
 
 MAP_MODES = ("trinary", "scale", "raw")
 MAP_KINDS = ("occupancy", "costmap")

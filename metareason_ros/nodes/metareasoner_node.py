@@ -27,18 +27,17 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.logging import LoggingSeverity
 from rclpy.lifecycle import TransitionCallbackReturn
 
-from ..core.normalise.normalisers import StraightLine
-from ..core.policies.base import EpisodeContext
-from ..core.planning.profile import quality, utility
-from . import protocol as proto
-from ._managed import ManagedNode
-from ._runner import StartupError, destroy_all, run
-from .metareasoner_episode import Episode as _Ep
-from .fallbacks import BUILTIN_POLICIES, FractionPolicy
-from ..core.normalise.loading import names as normaliser_names
-from .map_input import MAP_PARAMETERS, map_qos, robot_from_values, validate_map_values
-from ..core.evaluation.parallel import instances_model_choice
-from .loading import (AUTO_POLICIES, Loaded, ModelLoadError, budget_model_dir, budget_note,
+from metareason_ros.core.normalise.normalisers import StraightLine
+from metareason_ros.core.policies.base import EpisodeContext
+from metareason_ros.core.planning.profile import quality, utility
+from metareason_ros.nodes import protocol as proto
+from metareason_ros.nodes._managed import ManagedNode
+from metareason_ros.nodes._runner import StartupError, destroy_all, run
+from metareason_ros.nodes.metareasoner_episode import Episode as _Ep
+from metareason_ros.core.policies.builtin import BUILTIN_POLICIES, FractionPolicy
+from metareason_ros.core.normalise.named import names as normaliser_names
+from metareason_ros.nodes.map_input import MAP_PARAMETERS, map_qos, robot_from_values, validate_map_values
+from metareason_ros.core.models import (instances_model_choice, AUTO_POLICIES, Loaded, ModelLoadError, budget_model_dir, budget_note,
                       default_model_dir, load_normaliser, load_policy, prepare_normaliser)
 
 NODE_NAME = "metareasoner_node"

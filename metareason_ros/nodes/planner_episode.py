@@ -16,10 +16,10 @@ from dataclasses import dataclass, field
 
 from diagnostic_msgs.msg import DiagnosticStatus
 
-from ..core.planning.planner import PlannerSpec, PlanningError, RunConfig, StopHandle
-from . import conversions as conv
-from . import protocol as proto
-from .planner_config import describe_robot
+from metareason_ros.core.planning.planner import PlannerSpec, PlanningError, RunConfig, StopHandle
+from metareason_ros.nodes import conversions as conv
+from metareason_ros.nodes import protocol as proto
+from metareason_ros.nodes.planner_config import describe_robot
 
 
 class PlanFailure(Exception):

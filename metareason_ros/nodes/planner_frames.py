@@ -15,14 +15,14 @@ import numpy as np
 from geometry_msgs.msg import PoseStamped
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 
-from . import conversions as conv
-from .planner_episode import PlanFailure
+from metareason_ros.nodes import conversions as conv
+from metareason_ros.nodes.planner_episode import PlanFailure
 
 
 def _tf_listener(node):
     """(TfListener, its TransformUnavailable) where a TF reader is importable, else Nones."""
     try:
-        from .tf_lookup import TfListener, TransformUnavailable
+        from metareason_ros.nodes.tf_lookup import TfListener, TransformUnavailable
     except ImportError:
         return None, None
     try:

@@ -15,9 +15,9 @@ from dataclasses import dataclass, replace
 
 from diagnostic_msgs.msg import DiagnosticStatus
 
-from ..core.planning.pool import PlanningWorkerPool
-from ..core.planning.worker import PlanningWorker, WorkerCrashed
-from . import protocol as proto
+from metareason_ros.core.planning.pool import PlanningWorkerPool
+from metareason_ros.core.planning.worker import PlanningWorker, WorkerCrashed
+from metareason_ros.nodes import protocol as proto
 
 
 class MapUnavailable(Exception):

@@ -15,9 +15,9 @@ import time
 from builtin_interfaces.msg import Duration
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 
-from ..core.world.collision import exact_collides
-from . import interfaces
-from . import protocol as proto
+from metareason_ros.core.world.collision import exact_collides
+from metareason_ros.nodes import interfaces
+from metareason_ros.nodes import protocol as proto
 
 _NAMES = {number: name for name, number in interfaces.NAV2_ERROR_CODES.items()}
 

@@ -48,20 +48,20 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.lifecycle import TransitionCallbackReturn
 
-from ..core.planning.planner import PlanningError
-from ..core.planning.worker import WorkerCrashed
-from . import conversions as conv
-from . import protocol as proto
-from ._listener import make_listener
-from ._managed import ManagedNode
-from ._runner import StartupError, destroy_all, run
-from .map_input import map_qos, robot_from_values
-from .planner_config import (PARAMETERS, footprint_fit_warning, parse_planner_params,
+from metareason_ros.core.planning.planner import PlanningError
+from metareason_ros.core.planning.worker import WorkerCrashed
+from metareason_ros.nodes import conversions as conv
+from metareason_ros.nodes import protocol as proto
+from metareason_ros.nodes._listener import make_listener
+from metareason_ros.nodes._managed import ManagedNode
+from metareason_ros.nodes._runner import StartupError, destroy_all, run
+from metareason_ros.nodes.map_input import map_qos, robot_from_values
+from metareason_ros.nodes.planner_config import (PARAMETERS, footprint_fit_warning, parse_planner_params,
                              plugin_parameters, run_config, validate)
-from .planner_episode import EpisodeRunner, PlanFailure, pose_failure
-from .planner_frames import Frames
-from .planner_maps import MapKeeper, MapUnavailable
-from .planner_nav2 import Nav2Servers
+from metareason_ros.nodes.planner_episode import EpisodeRunner, PlanFailure, pose_failure
+from metareason_ros.nodes.planner_frames import Frames
+from metareason_ros.nodes.planner_maps import MapKeeper, MapUnavailable
+from metareason_ros.nodes.planner_nav2 import Nav2Servers
 
 __all__ = ["PARAMETERS", "PlannerNode", "main", "parse_planner_params", "validate"]
 

@@ -11,8 +11,8 @@ import math
 
 import numpy as np
 
-from ..world.robot import Robot
-from ..world.workspace import Workspace
+from metareason_ros.core.world.robot import Robot
+from metareason_ros.core.world.workspace import Workspace
 
 
 class Normaliser(abc.ABC):
@@ -58,7 +58,7 @@ class Geodesic(Normaliser):
     def _masks(self, ws: Workspace) -> tuple:
         """(free mask, coarse free mask, factor) of ``ws``, computed once per map: a robot stack
         plans many requests on one map, and only the march depends on start and goal."""
-        from ._fmm import clear_cells
+        from metareason_ros.core.normalise._fmm import clear_cells
 
         key = ws.fingerprint()
         if self._cache is not None and self._cache[0] == key:
@@ -89,7 +89,7 @@ class Geodesic(Normaliser):
         """(field, factor): geodesic distance (m) from the goal to every free block centre of
         the coarsened grid (inf elsewhere). With ``start``, the march stops once the start's
         block is final (the rest of the field is then incomplete)."""
-        from ._fmm import march
+        from metareason_ros.core.normalise._fmm import march
 
         _, free, f = self._masks(ws)
         res = ws.resolution * f
@@ -156,7 +156,7 @@ class FootprintGeodesic(Normaliser):
         self._settings = (tuple(self.robot.flat()), self.max_cells, self.n_yaw, self.margin)
 
     def _mask(self, ws: Workspace) -> tuple:
-        from ..world.collision import CSpaceMap
+        from metareason_ros.core.world.collision import CSpaceMap
 
         key = ws.fingerprint()
         if self._cache is None or self._cache[0] != key:
@@ -182,7 +182,7 @@ class FootprintGeodesic(Normaliser):
 
     def length(self, workspace, start, goal) -> float:
         """Cell-centre route length (m) from the goal's cell to the start's; inf: none."""
-        from ._fmm import march
+        from metareason_ros.core.normalise._fmm import march
 
         key = self._key(workspace, start, goal)
         memo = FootprintGeodesic._lengths
@@ -211,7 +211,7 @@ class FootprintGeodesic(Normaliser):
         store; returns how many were marched."""
         import os
 
-        from ..data.datasets import pool_map
+        from metareason_ros.core.process_pool import pool_map
 
         memo = FootprintGeodesic._lengths
         store = RouteStore.for_settings(self._settings)

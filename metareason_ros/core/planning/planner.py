@@ -28,10 +28,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..world.collision import CSpaceMap, kernels
-from .profile import Profile
-from ..world.robot import Robot
-from ..world.workspace import Workspace
+from metareason_ros.core.world.collision import CSpaceMap, kernels
+from metareason_ros.core.planning.profile import Profile
+from metareason_ros.core.world.robot import Robot
+from metareason_ros.core.world.workspace import Workspace
 
 ANYTIME_PLANNERS = ("RRTstar", "InformedRRTstar", "SORRTstar", "PRMstar", "LazyPRMstar",
                     "BITstar", "ABITstar", "AITstar", "EITstar")
@@ -302,7 +302,7 @@ class PlanningContext:
                  margin: float = 0.25, cspace: CSpaceMap | None = None):
         """``cspace``: the workspace's C-space map when the caller has it already (an
         incremental ``CSpaceMap.update``); else it is built here."""
-        from ._ompl import ob
+        from metareason_ros.core.planning._ompl import ob
 
         self._counter = _WorkCounter()
         self.run_in_progress: _Run | None = None
@@ -399,7 +399,7 @@ class PlanningContext:
         ``on_first_solution(cost)`` and ``on_sample(step, time_s, cost)`` run on the solving
         thread (keep them short); ``on_sample`` returning True stops the run at that step.
         """
-        from ._ompl import ob, og, ou
+        from metareason_ros.core.planning._ompl import ob, og, ou
 
         planner = planner or PlannerSpec()
         config = config or RunConfig()
@@ -450,7 +450,7 @@ class PlanningContext:
         """False only when no path can exist: the goal region is not connected to the start
         through cells that the robot fits at some yaw (a relaxation of the C-space, so True
         does not promise a path). Tells "no path" (NO_VALID_PATH) from "none found in time"."""
-        from ..world.relaxed import relaxed_distance
+        from metareason_ros.core.world.relaxed import relaxed_distance
 
         cs = self.cspace
         passable = cs.passable().astype(np.uint8)
@@ -461,7 +461,7 @@ class PlanningContext:
         return bool(np.isfinite(h2d[row * cs.occupied.shape[1] + col]))
 
     def _state(self, pose):
-        from ._ompl import ob
+        from metareason_ros.core.planning._ompl import ob
 
         s = ob.State(self.space)
         s().setX(float(pose[0]))
@@ -478,7 +478,7 @@ def _validator_class():
     sits in a reference cycle (class <-> its methods) that only the cyclic collector frees, and
     its closure would keep that context's C-space arrays (a map's worth of memory) until then."""
     if not _VALIDATOR_CLASS:
-        from ._ompl import ob
+        from metareason_ros.core.planning._ompl import ob
 
         class CompiledMotionValidator(ob.MotionValidator):
             def checkMotion(self, s1, s2, *last_valid):
@@ -684,7 +684,7 @@ class _Run:
 
     # -- driving solve()
     def execute(self) -> None:
-        from ._ompl import ob
+        from metareason_ros.core.planning._ompl import ob
 
         ptc = ob.PlannerTerminationCondition(ob.PlannerTerminationConditionFn(self._ptc))
         if self.name not in _SLICED:
@@ -800,7 +800,7 @@ class _Run:
     def _controller_path(self, path):
         """The verified path made dense and ending exactly at the goal (RunConfig), checked
         again with the exact footprint; None when the last stretch to the goal collides."""
-        from .paths import densify, with_goal
+        from metareason_ros.core.planning.paths import densify, with_goal
 
         if self.cfg.exact_goal:
             path = with_goal(path, self.goal)

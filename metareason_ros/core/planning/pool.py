@@ -28,11 +28,11 @@ import time
 
 import numpy as np
 
-from .planner import PlannerSpec, PlanningError, PlanResult, RunConfig, StopHandle
-from .profile import Profile
-from .worker import PlanningWorker, WorkerCrashed
-from ..world.robot import Robot
-from ..world.workspace import Workspace
+from metareason_ros.core.planning.planner import PlannerSpec, PlanningError, PlanResult, RunConfig, StopHandle
+from metareason_ros.core.planning.profile import Profile
+from metareason_ros.core.planning.worker import PlanningWorker, WorkerCrashed
+from metareason_ros.core.world.robot import Robot
+from metareason_ros.core.world.workspace import Workspace
 
 
 class PlanningWorkerPool:

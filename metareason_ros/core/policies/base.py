@@ -149,7 +149,7 @@ class Policy(abc.ABC):
 
 def levels_of(costs, contexts) -> np.ndarray:
     """Q q for many profiles as the policies see them (predicted optimum of each context)."""
-    from ..planning.profile import quality
+    from metareason_ros.core.planning.profile import quality
 
     costs = np.asarray(costs, dtype=float)
     worst = np.array([c.first_cost for c in contexts], dtype=float)

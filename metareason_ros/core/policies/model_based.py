@@ -31,9 +31,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..planning.profile import features as profile_features
-from ..planning.profile import normalised_time
-from .base import EpisodeContext, HistoryTracker, Policy
+from metareason_ros.core.planning.profile import features as profile_features
+from metareason_ros.core.planning.profile import normalised_time
+from metareason_ros.core.policies.base import EpisodeContext, HistoryTracker, Policy
 
 FEATURES = ("t", "q", "q_prev", "slope", "flatness")
 FEATURE_SETS = {
@@ -328,7 +328,7 @@ class ModelBasedPolicy(Policy):
         self.table = None
 
     def alpha_for(self, w: float) -> float:
-        from .simple import nearest
+        from metareason_ros.core.policies.simple import nearest
 
         return float(self.alphas[nearest(self.ws, w)])
 
@@ -362,7 +362,7 @@ class ModelBasedPolicy(Policy):
         return bool(self.table[step, h.level, self._aux(h.jump, h.flatness)])
 
     def stop_steps(self, costs, contexts) -> np.ndarray:
-        from .base import levels_of
+        from metareason_ros.core.policies.base import levels_of
 
         if not len(contexts):
             return np.zeros(0, dtype=np.int64)

@@ -1,6 +1,6 @@
 """Neural stopping policies: the paper's two model-free methods and ours, with numpy inference.
 
-Training (torch) is in :mod:`metareason_ros.core.evaluation.training`; here the trained weights are plain
+Training (torch) is in :mod:`metareason_ros.offline.training.policy_training`; here the trained weights are plain
 arrays and decisions are numpy arithmetic, so the ROS node needs no torch and a decision costs
 tens of microseconds. Every policy has a per-step path (``decide``: one network step on the
 newest sample, O(1) in the history) and a batched path (``stop_steps``: the same arithmetic over
@@ -23,9 +23,9 @@ import math
 
 import numpy as np
 
-from ..planning.profile import features as profile_features
-from .base import EpisodeContext, HistoryTracker, Policy, gain_ratio, levels_of
-from .simple import nearest
+from metareason_ros.core.planning.profile import features as profile_features
+from metareason_ros.core.policies.base import EpisodeContext, HistoryTracker, Policy, gain_ratio, levels_of
+from metareason_ros.core.policies.simple import nearest
 
 MLP_FEATURES = ("q", "q_prev", "t", "slope", "flatness")
 

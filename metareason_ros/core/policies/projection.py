@@ -17,9 +17,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..planning.profile import normalised_time
-from .base import EpisodeContext, Policy, quality_level
-from .simple import fit_grid, nearest
+from metareason_ros.core.planning.profile import normalised_time
+from metareason_ros.core.policies.base import EpisodeContext, Policy, quality_level
+from metareason_ros.core.policies.simple import fit_grid, nearest
 
 
 def _b_grid(steps: int, scale: float, n_b: int) -> np.ndarray:
@@ -89,7 +89,7 @@ class ProjectionPolicy(Policy):
 
     # -- batched (the same arithmetic, for tuning and evaluation)
     def stop_steps(self, costs, contexts) -> np.ndarray:
-        from .base import levels_of
+        from metareason_ros.core.policies.base import levels_of
 
         costs = np.asarray(costs, dtype=float)
         if not len(costs):

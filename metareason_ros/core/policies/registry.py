@@ -3,11 +3,11 @@ from __future__ import annotations
 
 import os
 
-from ..modelfiles import ModelFileError, load_model, read_manifest, save_model
-from .model_based import ModelBasedPolicy
-from .neural import DOSPolicy, MLPPolicy, RNNPolicy
-from .projection import ProjectionPolicy
-from .simple import (BestFixedTimePolicy, CostConvergencePolicy, FixedQualityPolicy,
+from metareason_ros.core.modelfiles import ModelFileError, load_model, read_manifest, save_model
+from metareason_ros.core.policies.model_based import ModelBasedPolicy
+from metareason_ros.core.policies.neural import DOSPolicy, MLPPolicy, RNNPolicy
+from metareason_ros.core.policies.projection import ProjectionPolicy
+from metareason_ros.core.policies.simple import (BestFixedTimePolicy, CostConvergencePolicy, FixedQualityPolicy,
                      FixedTimePolicy)
 
 # method name (as `metareason train --method`) -> policy class. The oracle and random stopping
@@ -85,7 +85,7 @@ def load_policy_for(model_dir, method: str, planner: str, w: float | None = None
     the trade-offs the file was trained for only loosely (any w in (0, 1) works: per-w tables
     take the nearest one, dos and model_based are exact for any w).
     """
-    from .simple import OraclePolicy, RandomStopPolicy
+    from metareason_ros.core.policies.simple import OraclePolicy, RandomStopPolicy
 
     if method == "oracle":
         return OraclePolicy()

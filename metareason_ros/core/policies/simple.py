@@ -19,8 +19,8 @@ import math
 
 import numpy as np
 
-from ..planning.profile import normalised_time, oracle_stop
-from .base import EpisodeContext, Policy, quality_level
+from metareason_ros.core.planning.profile import normalised_time, oracle_stop
+from metareason_ros.core.policies.base import EpisodeContext, Policy, quality_level
 
 W_GRID = tuple(round(0.05 * k, 2) for k in range(1, 20))  # 0.05 .. 0.95
 

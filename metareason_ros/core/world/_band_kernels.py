@@ -9,7 +9,7 @@ per-bin classes ``_kernels.state_class`` computes per query from the same runs.
 import numba
 import numpy as np
 
-from ._kernels import BAND, state_class
+from metareason_ros.core.world._kernels import BAND, state_class
 
 jit = numba.njit(cache=True, nogil=True)
 pjit = numba.njit(cache=True, nogil=True, parallel=True)

@@ -19,8 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .robot import Robot, point_in_polygon
-from .workspace import Workspace
+from metareason_ros.core.world.robot import Robot, point_in_polygon
+from metareason_ros.core.world.workspace import Workspace
 
 _EPS = 1e-9
 
@@ -166,7 +166,7 @@ class CSpaceMap:
         bytes a cell: for the lattice optimum and other whole-cube readers of small maps)."""
         if self.mode == "cube":
             return self.cmap[0]
-        from . import _band_kernels as bk
+        from metareason_ros.core.world import _band_kernels as bk
 
         with _PARALLEL:
             cube = bk.materialise(self.cmap, *self.occupied.shape)
@@ -188,7 +188,7 @@ class CSpaceMap:
         route over them is a relaxation of the planning problem (a lower bound of its length)."""
         if self.mode == "cube":
             return self.cmap[0].min(axis=0) < BLOCKED
-        from . import _band_kernels as bk
+        from metareason_ros.core.world import _band_kernels as bk
 
         with _PARALLEL:
             return bk.passable_cells(self.cmap, *self.occupied.shape)
@@ -249,7 +249,7 @@ class CSpaceMap:
         if self.mode == "cube":
             return CSpaceMap.build(ws, robot, self.n_yaw, self.sub_angles, self.margin,
                                    mode="cube")
-        from . import _band_kernels as bk
+        from metareason_ros.core.world import _band_kernels as bk
 
         geo = _cached_masks(robot, self.resolution, self.n_yaw, self.sub_angles, self.margin)
         R = geo.radius
@@ -308,7 +308,7 @@ class CSpaceMap:
 
     def lookup(self, x, y, yaw) -> np.ndarray:
         """The class (FREE / UNCERTAIN / BLOCKED) per state; BLOCKED off the map."""
-        from . import _band_kernels as bk
+        from metareason_ros.core.world import _band_kernels as bk
 
         x = np.asarray(x, dtype=float)
         y = np.asarray(y, dtype=float)
@@ -344,7 +344,7 @@ class CSpaceMap:
 
 
 def _row_prefix(occ: np.ndarray, R: int) -> np.ndarray:
-    from . import _band_kernels as bk
+    from metareason_ros.core.world import _band_kernels as bk
 
     h, w = occ.shape
     dtype = np.uint16 if w + 2 * R < np.iinfo(np.uint16).max else np.int32
@@ -355,7 +355,7 @@ def _row_prefix(occ: np.ndarray, R: int) -> np.ndarray:
 
 def _classify(geo: "_Masks", pref: np.ndarray, cells: np.ndarray, rects) -> None:
     """Cell classes everywhere (``rects`` None) or on the rectangles (r0, r1, c0, c1)."""
-    from . import _band_kernels as bk
+    from metareason_ros.core.world import _band_kernels as bk
 
     runs = (pref, geo.radius, *geo.union_runs, *geo.inter_runs, cells)
     with _PARALLEL:
@@ -429,21 +429,21 @@ class _Masks:
     @functools.cached_property
     def runs(self) -> tuple:
         """(optr, ody, ox0, ox1, iptr, idy, ix0, ix1): every bin's outer and inner runs."""
-        from . import _band_kernels as bk
+        from metareason_ros.core.world import _band_kernels as bk
 
         return bk.mask_runs(self.outer) + bk.mask_runs(self.inner)
 
     @functools.cached_property
     def union_runs(self) -> tuple:
         """(dy, x0, x1) of every bin's outer and inner offsets together."""
-        from . import _band_kernels as bk
+        from metareason_ros.core.world import _band_kernels as bk
 
         return bk.mask_runs((self.outer | self.inner).any(axis=0)[None])[1:]
 
     @functools.cached_property
     def inter_runs(self) -> tuple:
         """(dy, x0, x1) of the offsets inside every bin's inner mask."""
-        from . import _band_kernels as bk
+        from metareason_ros.core.world import _band_kernels as bk
 
         return bk.mask_runs(self.inner.all(axis=0)[None])[1:]
 
@@ -480,7 +480,7 @@ def _mask_geometry(robot: Robot, resolution: float, n_yaw: int, sub_angles: int,
 def yaw_bin_masks_compiled(robot: Robot, resolution: float, n_yaw: int, sub_angles: int,
                            margin: float = 0.0):
     """Same masks as ``yaw_bin_masks`` (a hair more conservative), compiled: ~20x faster."""
-    from . import _kernels
+    from metareason_ros.core.world import _kernels
 
     fp, chord, half_out, radius = _mask_geometry(robot, resolution, n_yaw, sub_angles, margin)
     outer, inner = _kernels.yaw_bin_masks(np.ascontiguousarray(fp), n_yaw, sub_angles,
@@ -533,7 +533,7 @@ def _boundary_distance(pts: np.ndarray, poly: np.ndarray) -> np.ndarray:
 
 def _kernels() -> dict:
     """The compiled hot paths (module ``_kernels``, compiled on first use, cached by numba)."""
-    from . import _kernels as k
+    from metareason_ros.core.world import _kernels as k
 
     return {"exact_free": k.exact_free, "state_free": k.state_free,
             "states_free": k.states_free, "motion_free": k.motion_free,

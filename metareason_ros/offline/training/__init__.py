@@ -1,0 +1,1 @@
+"""Training: profile sets from datasets, the stopping policies and the CNN normaliser."""
