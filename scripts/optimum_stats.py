@@ -18,8 +18,9 @@ import numpy as np
 
 W = (0.8, 0.6, 0.4, 0.2)
 
-from metareason_ros.offline.generation.datasets import (combined_optimum, load_dataset, read_manifest,
-                                               read_optima, searched_optima)
+from metareason_ros.offline.generation.datasets import (combined_optimum, load_dataset,
+                                                        read_manifest, read_optima,
+                                                        searched_optima)
 
 
 def method_change(path: str, ws: dict) -> dict:

@@ -263,7 +263,8 @@ def seen_through(args, test):
     """The test profiles as the shipped policies see them in Table III: q through the named
     normaliser (the floored CNN), predicted for the held-out workspaces only (their footprint
     routes: about 3 s of one core each, kept in the route store)."""
-    from metareason_ros.offline.generation.datasets import ProfileDataset, dataset_robot, load_dataset
+    from metareason_ros.offline.generation.datasets import (ProfileDataset, dataset_robot,
+                                                            load_dataset)
     from metareason_ros.core.normalise.named import load_normaliser
     from metareason_ros.core.normalise.normalisers import fill_routes
     from metareason_ros.offline.training.profilesets import held_out_rows, profile_set

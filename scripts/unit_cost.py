@@ -13,8 +13,9 @@ import json
 import time
 
 from metareason_ros.offline.generation import distributions
-from metareason_ros.offline.generation.datasets import (GenerateSpec, derive_seed, profile_run_config,
-                                               read_manifest, reference_run_config)
+from metareason_ros.offline.generation.datasets import (GenerateSpec, derive_seed,
+                                                        profile_run_config, read_manifest,
+                                                        reference_run_config)
 from metareason_ros.core.planning.planner import PlannerSpec, PlanningContext
 
 

@@ -5,8 +5,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from metareason_ros.offline.generation.datasets import (DatasetError, GenerateSpec, ReferenceSpec, generate,
-                                               load_dataset)
+from metareason_ros.offline.generation.datasets import (DatasetError, GenerateSpec, ReferenceSpec,
+                                                        generate, load_dataset)
 from metareason_ros.core.planning.profile import profile_from_events
 
 pytestmark = pytest.mark.slow

@@ -11,8 +11,8 @@ import pyarrow.parquet as pq
 import pytest
 
 from _procs import children, signal_when, has_parquet
-from metareason_ros.offline.generation.datasets import (DatasetError, GenerateSpec, ReferenceSpec, generate,
-                                               load_dataset)
+from metareason_ros.offline.generation.datasets import (DatasetError, GenerateSpec, ReferenceSpec,
+                                                        generate, load_dataset)
 
 pytestmark = pytest.mark.slow
 

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from metareason_ros.offline.generation.datasets import ProfileDataset, scoring_optimum
+from metareason_ros.core.models import instances_model_dir
 from metareason_ros.offline.studies.instances import (at_instances, best_of_k, draw_groups,
-                                                     group_optimum, instance_groups,
-                                                     instances_model_dir, targets)
+                                                     group_optimum, instance_groups, targets)
 
 INF = math.inf
 

@@ -9,8 +9,8 @@ import shutil
 import numpy as np
 import pytest
 
-from metareason_ros.offline.generation.datasets import (GenerateSpec, ReferenceSpec, generate, load_dataset,
-                                               read_optima)
+from metareason_ros.offline.generation.datasets import (GenerateSpec, ReferenceSpec, generate,
+                                                        load_dataset, read_optima)
 from metareason_ros.offline.generation.relabel import relabel, rerun
 
 pytestmark = pytest.mark.slow

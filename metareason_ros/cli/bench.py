@@ -9,6 +9,7 @@ import statistics
 import sys
 import threading
 import time
+import os
 
 import numpy as np
 
@@ -48,8 +49,6 @@ def add_parser(sub) -> None:
 
 
 def machine_info() -> dict:
-    import os
-
     return {"python": platform.python_version(), "cpus": os.cpu_count(),
             "machine": platform.machine(), "date": time.strftime("%Y-%m-%d")}
 
@@ -61,7 +60,8 @@ def percentile(values, q):
 def run_planner_bench(args) -> int:
     from metareason_ros.core.planning._ompl import ob
     from metareason_ros.offline.generation.distributions import two_passages
-    from metareason_ros.core.planning.planner import PlannerSpec, PlanningContext, RunConfig, StopHandle
+    from metareason_ros.core.planning.planner import (PlannerSpec, PlanningContext, RunConfig,
+                                                      StopHandle)
 
     quick = args.quick
     t_start = time.monotonic()

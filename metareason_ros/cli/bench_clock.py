@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import statistics
 import time
+import os
 
 PROBLEMS = (("forest", 84), ("two_passages", 5), ("forest", 12), ("two_passages", 40),
             ("maze", 3), ("rooms", 7))
@@ -50,7 +51,6 @@ def run(args) -> int:
     if args.repeats < 1:
         print("--repeats: give 1 or more")
         return 2
-    import os
 
     t0 = time.monotonic()
     load_start = os.getloadavg()[0]

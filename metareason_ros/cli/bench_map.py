@@ -17,6 +17,8 @@ import os
 import subprocess
 import sys
 import time
+import resource
+import tempfile
 
 import numpy as np
 
@@ -55,8 +57,6 @@ def add_parser(bsub) -> None:
 
 def _child(spec: dict) -> dict:
     """One measurement, in this (fresh) process."""
-    import resource
-
     from metareason_ros.offline.bench import maps
     from metareason_ros.offline.generation import distributions
     from metareason_ros.core.world.collision import CSpaceMap
@@ -205,8 +205,6 @@ def run_node(args) -> int:
     """The map's path through planner_node: arrival -> first answer, update -> answer. The
     node plans with a fixed seed, so the requests differ by the map and the machine, not by
     the luck of the planner's samples."""
-    import tempfile
-
     from metareason_ros.offline.bench import maps
     from metareason_ros.core.world.workspace import Workspace
     from metareason_ros.testing import harness

@@ -28,10 +28,11 @@ def add_parser(bsub) -> None:
 
 
 def run(args) -> int:
-    import torch
+    import torch  # torch: ~0.9 s to import, only where a network runs
 
     from metareason_ros.offline.generation import distributions
-    from metareason_ros.core.normalise.cnn import DEFAULT_CLEARANCES, CNNConfig, CNNNormaliser, _net
+    from metareason_ros.core.normalise.cnn import (DEFAULT_CLEARANCES, CNNConfig, CNNNormaliser,
+                                                   _net)
     from metareason_ros.core.normalise.named import CLASSICAL, CNN_FILE
     from metareason_ros.core.world.robot import Robot, same_robot
     from metareason_ros.core.models import default_model_dir

@@ -16,7 +16,8 @@ import time
 
 import numpy as np
 
-from metareason_ros.cli.common import add_footprint_arg, add_planner_args, dump_json, robot_from_args
+from metareason_ros.cli.common import (add_footprint_arg, add_planner_args, dump_json,
+                                       robot_from_args)
 
 
 def add_parser(sub) -> None:

@@ -50,8 +50,9 @@ def _policy_dir(models):
 
 
 def run(args) -> int:
-    from metareason_ros.offline.evaluation.scoring import (evaluate, feature_set_table, markdown_table, markdown_table2,
-                                            plot_utilities, summarise)
+    from metareason_ros.offline.evaluation.scoring import (evaluate, feature_set_table,
+                                                           markdown_table, markdown_table2,
+                                                           plot_utilities, summarise)
     from metareason_ros.core.modelfiles import manifest_path
     from metareason_ros.offline.training.profilesets import load_many
     from metareason_ros.core.policies.registry import METHODS, load_policy_for

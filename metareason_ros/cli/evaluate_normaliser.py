@@ -172,10 +172,10 @@ def markdown(t1: dict, t2: dict, ws, everything: bool = False) -> str:
 
 
 def plot(t1: dict, problems, path: str) -> None:
-    import matplotlib
+    import matplotlib  # matplotlib: ~0.55 s with pyplot, only when plotting
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # matplotlib: ~0.55 s with pyplot, only when plotting
 
     opt = np.array([p[5] for p in problems])
     fig, axes = plt.subplots(1, len(t1), figsize=(3.2 * len(t1), 3.2), squeeze=False)

@@ -6,8 +6,8 @@ import math
 import numpy as np
 import yaml
 
-from metareason_ros.cli.common import (add_footprint_arg, add_planner_args, dump_json, planner_from_args, pose,
-                     robot_from_args)
+from metareason_ros.cli.common import (add_footprint_arg, add_planner_args, dump_json,
+                                       planner_from_args, pose, robot_from_args)
 
 
 def add_parser(sub) -> None:

@@ -33,7 +33,8 @@ def add_parser(sub) -> None:
 def plot_workspaces(args) -> int:
     from metareason_ros.offline.generation import distributions
     from metareason_ros.offline.generation.datasets import derive_seed
-    from metareason_ros.core.planning.planner import PlannerSpec, PlanningContext, RunConfig, StopHandle
+    from metareason_ros.core.planning.planner import (PlannerSpec, PlanningContext, RunConfig,
+                                                      StopHandle)
     from metareason_ros.offline.plotting import _pyplot, draw_workspace
     from metareason_ros.core.world.robot import Robot
 

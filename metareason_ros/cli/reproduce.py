@@ -32,6 +32,7 @@ import math
 import os
 import platform
 import time
+import sys
 
 from metareason_ros.cli.common import dump_json
 
@@ -502,8 +503,6 @@ def gate_shipped(models: str, out: str, argv: list) -> int:
 
 
 def run(args) -> int:
-    import sys
-
     for opt in ("workspaces", "predictor_workspaces", "runs", "workers"):
         value = getattr(args, opt)  # None: not given (the sizes' default)
         if value is not None and value < 1:  # 0 must not silently mean the default

@@ -24,6 +24,7 @@ import hashlib
 import json
 import os
 import zipfile
+import tempfile
 
 import numpy as np
 
@@ -108,7 +109,6 @@ def save_model(path, manifest: dict, arrays: dict) -> str:
     if not path.endswith(".npz"):
         path += ".npz"
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
-    import tempfile
 
     fd, tmp = tempfile.mkstemp(dir=os.path.dirname(os.path.abspath(path)),
                                prefix=os.path.basename(path) + ".", suffix=".tmp")

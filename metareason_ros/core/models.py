@@ -19,7 +19,13 @@ import re
 import sys
 from dataclasses import dataclass
 
+import numpy as np
+
 from metareason_ros.core.policies import builtin
+from metareason_ros.core.policies import load_policy_for as core_load
+from metareason_ros.core.policies.registry import METHODS, policy_path
+from metareason_ros.core.modelfiles import ModelFileError, read_manifest
+from metareason_ros.core.normalise import named as registry
 PACKAGE = "metareason_ros"
 # "auto" picks the first of these with a model file: ours first, then the paper's best. Not the
 # RNN: its files fail the shipping gate (below fixed time in some cells), so none ships.
@@ -69,8 +75,6 @@ def _is_missing(exc: BaseException) -> bool:
 # --------------------------------------------------------------------------- policies
 def load_policy_for(model_dir: str, method: str, planner: str, w: float):
     """The core's loader (core.policies.load_policy_for); a missing file is reported by path."""
-    from metareason_ros.core.policies import load_policy_for as core_load
-    from metareason_ros.core.policies.registry import policy_path
 
     path = policy_path(model_dir, method, planner)
     if not os.path.isfile(path):
@@ -84,8 +88,6 @@ def load_policy_for(model_dir: str, method: str, planner: str, w: float):
 def load_policy(method: str, *, planner: str, w: float, model_dir: str, model_file: str = "",
                 fraction: float = 0.3) -> Loaded:
     """The policy to run (see the module docstring for the order and the errors)."""
-    from metareason_ros.core.policies.registry import METHODS, policy_path
-
     if method in builtin.BUILTIN_POLICIES:
         cls = builtin.BUILTIN_POLICIES[method]
         return Loaded(cls(fraction) if method == "fraction" else cls(), method, "")
@@ -193,8 +195,6 @@ def below_fixed_time_warning(method: str, planner: str, w: float, manifest,
 def shipped_manifests(model_dir: str, planner: str) -> dict:
     """{method: manifest} of the policy files shipped for ``planner`` in ``model_dir`` (a
     broken file is left out: loading it names its problem)."""
-    from metareason_ros.core.modelfiles import ModelFileError, read_manifest
-    from metareason_ros.core.policies.registry import policy_path
 
     folder = os.path.dirname(policy_path(model_dir, "x", planner))
     out = {}
@@ -215,7 +215,6 @@ def shipped_manifests(model_dir: str, planner: str) -> dict:
 def load_normaliser(name: str, *, model_dir: str, robot=None) -> Loaded:
     """The named normaliser for ``robot`` (default the L shape). ``auto`` passes over a CNN that
     is missing or that learned another robot's optima, and says so in the note."""
-    from metareason_ros.core.normalise import named as registry
     if name != "auto" and name not in registry.names():
         raise ModelLoadError(f"normaliser: {name!r} is not one of auto, "
                              f"{', '.join(registry.names())}")

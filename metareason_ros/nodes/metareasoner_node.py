@@ -36,9 +36,12 @@ from metareason_ros.nodes._runner import StartupError, destroy_all, run
 from metareason_ros.nodes.metareasoner_episode import Episode as _Ep
 from metareason_ros.core.policies.builtin import BUILTIN_POLICIES, FractionPolicy
 from metareason_ros.core.normalise.named import names as normaliser_names
-from metareason_ros.nodes.map_input import MAP_PARAMETERS, map_qos, robot_from_values, validate_map_values
-from metareason_ros.core.models import (instances_model_choice, AUTO_POLICIES, Loaded, ModelLoadError, budget_model_dir, budget_note,
-                      default_model_dir, load_normaliser, load_policy, prepare_normaliser)
+from metareason_ros.nodes.map_input import (MAP_PARAMETERS, map_qos, robot_from_values,
+                                            validate_map_values)
+from metareason_ros.core.models import (instances_model_choice, AUTO_POLICIES, Loaded,
+                                        ModelLoadError, budget_model_dir, budget_note,
+                                        default_model_dir, load_normaliser, load_policy,
+                                        prepare_normaliser)
 
 NODE_NAME = "metareasoner_node"
 # Parameters whose change reloads the policy / normaliser (checked at once, used next episode).

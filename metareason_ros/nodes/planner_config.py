@@ -13,8 +13,10 @@ from dataclasses import dataclass
 
 from rclpy.parameter import Parameter
 
-from metareason_ros.core.planning.planner import ANYTIME_PLANNERS, PlannerSpec, PlanningError, RunConfig
-from metareason_ros.nodes.map_input import MAP_PARAMETERS, float_range, int_range, validate_map_values
+from metareason_ros.core.planning.planner import (ANYTIME_PLANNERS, PlannerSpec, PlanningError,
+                                                  RunConfig)
+from metareason_ros.nodes.map_input import (MAP_PARAMETERS, float_range, int_range,
+                                            validate_map_values)
 
 CLOCKS = ("wall", "work")
 
@@ -103,7 +105,7 @@ _DUMMY_SI = None
 def check_planner(name: str, params: dict, field: str = "planner_params") -> None:
     """Raise ValueError if OMPL's planner ``name`` does not take these parameters."""
     global _DUMMY_SI
-    from metareason_ros.core.planning._ompl import ob, og
+    from metareason_ros.core.planning._ompl import ob, og  # lazy: pulls ompl
 
     spec = PlannerSpec(name, params)  # raises PlanningError (a ValueError) for a bad name
     if _DUMMY_SI is None:

@@ -56,8 +56,9 @@ from metareason_ros.nodes._listener import make_listener
 from metareason_ros.nodes._managed import ManagedNode
 from metareason_ros.nodes._runner import StartupError, destroy_all, run
 from metareason_ros.nodes.map_input import map_qos, robot_from_values
-from metareason_ros.nodes.planner_config import (PARAMETERS, footprint_fit_warning, parse_planner_params,
-                             plugin_parameters, run_config, validate)
+from metareason_ros.nodes.planner_config import (PARAMETERS, footprint_fit_warning,
+                                                 parse_planner_params, plugin_parameters,
+                                                 run_config, validate)
 from metareason_ros.nodes.planner_episode import EpisodeRunner, PlanFailure, pose_failure
 from metareason_ros.nodes.planner_frames import Frames
 from metareason_ros.nodes.planner_maps import MapKeeper, MapUnavailable

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+import uuid
 
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -154,8 +155,6 @@ def decision_type(fmt: str):
 
 def episode_uuid(episode_id: int) -> bytes:
     """A UUID for an episode id, the same in every process (uuid5 of the id)."""
-    import uuid
-
     return uuid.uuid5(uuid.NAMESPACE_OID, f"metareason_ros.episode.{int(episode_id)}").bytes
 
 

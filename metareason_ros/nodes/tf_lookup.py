@@ -216,8 +216,8 @@ class TfListener:
         return self._tf2_lookup(target_frame, source_frame, tolerance_s)
 
     def _tf2_lookup(self, target: str, source: str, tolerance_s: float) -> Pose2D:
-        import rclpy.time
-        import tf2_ros
+        import rclpy.time  # ROS: the core and the CLI's parser stay importable without a ROS context
+        import tf2_ros  # ROS: the core and the CLI's parser stay importable without a ROS context
 
         try:
             t = self._buffer.lookup_transform(target, source, rclpy.time.Time())

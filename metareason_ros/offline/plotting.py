@@ -8,10 +8,10 @@ from metareason_ros.core.world.workspace import Workspace
 
 
 def _pyplot():
-    import matplotlib
+    import matplotlib  # matplotlib: ~0.55 s with pyplot, only when plotting
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # matplotlib: ~0.55 s with pyplot, only when plotting
 
     return plt
 

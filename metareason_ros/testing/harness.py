@@ -15,6 +15,8 @@ import sys
 import threading
 import time
 
+from metareason_ros.nodes import interfaces
+
 NODE_MODULES = {"planner_node": "metareason_ros.nodes.planner_node",
                 "metareasoner_node": "metareason_ros.nodes.metareasoner_node"}
 
@@ -114,13 +116,13 @@ class Monitor:
 
     def __init__(self, domain_id: int, name: str = "metareason_monitor", *,
                  record_steps: bool = True, message_format: str = "auto"):
-        import rclpy
-        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-        from nav_msgs.msg import OccupancyGrid
-        from nav_msgs.srv import GetPlan
-        from rclpy.executors import SingleThreadedExecutor
-        from sensor_msgs.msg import Image
-        from metareason_ros.nodes import protocol as proto
+        import rclpy  # ROS: the core and the CLI's parser stay importable without a ROS context
+        from diagnostic_msgs.msg import (DiagnosticArray, DiagnosticStatus)  # ROS: the core and the CLI's parser stay importable without a ROS context
+        from nav_msgs.msg import (OccupancyGrid)  # ROS: the core and the CLI's parser stay importable without a ROS context
+        from nav_msgs.srv import (GetPlan)  # ROS: the core and the CLI's parser stay importable without a ROS context
+        from rclpy.executors import (SingleThreadedExecutor)  # ROS: the core and the CLI's parser stay importable without a ROS context
+        from sensor_msgs.msg import (Image)  # ROS: the core and the CLI's parser stay importable without a ROS context
+        from metareason_ros.nodes import protocol as proto  # lazy: pulls rclpy and ROS messages
 
         self._rclpy = rclpy
         use_domain(domain_id)
@@ -133,7 +135,7 @@ class Monitor:
         n = self.node
         self.map_pub = n.create_publisher(OccupancyGrid, proto.TOPIC_MAP, proto.MAP_QOS)
         self.image_pub = n.create_publisher(Image, proto.TOPIC_MAP_IMAGE, proto.MAP_QOS)
-        from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
+        from geometry_msgs.msg import (PoseStamped, PoseWithCovarianceStamped)  # ROS: the core and the CLI's parser stay importable without a ROS context
 
         self.goal_pub = n.create_publisher(PoseStamped, proto.TOPIC_GOAL, proto.GOAL_QOS)
         self.initial_pose_pub = n.create_publisher(PoseWithCovarianceStamped,
@@ -152,7 +154,7 @@ class Monitor:
         n.create_subscription(DiagnosticArray, proto.TOPIC_DIAGNOSTICS,
                               self._rec(self.diagnostics, lambda m: list(m.status)),
                               proto.DIAGNOSTICS_QOS)
-        from nav_msgs.msg import Path
+        from nav_msgs.msg import (Path)  # ROS: the core and the CLI's parser stay importable without a ROS context
 
         n.create_subscription(Path, proto.TOPIC_PLAN, self._rec(self.plans, lambda m: m),
                               proto.PLAN_QOS)
@@ -223,7 +225,7 @@ class Monitor:
         return self.wait_for(pred, timeout)
 
     def publish_map(self, ws, frame_id: str = "map"):
-        from metareason_ros.nodes import conversions as conv
+        from metareason_ros.nodes import conversions as conv  # lazy: pulls rclpy and ROS messages
 
         msg = conv.workspace_to_occupancy_grid(ws, frame_id, self.node.get_clock().now().to_msg())
         self.map_pub.publish(msg)
@@ -235,7 +237,7 @@ class Monitor:
     def stop_publisher(self):
         """A publisher on metareason/stop in the nodes' message format (a stand-in
         meta-reasoner)."""
-        from metareason_ros.nodes import protocol as proto
+        from metareason_ros.nodes import protocol as proto  # lazy: pulls rclpy and ROS messages
 
         if self._stop_pub is None:
             self._stop_pub = self.node.create_publisher(
@@ -245,10 +247,9 @@ class Monitor:
     # ------------------------------------------------------------------ the action
     def through_poses_client(self):
         """An action client of metareason/compute_path_through_poses."""
-        from rclpy.action import ActionClient
+        from rclpy.action import (ActionClient)  # ROS: the core and the CLI's parser stay importable without a ROS context
 
-        from metareason_ros.nodes import interfaces
-        from metareason_ros.nodes import protocol as proto
+        from metareason_ros.nodes import protocol as proto  # lazy: pulls rclpy and ROS messages
 
         if getattr(self, "_through_client", None) is None:
             action_type, _ = interfaces.compute_path_through_poses()
@@ -265,7 +266,7 @@ class Monitor:
                              feedback: list | None = None, timeout: float = 60.0):
         """One ComputePathThroughPoses round trip: (result, status); (None, None) if not
         accepted in time."""
-        from metareason_ros.nodes import conversions as conv
+        from metareason_ros.nodes import conversions as conv  # lazy: pulls rclpy and ROS messages
 
         client = self.through_poses_client()
         if not client.wait_for_server(timeout_sec=timeout):
@@ -284,9 +285,8 @@ class Monitor:
     def is_path_valid(self, poses, frame_id: str = "map", timeout: float = 30.0):
         """metareason/is_path_valid on (x, y, yaw) poses: (is_valid, invalid indices), or None
         if it did not answer in time."""
-        from metareason_ros.nodes import conversions as conv
-        from metareason_ros.nodes import interfaces
-        from metareason_ros.nodes import protocol as proto
+        from metareason_ros.nodes import conversions as conv  # lazy: pulls rclpy and ROS messages
+        from metareason_ros.nodes import protocol as proto  # lazy: pulls rclpy and ROS messages
 
         if getattr(self, "_valid_client", None) is None:
             srv_type, _ = interfaces.is_path_valid()
@@ -302,10 +302,9 @@ class Monitor:
         return None if res is None else (bool(res.is_valid), list(res.invalid_pose_indices))
 
     def action_client(self):
-        from rclpy.action import ActionClient
+        from rclpy.action import (ActionClient)  # ROS: the core and the CLI's parser stay importable without a ROS context
 
-        from metareason_ros.nodes import interfaces
-        from metareason_ros.nodes import protocol as proto
+        from metareason_ros.nodes import protocol as proto  # lazy: pulls rclpy and ROS messages
 
         if getattr(self, "_action_client", None) is None:
             action_type, _ = interfaces.compute_path_to_pose()
@@ -320,7 +319,7 @@ class Monitor:
                   frame_id: str = "map", feedback: list | None = None, timeout: float = 30.0):
         """Send a ComputePathToPose goal; returns the goal handle (None if not accepted in
         time or rejected). ``feedback`` collects the feedback messages."""
-        from metareason_ros.nodes import conversions as conv
+        from metareason_ros.nodes import conversions as conv  # lazy: pulls rclpy and ROS messages
 
         client = self.action_client()
         if not client.wait_for_server(timeout_sec=timeout):
@@ -364,8 +363,8 @@ class Monitor:
         new server before its reply path to this client is matched gets no reply ("failed to
         send response" in the server's log). It is a read, so asking again is safe; a
         transition is sent once, since a second one would be a different request."""
-        from lifecycle_msgs.msg import Transition
-        from lifecycle_msgs.srv import ChangeState, GetState
+        from lifecycle_msgs.msg import (Transition)  # ROS: the core and the CLI's parser stay importable without a ROS context
+        from lifecycle_msgs.srv import (ChangeState, GetState)  # ROS: the core and the CLI's parser stay importable without a ROS context
 
         clients = self._param_clients
         if (node_name, True) not in clients:  # both at once: discovery of one runs beside the other
@@ -403,7 +402,7 @@ class Monitor:
         return False
 
     def request(self, start, goal, frame_id: str = "map", goal_frame: str | None = None):
-        from metareason_ros.nodes import conversions as conv
+        from metareason_ros.nodes import conversions as conv  # lazy: pulls rclpy and ROS messages
 
         req = self._GetPlan.Request()
         req.start = conv.pose_stamped(*start, frame_id=frame_id)
@@ -427,8 +426,8 @@ class Monitor:
 
     def set_parameters(self, node_name: str, values: dict, timeout: float = 10.0):
         """Set parameters on a running node; returns [(successful, reason)] or None."""
-        from rcl_interfaces.srv import SetParameters
-        from rclpy.parameter import Parameter
+        from rcl_interfaces.srv import (SetParameters)  # ROS: the core and the CLI's parser stay importable without a ROS context
+        from rclpy.parameter import (Parameter)  # ROS: the core and the CLI's parser stay importable without a ROS context
 
         client = self._param_clients.get(node_name)
         if client is None:

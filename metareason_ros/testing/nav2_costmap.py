@@ -8,9 +8,13 @@ lethal, -1 unknown). Distances are Euclidean between cell centres, as the inflat
 """
 from __future__ import annotations
 
+import threading
+import time
+
 import numpy as np
 
 from metareason_ros.nodes import conversions as conv
+from metareason_ros.core.world.workspace import Workspace
 
 LETHAL, INSCRIBED, NO_INFORMATION = 254, 253, 255
 
@@ -29,7 +33,7 @@ def inflated_costs(occupied: np.ndarray, resolution: float, inscribed_radius: fl
                    inflation_radius: float, cost_scaling_factor: float = 3.0,
                    unknown: np.ndarray | None = None) -> np.ndarray:
     """Costs (0-255) of an inflated costmap over ``occupied`` (bool, rows from the origin)."""
-    from scipy.ndimage import distance_transform_edt
+    from scipy.ndimage import (distance_transform_edt)  # scipy submodules: 0.2-0.6 s, only where used
 
     occ = np.asarray(occupied, dtype=bool)
     if occ.any():
@@ -64,8 +68,6 @@ def rooms_map(cells: int, resolution: float = 0.05, room_m: float = 10.0,
     """A building-like Workspace of at least ``cells`` cells (square): rooms of ``room_m``
     metres, walls 0.2 m thick with a ``door_m`` door in the middle of every wall, a closed
     border. Returns (workspace, room centres as (x, y) tuples)."""
-    from metareason_ros.core.world.workspace import Workspace
-
     n = int(np.ceil(np.sqrt(cells)))
     occ = np.zeros((n, n), dtype=bool)
     t = max(1, int(round(0.2 / resolution)))
@@ -89,8 +91,6 @@ def rooms_map(cells: int, resolution: float = 0.05, room_m: float = 10.0,
 def with_box(ws, x: float, y: float, half_m: float):
     """``ws`` with a square obstacle of half side ``half_m`` centred at (x, y) (a moving
     obstacle's position)."""
-    from metareason_ros.core.world.workspace import Workspace
-
     occ = ws.occupied.copy()
     c, r = ws.world_to_cell(x, y)
     h = int(round(half_m / ws.resolution))
@@ -104,8 +104,6 @@ class CostmapRepublisher:
     ``always_send_full_costmap``; ``published`` counts them."""
 
     def __init__(self, node, publisher, msgs, rate_hz: float = 1.0):
-        import threading
-
         self._node, self._pub, self._msgs = node, publisher, list(msgs)
         self._period = 1.0 / rate_hz
         self.published = 0
@@ -114,8 +112,6 @@ class CostmapRepublisher:
         self._thread.start()
 
     def _loop(self) -> None:
-        import time
-
         t_next = time.monotonic()
         while self._running:
             msg = self._msgs[self.published % len(self._msgs)]

@@ -13,8 +13,8 @@ class TfBroadcaster:
     (transient local) and one dynamic transform on /tf re-stamped at ``rate_hz`` (odometry)."""
 
     def __init__(self, node, rate_hz: float = 20.0):
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-        from tf2_msgs.msg import TFMessage
+        from rclpy.qos import (DurabilityPolicy, QoSProfile, ReliabilityPolicy)  # ROS: the core and the CLI's parser stay importable without a ROS context
+        from tf2_msgs.msg import (TFMessage)  # ROS: the core and the CLI's parser stay importable without a ROS context
 
         self._node, self._TFMessage = node, TFMessage
         self._static = node.create_publisher(TFMessage, "/tf_static", QoSProfile(
@@ -31,9 +31,9 @@ class TfBroadcaster:
         self._thread.start()
 
     def _transform(self, parent, child, pose):
-        from geometry_msgs.msg import TransformStamped
+        from geometry_msgs.msg import (TransformStamped)  # ROS: the core and the CLI's parser stay importable without a ROS context
 
-        from metareason_ros.nodes import conversions as conv
+        from metareason_ros.nodes import conversions as conv  # lazy: pulls rclpy and ROS messages
 
         t = TransformStamped()
         t.header.stamp = self._node.get_clock().now().to_msg()

@@ -27,6 +27,7 @@ import numpy as np
 
 from metareason_ros.core.normalise.normalisers import Geodesic, Normaliser, StraightLine
 from metareason_ros.core.world.workspace import Workspace
+from metareason_ros.core.world.robot import Robot, robot_of
 
 FORMAT_VERSION = 1
 INPUT = 64
@@ -38,7 +39,7 @@ class NormaliserFileError(ValueError):
 
 def occupancy_channel(ws: Workspace, size: int = INPUT) -> np.ndarray:
     """(size, size) float32: the occupancy max-pooled to size x size (thin walls survive)."""
-    from metareason_ros.core.normalise._fmm import max_pool
+    from metareason_ros.core.normalise._fmm import max_pool  # lazy: pulls numba (~0.25 s)
 
     occ = ws.occupied
     h, w = occ.shape
@@ -75,7 +76,7 @@ def _net(hidden: int, n_scalars: int = 2):
     jointly, the few route features were drowned among the 8,192 image features of the head and
     the result varied with the seed (predictor_2 96.4-97.6%); in two stages 98.7-98.8% (same
     data, two seeds)."""
-    import torch.nn as nn
+    import torch.nn as nn  # torch: ~0.9 s to import, only where a network runs
 
     class Net(nn.Module):
         def __init__(self):
@@ -145,8 +146,6 @@ class RouteFeatures:
     ``ROUTE_CAP``) and 1.0 where that disc has no route at all."""
 
     def __init__(self, config: "CNNConfig", robot=None):
-        from metareason_ros.core.world.robot import Robot
-
         robot = robot or Robot.l_shape()
         self.hybrid = config.mode == "hybrid"
         self.geodesic = Geodesic(robot)
@@ -180,8 +179,6 @@ class CNNNormaliser(Normaliser):
     """A trained CNN normaliser (see the module docstring)."""
 
     def __init__(self, net, config: CNNConfig, manifest: dict | None = None, robot=None):
-        from metareason_ros.core.world.robot import robot_of
-
         self.net = net.eval()
         self.config = config
         self.manifest = manifest or {}
@@ -228,7 +225,7 @@ class CNNNormaliser(Normaliser):
             v = self.oof.get(problem_key(workspace, start, goal))
             if v is not None:
                 return float(v)
-        import torch
+        import torch  # torch: ~0.9 s to import, only where a network runs
 
         occupancy = self._occupancy_of(workspace)
         # the convolutions need only the image: they run on a helper thread while this one
@@ -251,14 +248,14 @@ class CNNNormaliser(Normaliser):
         return self._pool
 
     def _conv_features(self, workspace, start, goal, occupancy):
-        import torch
+        import torch  # torch: ~0.9 s to import, only where a network runs
 
         img = torch.from_numpy(encode(workspace, start, goal, occupancy=occupancy))[None]
         with torch.no_grad():
             return img, self.net.features(img).flatten(1)
 
     def save(self, path_stem: str, extra: dict | None = None) -> str:
-        import torch
+        import torch  # torch: ~0.9 s to import, only where a network runs
 
         os.makedirs(os.path.dirname(os.path.abspath(path_stem)), exist_ok=True)
         weights = path_stem + ".pt"
@@ -276,7 +273,7 @@ class CNNNormaliser(Normaliser):
     @classmethod
     def load(cls, path: str) -> "CNNNormaliser":
         """Load ``stem.json`` + ``stem.pt``; errors name the file and the problem."""
-        import torch
+        import torch  # torch: ~0.9 s to import, only where a network runs
 
         stem = path[:-5] if path.endswith(".json") else path[:-3] if path.endswith(".pt") else path
         mpath, wpath = stem + ".json", stem + ".pt"
@@ -312,7 +309,6 @@ class CNNNormaliser(Normaliser):
             net.load_state_dict(state)
         except Exception as exc:  # noqa: BLE001 - torch raises many kinds
             raise NormaliserFileError(f"{wpath}: cannot load the weights ({exc})") from exc
-        from metareason_ros.core.world.robot import robot_of
 
         try:
             robot = robot_of(manifest.get("footprint"))

@@ -5,8 +5,13 @@ importing the other.
 """
 from __future__ import annotations
 
+import os
+
 from metareason_ros.core.world.robot import Robot
-from metareason_ros.core.normalise.normalisers import FootprintGeodesic, Geodesic, Normaliser, StraightLine
+from metareason_ros.core.normalise.normalisers import (FootprintGeodesic, Geodesic, Normaliser,
+                                                       StraightLine)
+from metareason_ros.core.normalise.cnn import CNNNormaliser
+from metareason_ros.core.world.robot import same_robot
 
 CLASSICAL = {"straight_line": StraightLine, "geodesic": Geodesic,
              "footprint_geodesic": FootprintGeodesic}
@@ -37,8 +42,6 @@ def load_normaliser(name: str, model_dir: str | None = None,
     they are broken or of another format version, and NormaliserRobotError when the CNN
     learned another robot's optima.
     """
-    import os
-
     robot = robot or Robot.l_shape()
     if name in _OF_ROBOT:
         return CLASSICAL[name](robot)
@@ -53,7 +56,6 @@ def load_normaliser(name: str, model_dir: str | None = None,
     if not (os.path.isfile(stem + ".json") or os.path.isfile(stem + ".pt")):
         raise FileNotFoundError(f"normaliser {name!r}: no {stem}.json / .pt (train one with "
                                 "`metareason train --method cnn`)")
-    from metareason_ros.core.normalise.cnn import CNNNormaliser
 
     cnn = check_robot(CNNNormaliser.load(stem), robot, stem)
     if name == "cnn":
@@ -63,8 +65,6 @@ def load_normaliser(name: str, model_dir: str | None = None,
 
 def check_robot(cnn, robot: Robot | None, stem: str):
     """``cnn`` if it learned ``robot``'s optima (default the L shape), else NormaliserRobotError."""
-    from metareason_ros.core.world.robot import same_robot
-
     robot = robot or Robot.l_shape()
     if not same_robot(cnn.robot, robot):
         raise NormaliserRobotError(

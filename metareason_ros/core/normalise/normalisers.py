@@ -8,11 +8,16 @@ from __future__ import annotations
 
 import abc
 import math
+import os
+import hashlib
+import json
 
 import numpy as np
 
 from metareason_ros.core.world.robot import Robot
 from metareason_ros.core.world.workspace import Workspace
+from metareason_ros.core.world.collision import CSpaceMap
+from metareason_ros.core.process_pool import pool_map
 
 
 class Normaliser(abc.ABC):
@@ -58,7 +63,7 @@ class Geodesic(Normaliser):
     def _masks(self, ws: Workspace) -> tuple:
         """(free mask, coarse free mask, factor) of ``ws``, computed once per map: a robot stack
         plans many requests on one map, and only the march depends on start and goal."""
-        from metareason_ros.core.normalise._fmm import clear_cells
+        from metareason_ros.core.normalise._fmm import clear_cells  # lazy: pulls numba (~0.25 s)
 
         key = ws.fingerprint()
         if self._cache is not None and self._cache[0] == key:
@@ -89,7 +94,7 @@ class Geodesic(Normaliser):
         """(field, factor): geodesic distance (m) from the goal to every free block centre of
         the coarsened grid (inf elsewhere). With ``start``, the march stops once the start's
         block is final (the rest of the field is then incomplete)."""
-        from metareason_ros.core.normalise._fmm import march
+        from metareason_ros.core.normalise._fmm import march  # lazy: pulls numba (~0.25 s)
 
         _, free, f = self._masks(ws)
         res = ws.resolution * f
@@ -156,8 +161,6 @@ class FootprintGeodesic(Normaliser):
         self._settings = (tuple(self.robot.flat()), self.max_cells, self.n_yaw, self.margin)
 
     def _mask(self, ws: Workspace) -> tuple:
-        from metareason_ros.core.world.collision import CSpaceMap
-
         key = ws.fingerprint()
         if self._cache is None or self._cache[0] != key:
             passable = CSpaceMap.build(ws, self.robot, n_yaw=self.n_yaw,
@@ -182,7 +185,7 @@ class FootprintGeodesic(Normaliser):
 
     def length(self, workspace, start, goal) -> float:
         """Cell-centre route length (m) from the goal's cell to the start's; inf: none."""
-        from metareason_ros.core.normalise._fmm import march
+        from metareason_ros.core.normalise._fmm import march  # lazy: pulls numba (~0.25 s)
 
         key = self._key(workspace, start, goal)
         memo = FootprintGeodesic._lengths
@@ -209,10 +212,6 @@ class FootprintGeodesic(Normaliser):
         route store (`RouteStore`) on a pool of ``workers`` processes (default: all cores), so
         that a dataset's thousand C-space maps are built side by side, and add them to the
         store; returns how many were marched."""
-        import os
-
-        from metareason_ros.core.process_pool import pool_map
-
         memo = FootprintGeodesic._lengths
         store = RouteStore.for_settings(self._settings)
         if store is not None:
@@ -264,9 +263,6 @@ class RouteStore:
 
     @classmethod
     def for_settings(cls, settings: tuple) -> "RouteStore | None":
-        import hashlib
-        import json
-        import os
 
         root = os.environ.get("METAREASON_CACHE_DIR") or os.path.join(
             os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "metareason")
@@ -278,8 +274,6 @@ class RouteStore:
 
     def load_into(self, memo: dict) -> int:
         """Read the store's routes into ``memo`` once per process; returns how many."""
-        import json
-
         if self.path in RouteStore._loaded:
             return 0
         RouteStore._loaded.add(self.path)
@@ -305,8 +299,6 @@ class RouteStore:
     def add(self, routes) -> None:
         """Append (memo key, length) pairs in one write; a line cut short by a concurrent
         writer or a kill is skipped on reading. A store that cannot be written is left alone."""
-        import json
-        import os
 
         lines = []
         for (settings, fp, start, goal), d in routes:

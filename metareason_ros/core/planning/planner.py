@@ -32,6 +32,7 @@ from metareason_ros.core.world.collision import CSpaceMap, kernels
 from metareason_ros.core.planning.profile import Profile
 from metareason_ros.core.world.robot import Robot
 from metareason_ros.core.world.workspace import Workspace
+from metareason_ros.core.planning.paths import densify, with_goal
 
 ANYTIME_PLANNERS = ("RRTstar", "InformedRRTstar", "SORRTstar", "PRMstar", "LazyPRMstar",
                     "BITstar", "ABITstar", "AITstar", "EITstar")
@@ -302,7 +303,7 @@ class PlanningContext:
                  margin: float = 0.25, cspace: CSpaceMap | None = None):
         """``cspace``: the workspace's C-space map when the caller has it already (an
         incremental ``CSpaceMap.update``); else it is built here."""
-        from metareason_ros.core.planning._ompl import ob
+        from metareason_ros.core.planning._ompl import ob  # lazy: pulls ompl
 
         self._counter = _WorkCounter()
         self.run_in_progress: _Run | None = None
@@ -399,7 +400,7 @@ class PlanningContext:
         ``on_first_solution(cost)`` and ``on_sample(step, time_s, cost)`` run on the solving
         thread (keep them short); ``on_sample`` returning True stops the run at that step.
         """
-        from metareason_ros.core.planning._ompl import ob, og, ou
+        from metareason_ros.core.planning._ompl import ob, og, ou  # lazy: pulls ompl
 
         planner = planner or PlannerSpec()
         config = config or RunConfig()
@@ -450,7 +451,7 @@ class PlanningContext:
         """False only when no path can exist: the goal region is not connected to the start
         through cells that the robot fits at some yaw (a relaxation of the C-space, so True
         does not promise a path). Tells "no path" (NO_VALID_PATH) from "none found in time"."""
-        from metareason_ros.core.world.relaxed import relaxed_distance
+        from metareason_ros.core.world.relaxed import (relaxed_distance)  # lazy: pulls numba (~0.25 s)
 
         cs = self.cspace
         passable = cs.passable().astype(np.uint8)
@@ -461,7 +462,7 @@ class PlanningContext:
         return bool(np.isfinite(h2d[row * cs.occupied.shape[1] + col]))
 
     def _state(self, pose):
-        from metareason_ros.core.planning._ompl import ob
+        from metareason_ros.core.planning._ompl import ob  # lazy: pulls ompl
 
         s = ob.State(self.space)
         s().setX(float(pose[0]))
@@ -684,7 +685,7 @@ class _Run:
 
     # -- driving solve()
     def execute(self) -> None:
-        from metareason_ros.core.planning._ompl import ob
+        from metareason_ros.core.planning._ompl import ob  # lazy: pulls ompl
 
         ptc = ob.PlannerTerminationCondition(ob.PlannerTerminationConditionFn(self._ptc))
         if self.name not in _SLICED:
@@ -800,8 +801,6 @@ class _Run:
     def _controller_path(self, path):
         """The verified path made dense and ending exactly at the goal (RunConfig), checked
         again with the exact footprint; None when the last stretch to the goal collides."""
-        from metareason_ros.core.planning.paths import densify, with_goal
-
         if self.cfg.exact_goal:
             path = with_goal(path, self.goal)
             if not self.ctx.cspace.path_free(path[-2:]):

@@ -28,7 +28,8 @@ import time
 
 import numpy as np
 
-from metareason_ros.core.planning.planner import PlannerSpec, PlanningError, PlanResult, RunConfig, StopHandle
+from metareason_ros.core.planning.planner import (PlannerSpec, PlanningError, PlanResult,
+                                                  RunConfig, StopHandle)
 from metareason_ros.core.planning.profile import Profile
 from metareason_ros.core.planning.worker import PlanningWorker, WorkerCrashed
 from metareason_ros.core.world.robot import Robot

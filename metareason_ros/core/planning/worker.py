@@ -35,10 +35,13 @@ from multiprocessing.connection import Connection
 
 import numpy as np
 
-from metareason_ros.core.planning.planner import PlannerSpec, PlanningError, PlanResult, RunConfig, StopHandle
+from metareason_ros.core.planning.planner import (PlannerSpec, PlanningError, PlanResult,
+                                                  RunConfig, StopHandle)
 from metareason_ros.core.planning.profile import Profile
 from metareason_ros.core.world.robot import Robot
 from metareason_ros.core.world.workspace import Workspace
+from metareason_ros.core.world.collision import CSpaceMap
+from metareason_ros.core.planning.planner import PlanningContext
 
 _SAMPLE = struct.Struct("<qqdd")  # token, step, time_s, cost
 _FIRST = struct.Struct("<qd")  # token, cost
@@ -166,8 +169,6 @@ class _Builder:
 
     def _context(self, ws, share_dir, load):
         """(the PlanningContext of the queued map, whether its content was unchanged)."""
-        from metareason_ros.core.world.collision import CSpaceMap
-        from metareason_ros.core.planning.planner import PlanningContext
 
         last = self._last
         if load:

@@ -18,6 +18,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from metareason_ros.core.planning.profile import quality
+
 
 @dataclass(frozen=True)
 class EpisodeContext:
@@ -149,8 +151,6 @@ class Policy(abc.ABC):
 
 def levels_of(costs, contexts) -> np.ndarray:
     """Q q for many profiles as the policies see them (predicted optimum of each context)."""
-    from metareason_ros.core.planning.profile import quality
-
     costs = np.asarray(costs, dtype=float)
     worst = np.array([c.first_cost for c in contexts], dtype=float)
     opt = np.array([c.predicted_optimum for c in contexts], dtype=float)

@@ -34,6 +34,8 @@ import numpy as np
 from metareason_ros.core.planning.profile import features as profile_features
 from metareason_ros.core.planning.profile import normalised_time
 from metareason_ros.core.policies.base import EpisodeContext, HistoryTracker, Policy
+from metareason_ros.core.policies.simple import nearest
+from metareason_ros.core.policies.base import levels_of
 
 FEATURES = ("t", "q", "q_prev", "slope", "flatness")
 FEATURE_SETS = {
@@ -328,8 +330,6 @@ class ModelBasedPolicy(Policy):
         self.table = None
 
     def alpha_for(self, w: float) -> float:
-        from metareason_ros.core.policies.simple import nearest
-
         return float(self.alphas[nearest(self.ws, w)])
 
     def stop_table(self, w: float) -> np.ndarray:
@@ -362,8 +362,6 @@ class ModelBasedPolicy(Policy):
         return bool(self.table[step, h.level, self._aux(h.jump, h.flatness)])
 
     def stop_steps(self, costs, contexts) -> np.ndarray:
-        from metareason_ros.core.policies.base import levels_of
-
         if not len(contexts):
             return np.zeros(0, dtype=np.int64)
         for c in contexts[:1]:

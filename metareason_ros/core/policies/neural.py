@@ -24,7 +24,8 @@ import math
 import numpy as np
 
 from metareason_ros.core.planning.profile import features as profile_features
-from metareason_ros.core.policies.base import EpisodeContext, HistoryTracker, Policy, gain_ratio, levels_of
+from metareason_ros.core.policies.base import (EpisodeContext, HistoryTracker, Policy, gain_ratio,
+                                               levels_of)
 from metareason_ros.core.policies.simple import nearest
 
 MLP_FEATURES = ("q", "q_prev", "t", "slope", "flatness")

@@ -20,6 +20,7 @@ import numpy as np
 from metareason_ros.core.planning.profile import normalised_time
 from metareason_ros.core.policies.base import EpisodeContext, Policy, quality_level
 from metareason_ros.core.policies.simple import fit_grid, nearest
+from metareason_ros.core.policies.base import levels_of
 
 
 def _b_grid(steps: int, scale: float, n_b: int) -> np.ndarray:
@@ -89,8 +90,6 @@ class ProjectionPolicy(Policy):
 
     # -- batched (the same arithmetic, for tuning and evaluation)
     def stop_steps(self, costs, contexts) -> np.ndarray:
-        from metareason_ros.core.policies.base import levels_of
-
         costs = np.asarray(costs, dtype=float)
         if not len(costs):
             return np.zeros(0, dtype=np.int64)

@@ -7,8 +7,9 @@ from metareason_ros.core.modelfiles import ModelFileError, load_model, read_mani
 from metareason_ros.core.policies.model_based import ModelBasedPolicy
 from metareason_ros.core.policies.neural import DOSPolicy, MLPPolicy, RNNPolicy
 from metareason_ros.core.policies.projection import ProjectionPolicy
-from metareason_ros.core.policies.simple import (BestFixedTimePolicy, CostConvergencePolicy, FixedQualityPolicy,
-                     FixedTimePolicy)
+from metareason_ros.core.policies.simple import (BestFixedTimePolicy, CostConvergencePolicy,
+                                                 FixedQualityPolicy, FixedTimePolicy)
+from metareason_ros.core.policies.simple import OraclePolicy, RandomStopPolicy
 
 # method name (as `metareason train --method`) -> policy class. The oracle and random stopping
 # need no training and have no files.
@@ -85,8 +86,6 @@ def load_policy_for(model_dir, method: str, planner: str, w: float | None = None
     the trade-offs the file was trained for only loosely (any w in (0, 1) works: per-w tables
     take the nearest one, dos and model_based are exact for any w).
     """
-    from metareason_ros.core.policies.simple import OraclePolicy, RandomStopPolicy
-
     if method == "oracle":
         return OraclePolicy()
     if method == "random":

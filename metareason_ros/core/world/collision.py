@@ -16,6 +16,8 @@ import functools
 import math
 import threading
 from dataclasses import dataclass
+import json
+import os
 
 import numpy as np
 
@@ -166,7 +168,7 @@ class CSpaceMap:
         bytes a cell: for the lattice optimum and other whole-cube readers of small maps)."""
         if self.mode == "cube":
             return self.cmap[0]
-        from metareason_ros.core.world import _band_kernels as bk
+        from metareason_ros.core.world import _band_kernels as bk  # lazy: pulls numba (~0.25 s)
 
         with _PARALLEL:
             cube = bk.materialise(self.cmap, *self.occupied.shape)
@@ -188,7 +190,7 @@ class CSpaceMap:
         route over them is a relaxation of the planning problem (a lower bound of its length)."""
         if self.mode == "cube":
             return self.cmap[0].min(axis=0) < BLOCKED
-        from metareason_ros.core.world import _band_kernels as bk
+        from metareason_ros.core.world import _band_kernels as bk  # lazy: pulls numba (~0.25 s)
 
         with _PARALLEL:
             return bk.passable_cells(self.cmap, *self.occupied.shape)
@@ -249,7 +251,7 @@ class CSpaceMap:
         if self.mode == "cube":
             return CSpaceMap.build(ws, robot, self.n_yaw, self.sub_angles, self.margin,
                                    mode="cube")
-        from metareason_ros.core.world import _band_kernels as bk
+        from metareason_ros.core.world import _band_kernels as bk  # lazy: pulls numba (~0.25 s)
 
         geo = _cached_masks(robot, self.resolution, self.n_yaw, self.sub_angles, self.margin)
         R = geo.radius
@@ -269,8 +271,6 @@ class CSpaceMap:
     def save_shared(self, directory: str) -> None:
         """Write the structures as .npy files into ``directory`` (a RAM-backed /dev/shm folder),
         for ``load_shared`` in other processes: one copy in memory for all of them."""
-        import json
-        import os
 
         for name, a in zip(self._SHARED, self.cmap[:11]):
             np.save(os.path.join(directory, f"{name}.npy"), np.ascontiguousarray(a))
@@ -285,8 +285,6 @@ class CSpaceMap:
     def load_shared(cls, directory: str) -> "CSpaceMap":
         """The map ``save_shared`` wrote, its arrays memory-mapped (MAP_SHARED): every process
         that loads it reads the same pages. Nothing writes them (``update`` copies first)."""
-        import json
-        import os
 
         with open(os.path.join(directory, "meta.json"), encoding="utf-8") as f:
             meta = json.load(f)
@@ -308,7 +306,7 @@ class CSpaceMap:
 
     def lookup(self, x, y, yaw) -> np.ndarray:
         """The class (FREE / UNCERTAIN / BLOCKED) per state; BLOCKED off the map."""
-        from metareason_ros.core.world import _band_kernels as bk
+        from metareason_ros.core.world import _band_kernels as bk  # lazy: pulls numba (~0.25 s)
 
         x = np.asarray(x, dtype=float)
         y = np.asarray(y, dtype=float)
@@ -344,7 +342,7 @@ class CSpaceMap:
 
 
 def _row_prefix(occ: np.ndarray, R: int) -> np.ndarray:
-    from metareason_ros.core.world import _band_kernels as bk
+    from metareason_ros.core.world import _band_kernels as bk  # lazy: pulls numba (~0.25 s)
 
     h, w = occ.shape
     dtype = np.uint16 if w + 2 * R < np.iinfo(np.uint16).max else np.int32
@@ -355,7 +353,7 @@ def _row_prefix(occ: np.ndarray, R: int) -> np.ndarray:
 
 def _classify(geo: "_Masks", pref: np.ndarray, cells: np.ndarray, rects) -> None:
     """Cell classes everywhere (``rects`` None) or on the rectangles (r0, r1, c0, c1)."""
-    from metareason_ros.core.world import _band_kernels as bk
+    from metareason_ros.core.world import _band_kernels as bk  # lazy: pulls numba (~0.25 s)
 
     runs = (pref, geo.radius, *geo.union_runs, *geo.inter_runs, cells)
     with _PARALLEL:
@@ -398,7 +396,7 @@ def _changed_rects(changed: np.ndarray, R: int) -> list:
 
 def _correlate_any(pad: np.ndarray, masks: np.ndarray, h: int, w: int) -> np.ndarray:
     """out[b, r, c] = any occupied pad cell under mask b centred on grid cell (r, c)."""
-    import scipy.fft
+    import scipy.fft  # scipy submodules: 0.2-0.6 s, only where used
 
     k = masks.shape[1]
     shape = (pad.shape[0] + k - 1, pad.shape[1] + k - 1)
@@ -429,21 +427,21 @@ class _Masks:
     @functools.cached_property
     def runs(self) -> tuple:
         """(optr, ody, ox0, ox1, iptr, idy, ix0, ix1): every bin's outer and inner runs."""
-        from metareason_ros.core.world import _band_kernels as bk
+        from metareason_ros.core.world import _band_kernels as bk  # lazy: pulls numba (~0.25 s)
 
         return bk.mask_runs(self.outer) + bk.mask_runs(self.inner)
 
     @functools.cached_property
     def union_runs(self) -> tuple:
         """(dy, x0, x1) of every bin's outer and inner offsets together."""
-        from metareason_ros.core.world import _band_kernels as bk
+        from metareason_ros.core.world import _band_kernels as bk  # lazy: pulls numba (~0.25 s)
 
         return bk.mask_runs((self.outer | self.inner).any(axis=0)[None])[1:]
 
     @functools.cached_property
     def inter_runs(self) -> tuple:
         """(dy, x0, x1) of the offsets inside every bin's inner mask."""
-        from metareason_ros.core.world import _band_kernels as bk
+        from metareason_ros.core.world import _band_kernels as bk  # lazy: pulls numba (~0.25 s)
 
         return bk.mask_runs(self.inner.all(axis=0)[None])[1:]
 
@@ -480,7 +478,7 @@ def _mask_geometry(robot: Robot, resolution: float, n_yaw: int, sub_angles: int,
 def yaw_bin_masks_compiled(robot: Robot, resolution: float, n_yaw: int, sub_angles: int,
                            margin: float = 0.0):
     """Same masks as ``yaw_bin_masks`` (a hair more conservative), compiled: ~20x faster."""
-    from metareason_ros.core.world import _kernels
+    from metareason_ros.core.world import _kernels  # lazy: pulls numba (~0.25 s)
 
     fp, chord, half_out, radius = _mask_geometry(robot, resolution, n_yaw, sub_angles, margin)
     outer, inner = _kernels.yaw_bin_masks(np.ascontiguousarray(fp), n_yaw, sub_angles,
@@ -533,7 +531,7 @@ def _boundary_distance(pts: np.ndarray, poly: np.ndarray) -> np.ndarray:
 
 def _kernels() -> dict:
     """The compiled hot paths (module ``_kernels``, compiled on first use, cached by numba)."""
-    from metareason_ros.core.world import _kernels as k
+    from metareason_ros.core.world import _kernels as k  # lazy: pulls numba (~0.25 s)
 
     return {"exact_free": k.exact_free, "state_free": k.state_free,
             "states_free": k.states_free, "motion_free": k.motion_free,

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+import json
 
 import numpy as np
 
@@ -67,8 +68,6 @@ class Robot:
     def from_nav2(cls, text: str, field: str = "footprint") -> "Robot":
         """A robot from Nav2's footprint string ``"[[x0, y0], [x1, y1], ...]"`` (metres, robot
         frame), as nav2_costmap_2d reads its ``footprint`` parameter."""
-        import json
-
         try:
             pts = json.loads(text)
             flat = [float(v) for xy in pts for v in _pair(xy)]

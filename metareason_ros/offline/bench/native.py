@@ -25,6 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
+from metareason_ros.core.planning.planner import default_params
+from metareason_ros.core.world.collision import kernels
+
 log = logging.getLogger(__name__)
 
 SOURCE = Path(__file__).with_name("native") / "ompl_bench.cpp"
@@ -140,8 +143,6 @@ def native_iterations_per_s(cspace, start, goal, planners=("RRTstar", "PRMstar",
                    "exact_solution", "status", ...}, ...],   # one per (planner, seed)
          "ompl_version": "1.5.2", "seconds": seconds, "seeds": [...]}
     """
-    from metareason_ros.core.planning.planner import default_params
-
     try:
         binary = _compile(build_dir)
         if binary is None:
@@ -186,8 +187,6 @@ def native_checker_mismatches(cspace, a, b, build_dir=None):
     from the Python kernels (state check of b[i], motion check a[i] -> b[i]); None when the
     native build is unavailable. A test aid for the reproduction; 0 is the expected answer.
     """
-    from metareason_ros.core.world.collision import kernels
-
     a = np.asarray(a, dtype=float).reshape(-1, 3)
     b = np.asarray(b, dtype=float).reshape(-1, 3)
     try:

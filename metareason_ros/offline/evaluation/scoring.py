@@ -18,11 +18,13 @@
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
 from metareason_ros.offline.training.profilesets import ProfileSet
 from metareason_ros.core.policies.simple import BestFixedTimePolicy, OraclePolicy
+from metareason_ros.core.policies.model_based import FEATURE_SETS, TransitionModel
 
 
 def stops_of(policy, data: ProfileSet, w: float) -> np.ndarray:
@@ -261,10 +263,6 @@ def feature_set_table(train: ProfileSet, test: ProfileSet, alphas=None, val_frac
     """Table II: per feature set, the held-out NLL (the paper's equation, summed and per
     transition) with alpha chosen by validation NLL inside the training set, the number of
     feature combinations seen and the estimation time on the training set."""
-    import time
-
-    from metareason_ros.core.policies.model_based import FEATURE_SETS, TransitionModel
-
     alphas = alphas or (1.0, 0.3, 0.1, 0.03, 0.01, 0.003, 0.001)
     fit, val = train.split_by_workspace(val_fraction, seed) if len(
         np.unique(train.workspace_id)) > 1 else (train, train)
@@ -298,10 +296,10 @@ def markdown_table2(rows_by_planner: dict) -> str:
 
 def plot_utilities(results_by_planner: dict, path: str, methods=None) -> str:
     """Mean utility per method and w with 95% CI error bars, one panel per planner."""
-    import matplotlib
+    import matplotlib  # matplotlib: ~0.55 s with pyplot, only when plotting
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    import matplotlib.pyplot as plt  # matplotlib: ~0.55 s with pyplot, only when plotting
 
     planners = list(results_by_planner)
     fig, axes = plt.subplots(1, len(planners), figsize=(6.5 * len(planners), 4.2), squeeze=False)

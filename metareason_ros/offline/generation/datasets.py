@@ -35,14 +35,21 @@ import uuid
 import warnings
 import zlib
 from dataclasses import dataclass, field
+import fcntl
+import functools
+import re
 
 import numpy as np
 
 from metareason_ros.offline.generation import distributions
-from metareason_ros.core.planning.planner import (ANYTIME_PLANNERS, WORK_MODEL, PlannerSpec, PlanningContext,
-                                PlanningError, RunConfig)
+from metareason_ros.core.planning.planner import (ANYTIME_PLANNERS, WORK_MODEL, PlannerSpec,
+                                                  PlanningContext, PlanningError, RunConfig)
 from metareason_ros.core.process_pool import pool_map
 from metareason_ros.core.world.robot import FootprintError, Robot, robot_of, same_robot
+from metareason_ros import __version__
+from metareason_ros.core.progress import progress
+from metareason_ros.core.planning.profile import profile_from_events
+from metareason_ros.core.world.workspace import Workspace
 
 FORMAT_VERSION = 1
 OPTIMA_DIR = "optima"  # lattice optima stored beside the runs (core/relabel.py)
@@ -313,7 +320,7 @@ def _profile_runs(spec: GenerateSpec, ctx, problem, index: int, planner: str) ->
 
 # ----------------------------------------------------------------------------- storage
 def _runs_schema(steps: int, events: bool = False):
-    import pyarrow as pa
+    import pyarrow as pa  # pyarrow: only where Parquet is read or written
 
     fields = [
         ("run_id", pa.string()), ("workspace_id", pa.int64()), ("planner", pa.string()),
@@ -330,7 +337,7 @@ def _runs_schema(steps: int, events: bool = False):
 
 
 def _workspaces_schema():
-    import pyarrow as pa
+    import pyarrow as pa  # pyarrow: only where Parquet is read or written
 
     return pa.schema([
         ("workspace_id", pa.int64()), ("seed", pa.int64()), ("distribution", pa.string()),
@@ -343,7 +350,7 @@ def _workspaces_schema():
 
 
 def _write_atomic(table, path: str) -> None:
-    import pyarrow.parquet as pq
+    import pyarrow.parquet as pq  # pyarrow: only where Parquet is read or written
 
     tmp = f"{path}.tmp-{uuid.uuid4().hex[:8]}"
     pq.write_table(table, tmp, compression="zstd")
@@ -357,8 +364,6 @@ def take_writer_lock(path: str, field: str = "dataset"):
     every command that writes there (generate, optimum, rerun): two at once would run the same
     units twice or lose one's manifest update. Returns the open lock file (closing it, or the
     process's end, releases the lock); raises DatasetError naming the holder's pid."""
-    import fcntl
-
     if not os.path.isdir(path):
         raise DatasetError(f"{field} {path!r}: no such dataset directory")
     f = open(os.path.join(path, ".writer.lock"), "a+")
@@ -438,7 +443,7 @@ class DatasetWriter:
         return done
 
     def write(self, units: list) -> None:
-        import pyarrow as pa
+        import pyarrow as pa  # pyarrow: only where Parquet is read or written
 
         if not units:
             return
@@ -454,7 +459,7 @@ class DatasetWriter:
 
 
 def _done_ids(runs_dir: str):
-    import pyarrow.parquet as pq
+    import pyarrow.parquet as pq  # pyarrow: only where Parquet is read or written
 
     for name in sorted(os.listdir(runs_dir)):
         if name.endswith(".parquet"):
@@ -484,8 +489,6 @@ def read_manifest(path: str) -> dict:
 
 def write_manifest(out: str, spec: GenerateSpec, status: str, counts: dict | None = None,
                    extra: dict | None = None) -> None:
-    from metareason_ros import __version__
-
     versions = {"metareason_ros": __version__, "python": platform.python_version(),
                 "numpy": np.__version__}
     try:
@@ -628,19 +631,15 @@ def _record_call(out, spec, record, stats, wall_s, workers, ray, interrupted=Fal
 
 
 def _progress(total, enabled, desc):
-    from metareason_ros.core.progress import progress
-
     return progress(total, desc, "ws", enabled)
 
 
 def _run_pool(spec, todo, workers, accept) -> None:
-    import functools
-
     pool_map(functools.partial(run_unit, spec.to_dict()), todo, workers, accept)
 
 
 def _run_ray(spec, todo, workers, address, accept) -> None:
-    import ray
+    import ray  # ray: optional (a cluster), only with --ray
 
     started = False
     if not ray.is_initialized():
@@ -673,8 +672,6 @@ HELD_OUT_FRACTION = 0.2
 def is_held_out(workspace, start, goal, fraction: float = HELD_OUT_FRACTION) -> bool:
     """Whether a problem (map, start, goal) is in the held-out set: a hash of its content, so
     every model and every evaluation agree on the split (no workspace in both)."""
-    import hashlib
-
     key = (f"{workspace.fingerprint()}|{np.round(np.asarray(start, float), 6).tolist()}|"
            f"{np.round(np.asarray(goal, float), 6).tolist()}")
     return int(hashlib.sha256(key.encode()).hexdigest()[:8], 16) / 0xFFFFFFFF < fraction
@@ -711,8 +708,6 @@ class ProfileDataset:
         """The same runs as profiles of a shorter budget ``running_time`` with ``steps`` decision
         steps (default: this dataset's T), derived from the improvement events
         (profile.profile_from_events): equal to runs made with that budget."""
-        from metareason_ros.core.planning.profile import profile_from_events
-
         steps = int(steps or self.steps)
         if not (0 < running_time <= self.running_time + 1e-12) or steps < 1:
             raise DatasetError(f"running_time: {running_time!r} s must be in (0, "
@@ -760,8 +755,6 @@ class ProfileDataset:
 
     def workspace(self, workspace_id: int):
         """The Workspace of a row's workspace id (decoded from storage)."""
-        from metareason_ros.core.world.workspace import Workspace
-
         w = self.workspaces[int(workspace_id)]
         return Workspace(w["occupied"], w["resolution"], w["origin_x"], w["origin_y"])
 
@@ -821,8 +814,8 @@ def scoring_optimum(wid, final, ok, workspaces) -> np.ndarray:
 
 def load_dataset(path: str, require_complete: bool = True) -> ProfileDataset:
     """Read a dataset directory into numpy arrays (see ``ProfileDataset``)."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
+    import pyarrow as pa  # pyarrow: only where Parquet is read or written
+    import pyarrow.parquet as pq  # pyarrow: only where Parquet is read or written
 
     manifest = read_manifest(path)
     if require_complete and manifest.get("status") != "complete":
@@ -900,8 +893,6 @@ def _events(runs) -> np.ndarray:
 def method_version(method) -> tuple:
     """Sort key of an optimum method name ("lattice-astar-v2" -> ("lattice-astar-v", 2)): a
     later version of a method sorts after the earlier ones."""
-    import re
-
     m = re.fullmatch(r"(.*?)(\d+)", str(method or ""))
     return (m.group(1), int(m.group(2))) if m else (str(method or ""), -1)
 
@@ -929,7 +920,7 @@ def read_optima(path: str) -> dict:
 
 def searched_optima(path: str) -> dict:
     """workspace_id -> {method: stored lattice result} of every method that searched it."""
-    import pyarrow.parquet as pq
+    import pyarrow.parquet as pq  # pyarrow: only where Parquet is read or written
 
     d = os.path.join(path, OPTIMA_DIR)
     out: dict = {}
@@ -945,8 +936,8 @@ def searched_optima(path: str) -> dict:
 
 def read_reruns(path: str, planner: str, steps: int, events: bool = False):
     """The rerun rows of ``planner`` as one pyarrow table (empty table when none)."""
-    import pyarrow as pa
-    import pyarrow.parquet as pq
+    import pyarrow as pa  # pyarrow: only where Parquet is read or written
+    import pyarrow.parquet as pq  # pyarrow: only where Parquet is read or written
 
     d = os.path.join(path, RERUNS_DIR, planner)
     schema = _runs_schema(steps, events)
@@ -987,8 +978,8 @@ def _stored_source(row: dict) -> str:
 
 def _with_reruns(path: str, manifest: dict, runs, steps: int):
     """Replace a planner's runs by its complete rerun (core/relabel.py), if there is one."""
-    import pyarrow as pa
-    import pyarrow.compute as pc
+    import pyarrow as pa  # pyarrow: only where Parquet is read or written
+    import pyarrow.compute as pc  # pyarrow: only where Parquet is read or written
 
     for planner, entry in (manifest.get("reruns") or {}).items():
         if entry.get("status") != "complete":

@@ -40,6 +40,7 @@ import numpy as np
 
 from metareason_ros.core.world.robot import Robot, point_in_polygon, same_robot
 from metareason_ros.core.world.workspace import Workspace
+from metareason_ros.core.world.collision import CSpaceMap, FREE, kernels
 
 SIZE = 500  # cells (and metres at 1 m resolution)
 
@@ -77,9 +78,7 @@ class Reachability:
 
     def __init__(self, ws: Workspace, robot: Robot | None = None, *, n_yaw: int = REACH_YAW_BINS,
                  factor: int | None = None):
-        import scipy.ndimage as ndi
-
-        from metareason_ros.core.world.collision import FREE, CSpaceMap
+        import scipy.ndimage as ndi  # scipy submodules: 0.2-0.6 s, only where used
 
         robot = robot or Robot.l_shape()
         h, w = ws.occupied.shape
@@ -115,8 +114,6 @@ class Reachability:
     def exact_free(self, pose, margin: float = 0.25) -> bool:
         """The compiled exact check on the full-resolution map (footprint grown by ``margin``
         cells, the planner's margin): a safety net under the FREE-voxel guarantee."""
-        from metareason_ros.core.world.collision import kernels
-
         ws = self._fine
         return bool(kernels()["exact_free"](np.ascontiguousarray(ws.occupied, dtype=np.uint8),
                                              self._footprint, ws.origin_x, ws.origin_y,
@@ -660,7 +657,7 @@ class _MapSampler:
     """A loaded map with its reachability structure; what ``map_problem`` caches per file."""
 
     def __init__(self, path: str, robot: Robot, min_separation: float | None):
-        import scipy.ndimage as ndi
+        import scipy.ndimage as ndi  # scipy submodules: 0.2-0.6 s, only where used
 
         self.path = path
         self.workspace = Workspace.from_yaml(path)

@@ -25,12 +25,16 @@ import numpy as np
 
 from metareason_ros.core.process_pool import pool_map
 from metareason_ros.offline.generation import datasets as D
-from metareason_ros.offline.generation.datasets import OPTIMA_DIR, RERUNS_DIR, read_optima, searched_optima
+from metareason_ros.offline.generation.datasets import (OPTIMA_DIR, RERUNS_DIR, read_optima,
+                                                        searched_optima)
+from metareason_ros.core.world.workspace import Workspace
+from metareason_ros.core.planning.planner import PlanningContext, RunConfig, WORK_MODEL
+from metareason_ros.offline.generation.distributions import Problem
 
 
 # ----------------------------------------------------------------------------- reading
 def _workspace_rows(path: str) -> dict:
-    import pyarrow.parquet as pq
+    import pyarrow.parquet as pq  # pyarrow: only where Parquet is read or written
 
     d = os.path.join(path, "workspaces")
     rows = {}
@@ -42,8 +46,6 @@ def _workspace_rows(path: str) -> dict:
 
 
 def _decode(row: dict):
-    from metareason_ros.core.world.workspace import Workspace
-
     n = row["width"] * row["height"]
     bits = np.frombuffer(zlib.decompress(row["occupancy"]), dtype=np.uint8)
     occ = np.unpackbits(bits)[:n].astype(bool).reshape(row["height"], row["width"])
@@ -51,7 +53,7 @@ def _decode(row: dict):
 
 
 def _done(d: str, column: str = "workspace_id") -> set:
-    import pyarrow.parquet as pq
+    import pyarrow.parquet as pq  # pyarrow: only where Parquet is read or written
 
     if not os.path.isdir(d):
         return set()
@@ -69,8 +71,7 @@ def _done(d: str, column: str = "workspace_id") -> set:
 # ----------------------------------------------------------------------------- units
 def optimum_unit(footprint, row: dict) -> dict:
     """The lattice optimum of one stored workspace (runs in a worker process)."""
-    from metareason_ros.offline.optimum.lattice import lattice_optimum
-    from metareason_ros.core.planning.planner import PlanningContext, RunConfig
+    from metareason_ros.offline.optimum.lattice import (lattice_optimum)  # lazy: pulls numba (~0.25 s)
 
     t_cpu = time.process_time()
     ctx = PlanningContext(_decode(row), D.spec_robot(footprint))
@@ -83,8 +84,6 @@ def optimum_unit(footprint, row: dict) -> dict:
 
 def rerun_unit(spec_dict: dict, planner: str, row: dict) -> dict:
     """The planner's runs on one stored workspace, same seeds as the original runs."""
-    from metareason_ros.offline.generation.distributions import Problem
-    from metareason_ros.core.planning.planner import PlanningContext
 
     t_cpu = time.process_time()
     spec = D.GenerateSpec.from_dict(spec_dict)
@@ -117,9 +116,9 @@ def relabel(path: str, workers: int | None = None, progress: bool = True,
     """Compute the missing lattice optima of dataset ``path`` (resumable); returns counts.
     With ``redo_older`` also the workspaces whose stored optimum an older method searched (the
     new result is written beside the old one, and read instead of it)."""
-    import pyarrow as pa
+    import pyarrow as pa  # pyarrow: only where Parquet is read or written
 
-    from metareason_ros.offline.optimum.lattice import METHOD
+    from metareason_ros.offline.optimum.lattice import METHOD  # lazy: pulls numba (~0.25 s)
 
     manifest = D.read_manifest(path)
     footprint = manifest["spec"].get("footprint")
@@ -152,7 +151,7 @@ def relabel(path: str, workers: int | None = None, progress: bool = True,
 
 
 def _record_optima(path: str, manifest: dict, rows: dict, stats: dict) -> dict:
-    from metareason_ros.offline.optimum.lattice import METHOD
+    from metareason_ros.offline.optimum.lattice import METHOD  # lazy: pulls numba (~0.25 s)
 
     optima = read_optima(path)
     entry = dict(manifest.get("optimum", {}))
@@ -180,9 +179,7 @@ def rerun(path: str, planner: str, workers: int | None = None, progress: bool = 
     """Run ``planner`` again on every workspace of dataset ``path`` (resumable) with the current
     recorder and the given work clock (default: that of the rerun already there, else the current
     one); returns counts."""
-    import pyarrow as pa
-
-    from metareason_ros.core.planning.planner import WORK_MODEL
+    import pyarrow as pa  # pyarrow: only where Parquet is read or written
 
     manifest = D.read_manifest(path)
     spec = D.GenerateSpec.from_dict(manifest["spec"])

@@ -12,7 +12,8 @@ import math
 import numba
 import numpy as np
 
-from metareason_ros.core.world._kernels import cmap_n_yaw, exact_free, motion_free, state_class, wrap_delta
+from metareason_ros.core.world._kernels import (cmap_n_yaw, exact_free, motion_free, state_class,
+                                                wrap_delta)
 
 jit = numba.njit(cache=True, nogil=True)
 INF = math.inf

@@ -17,11 +17,9 @@ shorter budget is measured against the same optimum.
 from __future__ import annotations
 
 import math
-import os
-import platform
 import sys
 import time
-from datetime import datetime, timezone
+import dataclasses
 
 import numpy as np
 
@@ -29,6 +27,10 @@ from metareason_ros.offline.evaluation.scoring import evaluate, summarise
 from metareason_ros.offline.training.policy_training import train_method
 from metareason_ros.offline.studies.runner import (StageProgress, check_ws, dataset_records,
                                                    load_datasets, run_record, run_stages)
+from metareason_ros.offline.generation.datasets import DatasetError, ProfileDataset
+from metareason_ros.core.policies.simple import FixedTimePolicy, RandomStopPolicy
+from metareason_ros.offline.training.profilesets import planners_in, predicted_optima, profile_set
+from metareason_ros.core.policies.registry import METHODS
 
 DEFAULT_BUDGETS = (1.0, 2.0, 5.0)
 DEFAULT_WS = (0.8, 0.6, 0.4, 0.2)
@@ -41,8 +43,6 @@ def budget_key(b: float) -> str:
 
 def check_budgets(parts, dataset_dirs, budgets) -> None:
     """Every budget positive and within every dataset's recorded running time, named errors."""
-    from metareason_ros.offline.generation.datasets import DatasetError
-
     if not budgets:
         raise DatasetError("--budgets: give at least one budget")
     for b in budgets:
@@ -61,10 +61,6 @@ def _derive(parts, dataset_dirs, budget: float, instances: int = 1, max_groups: 
     the profiles of k instances derived from its runs (``parallel.at_instances``: groups of k
     runs of one workspace and planner, aligned on the time since the request), scored with the
     optimum of the recorded budget (``full``'s final costs), as the single runs are."""
-    import dataclasses
-
-    from metareason_ros.offline.generation.datasets import DatasetError, ProfileDataset
-
     out = []
     for p, ds in zip(dataset_dirs, parts):
         try:
@@ -116,8 +112,6 @@ def run_stage(task: dict):
     """One (budget, planner) stage: train every method on ``task["train"]`` and score it on
     ``task["test"]``. Top level and self-contained so a process pool can run it; returns
     (index, evaluate's rows, training seconds per method, wall seconds)."""
-    from metareason_ros.core.policies.simple import FixedTimePolicy, RandomStopPolicy
-
     t0 = time.monotonic()
     if task.get("threads"):
         import torch
@@ -178,10 +172,6 @@ def budget_study(dataset_dirs, budgets=DEFAULT_BUDGETS, ws=DEFAULT_WS, planners=
     small, so two processes use two cores better than one process with two threads.
     ``instances`` k > 1: every budget's profiles are those of k instances (at most
     ``max_groups`` groups of k runs per workspace and planner, drawn with ``seed``)."""
-    from metareason_ros.offline.training.profilesets import planners_in, predicted_optima, profile_set
-    from metareason_ros.core.policies.registry import METHODS
-    from metareason_ros.offline.generation.datasets import ProfileDataset
-    from metareason_ros.core.modelfiles import manifest_path
 
     t_start = time.monotonic()
     budgets = [float(b) for b in budgets]
@@ -372,11 +362,11 @@ def plot(study: dict, path: str) -> str:
     """Two panels against the budget: mean G per method (solid: vs fixed time; dashed: vs best
     fixed time), and the mean planning time each method uses (log scale; the budget itself is
     the full_budget line), one legend for both."""
-    import matplotlib
+    import matplotlib  # matplotlib: ~0.55 s with pyplot, only when plotting
 
     matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import matplotlib.ticker
+    import matplotlib.pyplot as plt  # matplotlib: ~0.55 s with pyplot, only when plotting
+    import matplotlib.ticker  # matplotlib: ~0.55 s with pyplot, only when plotting
 
     keys = list(study["budgets"])
     x = np.array([float(k) for k in keys])

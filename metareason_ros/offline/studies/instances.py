@@ -33,17 +33,23 @@ import hashlib
 import json
 import math
 import os
-import platform
 import sys
 import time
 import zlib
-from datetime import datetime, timezone
 from itertools import combinations
 
 import numpy as np
 
 from metareason_ros.offline.studies.runner import (check_ws, load_datasets, run_record,
                                                    run_stages)
+from metareason_ros.offline.generation.datasets import DatasetError
+from metareason_ros.offline.evaluation.scoring import evaluate, stops_of, summarise
+from metareason_ros.offline.training.policy_training import train_and_save
+from metareason_ros.core.policies.registry import load_policy, load_policy_for
+from metareason_ros.core.policies.simple import OraclePolicy
+from metareason_ros.core.modelfiles import manifest_path
+from metareason_ros.offline.training.profilesets import planners_in, predicted_optima, profile_set
+from metareason_ros.offline.evaluation.gate import CellDiff
 
 DEFAULT_KS = (1, 2, 4)
 DEFAULT_WS = (0.8, 0.6, 0.4, 0.2)
@@ -164,8 +170,6 @@ def at_instances(ds, k: int, max_groups: int = DEFAULT_MAX_GROUPS, seed: int = 0
     ``ds``). Rows keep the workspace, planner and distribution of their runs; ``run_seed`` is
     the first member's; ``times`` the nominal grid. At k = 1 it is ``ds`` itself, row for
     row, with the same scoring optimum."""
-    from metareason_ros.offline.generation.datasets import DatasetError
-
     groups = instance_groups(ds.workspace_id, ds.planner, k, max_groups, seed)
     costs, fst, _ = best_of_k(ds.costs, ds.first_solution_time, ds.running_time, groups)
     keep = np.isfinite(fst)
@@ -204,8 +208,6 @@ class _KnownStops:
 def _stops(name, pol, test, ws, cache_dir, identity) -> dict:
     """{w: (N,) stop steps} of ``pol`` on ``test``, kept under ``cache_dir`` keyed by the test
     profiles' hash and the policy's ``identity`` (its model file's array hash, or its fit)."""
-    from metareason_ros.offline.evaluation.scoring import stops_of
-
     key = f"{test.hash()}|{identity}"
     path = os.path.join(cache_dir, f"{name}.npz") if cache_dir else None
     if path and os.path.exists(path):
@@ -253,10 +255,6 @@ def run_stage(task: dict):
     """One (k, planner) stage: fit the baselines, retrain DOS and the model-based method on
     the k-instance training profiles (or load them from the checkpoint's model files), load
     the shipped policies, score all on the held-out profiles. Returns a JSON-ready dict."""
-    from metareason_ros.offline.evaluation.scoring import evaluate
-    from metareason_ros.offline.training.policy_training import train_and_save
-    from metareason_ros.core.policies.registry import load_policy, load_policy_for
-    from metareason_ros.core.policies.simple import OraclePolicy
 
     t0 = time.monotonic()
     if task.get("threads"):
@@ -348,8 +346,6 @@ def _training_record(manifest: dict) -> dict:
 def _cell_summary(stages: list, ks) -> dict:
     """mean_U, mean_G (vs fixed time), mean_G_best_fixed_time, cost over optimum, planning
     time and first solution per k and method: means over the (planner, w) cells."""
-    from metareason_ros.offline.evaluation.scoring import summarise
-
     out = {key: {} for key in ("mean_U", "mean_G", "mean_G_best_fixed_time",
                                "mean_cost_over_optimum", "mean_planning_time_s",
                                "mean_time_from_request_s", "mean_first_solution_time_s",
@@ -443,9 +439,6 @@ def parallel_study(dataset_dirs, ks=DEFAULT_KS, ws=DEFAULT_WS, planners=None,
     retrained ones (they were trained on single runs) unless ``retrain_k1``. ``checkpoint``:
     a directory where each finished (k, planner) stage, each model file and each policy's
     stops are kept, so a rerun does only what is missing."""
-    from metareason_ros.offline.generation.datasets import ProfileDataset
-    from metareason_ros.core.modelfiles import manifest_path
-    from metareason_ros.offline.training.profilesets import planners_in, profile_set
 
     t_start = time.monotonic()
     ks = [int(k) for k in ks]
@@ -579,8 +572,6 @@ def parallel_study(dataset_dirs, ks=DEFAULT_KS, ws=DEFAULT_WS, planners=None,
 def _predicted(full, normaliser, model_dir, ck, progress):
     """The normaliser's per-run prediction (``policies.data.predicted_optima``), kept in the
     checkpoint: the footprint routes behind it take minutes on these datasets."""
-    from metareason_ros.offline.training.profilesets import predicted_optima
-
     path = os.path.join(ck, "predicted.npy") if ck else None
     if path and os.path.exists(path):
         pred = np.load(path, allow_pickle=False)
@@ -634,8 +625,6 @@ def ship_candidates(study: dict) -> list:
     method, whether its mean U over the planner's held-out cells beats the shipped one's (only
     then is it offered: ``better``). The baselines (fitted on that k's profiles) are always
     offered."""
-    from metareason_ros.offline.evaluation.gate import CellDiff
-
     out = []
     for kk, per_planner in study["instances"].items():
         if int(kk) <= 1:

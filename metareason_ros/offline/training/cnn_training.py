@@ -8,6 +8,7 @@ import hashlib
 import math
 import time
 from dataclasses import asdict
+from dataclasses import replace
 
 import numpy as np
 
@@ -15,6 +16,8 @@ from metareason_ros.core.modelfiles import manifest_path
 from metareason_ros.core.normalise.cnn import (DEFAULT_CLEARANCES, CNNConfig, CNNNormaliser,
                                                RouteFeatures, _net, encode, problem_key)
 from metareason_ros.offline.generation.datasets import is_held_out
+from metareason_ros.core.progress import progress as make_progress
+from metareason_ros.offline.generation.datasets import common_robot, load_dataset
 
 
 def problem_arrays(problems, config: "CNNConfig", robot=None):
@@ -32,7 +35,7 @@ def problem_arrays(problems, config: "CNNConfig", robot=None):
 def fit(imgs, scal, base, optimum, config: CNNConfig, val_fraction: float = 0.2,
         progress: bool = False):
     """Train on log(optimum / base) with squared loss; early stopping on a validation split."""
-    import torch
+    import torch  # torch: ~0.9 s to import, only where a network runs
 
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
@@ -50,7 +53,6 @@ def fit(imgs, scal, base, optimum, config: CNNConfig, val_fraction: float = 0.2,
     opt = torch.optim.Adam([p for p in net.parameters() if p.requires_grad], lr=config.lr,
                            weight_decay=1e-5)
     best, best_state, bad = math.inf, None, 0
-    from metareason_ros.core.progress import progress as make_progress
 
     bar = make_progress(config.epochs, f"cnn ({config.mode})", "epoch", progress)
     t0 = time.monotonic()
@@ -105,7 +107,7 @@ IMAGE_WEIGHTS = (0.0, 0.25, 0.5, 0.75, 1.0)
 
 def _fit_scalar_head(mlp, S, Y, tr, va, steps: int = 3000, patience: int = 200):
     """Stage 1 of ``fit``: full-batch Adam on the squared log error, early-stopped on ``va``."""
-    import torch
+    import torch  # torch: ~0.9 s to import, only where a network runs
 
     opt = torch.optim.Adam(mlp.parameters(), lr=3e-3, weight_decay=1e-4)
     best, best_state, bad = math.inf, None, 0
@@ -171,7 +173,7 @@ def out_of_fold(imgs, scal, base, optimum, problems, config: CNNConfig, folds: i
     The policies learn from q as the CNN makes it; on the CNN's own training problems its
     prediction is near the label, which holds the runs' final costs, i.e. their future. Policies
     are trained with these out-of-fold predictions instead (``CNNNormaliser.predict``)."""
-    import torch
+    import torch  # torch: ~0.9 s to import, only where a network runs
 
     keys = [problem_key(*p) for p in problems]
     fold = np.array([int(hashlib.sha256(("oof" + k).encode()).hexdigest()[:8], 16) % folds
@@ -202,10 +204,6 @@ def train_from_datasets(data_dirs, out_stem: str, mode: str = "hybrid", seed: in
 
     Held-out workspaces (``held_out``) are never seen; their accuracy is in the manifest.
     """
-    from dataclasses import replace
-
-    from metareason_ros.offline.generation.datasets import common_robot, load_dataset
-
     datasets = [load_dataset(d) for d in data_dirs]
     robot = common_robot(datasets, data_dirs)
     problems = workspace_problems(datasets)

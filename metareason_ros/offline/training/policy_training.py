@@ -25,13 +25,16 @@ import numpy as np
 
 from metareason_ros.offline.evaluation.scoring import mean_utilities, policy_utility
 from metareason_ros.offline.training.profilesets import ProfileSet
-from metareason_ros.core.policies.model_based import (ModelBasedPolicy, TransitionModel, feature_name,
-                                    parse_features, replay_stop_table)
-from metareason_ros.core.policies.neural import (DOSPolicy, MLP_FEATURES, MLPPolicy, RNNPolicy, dos_inputs,
-                               mlp_inputs)
+from metareason_ros.core.policies.model_based import (ModelBasedPolicy, TransitionModel,
+                                                      feature_name, parse_features,
+                                                      replay_stop_table)
+from metareason_ros.core.policies.neural import (DOSPolicy, MLP_FEATURES, MLPPolicy, RNNPolicy,
+                                                 dos_inputs, mlp_inputs)
 from metareason_ros.core.policies.projection import ProjectionPolicy
-from metareason_ros.core.policies.simple import (BestFixedTimePolicy, CostConvergencePolicy, FixedQualityPolicy,
-                               FixedTimePolicy)
+from metareason_ros.core.policies.simple import (BestFixedTimePolicy, CostConvergencePolicy,
+                                                 FixedQualityPolicy, FixedTimePolicy)
+from metareason_ros.core.progress import progress
+from metareason_ros.core.policies.registry import save_policy
 
 DEFAULT_WS = (0.8, 0.6, 0.4, 0.2)
 ALPHAS = (1.0, 0.3, 0.1, 0.03, 0.01, 0.003, 0.001)
@@ -40,8 +43,6 @@ DEFAULT_FEATURES = {"mlp": ",".join(MLP_FEATURES), "rnn": "U",
 
 
 def _progress(iterable=None, total=None, desc="", enabled=True, unit="epoch"):
-    from metareason_ros.core.progress import progress
-
     return progress(total, desc, unit, enabled, leave=False)
 
 
@@ -113,8 +114,6 @@ def train_method(method: str, data: ProfileSet, ws=DEFAULT_WS, seed: int = 0,
 
 def train_and_save(method: str, data: ProfileSet, out: str, ws=DEFAULT_WS, seed: int = 0,
                    val_fraction: float = 0.2, progress: bool = False, **opts):
-    from metareason_ros.core.policies.registry import save_policy
-
     command = opts.pop("command", None)
     policy, info = train_method(method, data, ws, seed, val_fraction, progress, **opts)
     try:
@@ -188,7 +187,7 @@ def train_model_based(fit: ProfileSet, val: ProfileSet, full: ProfileSet, ws, fe
 
 # ----------------------------------------------------------------------------- torch helpers
 def _torch(seed: int):
-    import torch
+    import torch  # torch: ~0.9 s to import, only where a network runs
 
     torch.manual_seed(seed)
     torch.set_num_threads(max(1, min(2, torch.get_num_threads())))

@@ -20,6 +20,11 @@ import numpy as np
 from metareason_ros.core.modelfiles import manifest_path
 from metareason_ros.core.planning.profile import normalised_time, oracle_stop, quality, utility
 from metareason_ros.core.policies.base import EpisodeContext
+from metareason_ros.core.modelfiles import data_hash
+from metareason_ros.offline.generation.datasets import (ProfileDataset, dataset_robot, is_held_out,
+                                                        load_dataset)
+from metareason_ros.core.normalise.named import load_normaliser
+from metareason_ros.core.normalise.normalisers import fill_routes
 
 
 @dataclass
@@ -136,8 +141,6 @@ class ProfileSet:
         return out
 
     def hash(self) -> str:
-        from metareason_ros.core.modelfiles import data_hash
-
         return data_hash(self.costs, self.optimum, self.predicted, self.workspace_id)
 
     def describe(self) -> dict:
@@ -220,11 +223,8 @@ def predicted_optima(ds, normaliser: str, model_dir: str | None = None):
     workspace; None for ``ground_truth`` (the reference optimum itself)."""
     if normaliser in (None, "", "ground_truth"):
         return None
-    from metareason_ros.offline.generation.datasets import dataset_robot
-    from metareason_ros.core.normalise.named import load_normaliser
 
     norm = load_normaliser(normaliser, model_dir, robot=dataset_robot(ds))  # this data's robot
-    from metareason_ros.core.normalise.normalisers import fill_routes
 
     fill_routes(norm, ((ds.workspace(wid), tuple(w["start"]), tuple(w["goal"]))
                        for wid, w in ds.workspaces.items()))
@@ -238,8 +238,6 @@ def held_out_rows(ds) -> np.ndarray:
     """Per-run flag: the run's workspace is in the project-wide held-out set
     (``datasets.is_held_out``: a hash of map, start and goal, so the normaliser, the policies
     and every evaluation agree, whatever the order of the datasets)."""
-    from metareason_ros.offline.generation.datasets import is_held_out
-
     flag = {wid: bool(is_held_out(ds.workspace(wid), w["start"], w["goal"]))
             for wid, w in ds.workspaces.items()}
     return np.array([flag.get(int(i), False) for i in ds.workspace_id], dtype=bool)
@@ -265,8 +263,6 @@ def load_many(paths, planner: str | None = None, normaliser: str = "ground_truth
               model_dir: str | None = None, levels: int = 30) -> ProfileSet:
     """Several dataset directories as one ProfileSet of one planner, with the held-out flag;
     workspace ids are made unique across the datasets."""
-    from metareason_ros.offline.generation.datasets import ProfileDataset, load_dataset
-
     parts = []
     for p in paths:
         try:
@@ -283,8 +279,6 @@ def load_many(paths, planner: str | None = None, normaliser: str = "ground_truth
 
 def planners_in(paths) -> list:
     """The planners whose runs the dataset directories hold."""
-    from metareason_ros.offline.generation.datasets import load_dataset
-
     names = set()
     for p in paths:
         names |= set(np.asarray(load_dataset(p).planner).astype(str).tolist())
