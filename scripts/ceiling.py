@@ -28,7 +28,7 @@ import time
 
 import numpy as np
 
-from metareason_ros.cli.common import finite
+from metareason_ros.offline.reports import finite
 from metareason_ros.offline.evaluation.scoring import evaluate, summarise
 from metareason_ros.offline.training.profilesets import load_many
 from metareason_ros.core.policies.registry import load_policy_for

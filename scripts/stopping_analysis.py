@@ -44,7 +44,7 @@ import numpy as np
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
-from metareason_ros.cli.common import finite  # noqa: E402
+from metareason_ros.offline.reports import finite  # noqa: E402
 from metareason_ros.offline.evaluation.scoring import evaluate, summarise  # noqa: E402
 from metareason_ros.offline.evaluation.variance import (variance_components,  # noqa: E402
                                                      within_share_ci)

@@ -8,7 +8,7 @@ import os
 import numpy as np
 import pytest
 
-from metareason_ros.cli.common import dump_json, finite
+from metareason_ros.offline.reports import dump_json, finite
 from metareason_ros.cli.shipping import gate_in_place, record, ship
 from metareason_ros.offline.evaluation.gate import CellDiff, cell_diff, judge, judge_table3
 from metareason_ros.offline.evaluation.scoring import evaluate

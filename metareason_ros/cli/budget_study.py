@@ -69,7 +69,7 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     from metareason_ros.offline.studies.budget import budget_study, markdown, plot
-    from metareason_ros.cli.common import dump_json, finite
+    from metareason_ros.offline.reports import dump_json, finite
 
     if args.from_json is None:
         if not args.data or not args.json:

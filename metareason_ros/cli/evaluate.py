@@ -153,7 +153,7 @@ def run(args) -> int:
     if args.plot:
         plot_utilities(results, args.plot, cols)
     if args.json:
-        from metareason_ros.cli.common import dump_json, finite
+        from metareason_ros.offline.reports import dump_json, finite
 
         with open(args.json, "w", encoding="utf-8") as f:
             f.write(json.dumps(json.loads(dump_json(finite(out))), indent=1) + "\n")

@@ -12,7 +12,7 @@ import json
 import numpy as np
 
 from metareason_ros.core.modelfiles import manifest_path
-from metareason_ros.cli.common import dump_json, finite
+from metareason_ros.offline.reports import dump_json, finite
 
 DEFAULT_NORMALISERS = ("straight_line", "geodesic", "footprint_geodesic", "cnn_net", "cnn",
                        "ground_truth")

@@ -93,7 +93,7 @@ def add_parser(sub) -> None:
 
 def run(args) -> int:
     from metareason_ros.offline.studies.instances import markdown, parallel_study
-    from metareason_ros.cli.common import dump_json, finite
+    from metareason_ros.offline.reports import dump_json, finite
 
     for opt, path in (("--json", args.json), ("--out", args.out)):
         parent = os.path.dirname(os.path.abspath(path)) if path else None

@@ -34,7 +34,7 @@ import platform
 import time
 import sys
 
-from metareason_ros.cli.common import dump_json
+from metareason_ros.offline.reports import dump_json
 
 TRAINING_ENVS = ("two_passages", "forest", "maze", "bugtrap", "rooms")
 PREDICTOR_ENVS = ("predictor_1", "predictor_2", "predictor_3")
@@ -453,7 +453,7 @@ def _write_checks(out: str, result: dict) -> None:
 def write_table3(out: str, ev: dict) -> None:
     """``<out>/table3.json``, its report ``table3.md`` and picture ``table3.png`` from ``ev``."""
     from metareason_ros.offline.evaluation.scoring import plot_utilities
-    from metareason_ros.cli.common import finite
+    from metareason_ros.offline.reports import finite
 
     with open(os.path.join(out, "table3.json"), "w", encoding="utf-8") as f:
         f.write(json.dumps(json.loads(dump_json(finite(ev))), indent=1) + "\n")

@@ -15,7 +15,7 @@ import shutil
 
 from metareason_ros.offline.evaluation.gate import TEST, GateResult, judge_table3
 from metareason_ros.core.modelfiles import load_model, manifest_path, save_model
-from metareason_ros.cli.common import dump_json, finite
+from metareason_ros.offline.reports import dump_json, finite
 
 HELD_OUT_KEY = "held_out"
 

@@ -10,7 +10,7 @@ import shlex
 import sys
 
 from metareason_ros.offline.training.cnn_training import DEFAULT_GRID, train_from_datasets
-from metareason_ros.cli.common import dump_json
+from metareason_ros.offline.reports import dump_json
 
 
 def out_stem(out: str) -> str:

@@ -167,7 +167,7 @@ def budget_study(dataset_dirs, budgets=DEFAULT_BUDGETS, ws=DEFAULT_WS, planners=
                  val_fraction: float = 0.2, argv=None, method_opts: dict | None = None,
                  workers: int = 1, instances: int = 1, max_groups: int = 6) -> dict:
     """Train and evaluate every method at every budget (see the module docstring); a JSON-ready
-    dict (NaN may remain: pass it through ``cli.common.finite`` before writing). ``workers`` > 1
+    dict (NaN may remain: pass it through ``offline.reports.finite`` before writing). ``workers`` > 1
     runs the (budget, planner) stages on a process pool, one torch thread each: the networks are
     small, so two processes use two cores better than one process with two threads.
     ``instances`` k > 1: every budget's profiles are those of k instances (at most

@@ -431,7 +431,7 @@ def parallel_study(dataset_dirs, ks=DEFAULT_KS, ws=DEFAULT_WS, planners=None,
                    retrain_k1: bool = False, checkpoint: str | None = None,
                    progress: bool = True, argv=None, workers: int = 1) -> dict:
     """Score every method on the k-instance profiles for each k (module docstring); a
-    JSON-ready dict (pass it through ``cli.common.finite``). ``train_groups``: at most this
+    JSON-ready dict (pass it through ``offline.reports.finite``). ``train_groups``: at most this
     many groups per (workspace, planner) in the training sets for k > 1 (default
     ``max_groups``: fewer make retraining cheaper; k = 1 trains on every run).
     ``method_opts``: {method: training options}, and {k: {method: options}} for one k only
