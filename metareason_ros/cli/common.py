@@ -5,23 +5,24 @@ import argparse
 import math
 
 from metareason_ros.offline.reports import dump_json, emit_json, finite  # noqa: F401 (the commands' output)
+from metareason_ros.core import defaults
 from metareason_ros.core.planning.planner import ANYTIME_PLANNERS, PlannerSpec, RunConfig
 
 
 def add_planner_args(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("planner")
-    g.add_argument("--planner", default="RRTstar", choices=ANYTIME_PLANNERS,
+    g.add_argument("--planner", default=defaults.PLANNER, choices=ANYTIME_PLANNERS,
                    help="OMPL planner (default: %(default)s)")
     g.add_argument("--param", action="append", default=[], metavar="KEY=VALUE",
                    help="an OMPL planner parameter, e.g. range=100 (repeatable)")
-    g.add_argument("--running-time", type=float, default=2.0,
+    g.add_argument("--running-time", type=float, default=defaults.RUNNING_TIME,
                    help="seconds of phase 2 after the first solution (default: %(default)s)")
-    g.add_argument("--steps", type=int, default=200,
+    g.add_argument("--steps", type=int, default=defaults.STEPS,
                    help="decision steps T; the profile has T + 1 samples (default: %(default)s)")
-    g.add_argument("--phase1-time", type=float, default=5.0,
+    g.add_argument("--phase1-time", type=float, default=defaults.PHASE1_TIME,
                    help="seconds allowed to find a first solution (default: %(default)s)")
     g.add_argument("--seed", type=int, default=None, help="OMPL random seed")
-    g.add_argument("--clock", choices=("wall", "work", "cpu"), default="wall",
+    g.add_argument("--clock", choices=("wall", "work", "cpu"), default=defaults.CLOCK,
                    help="wall: steady clock; work: planner work, reproducible with --seed; "
                         "cpu: this process's CPU time")
     g.add_argument("--instances", type=int, default=1, metavar="K",

@@ -16,6 +16,7 @@ import time
 
 import numpy as np
 
+from metareason_ros.core import defaults
 from metareason_ros.cli.common import (add_footprint_arg, add_planner_args, dump_json,
                                        robot_from_args)
 
@@ -35,8 +36,7 @@ def add_parser(sub) -> None:
     p.add_argument("--goal", nargs=3, metavar=("X", "Y", "YAW"), default=None,
                    help="goal pose in the map frame (default: the sample's)")
     add_planner_args(p)  # the options every command shares (choices checked alike)
-    p.set_defaults(running_time=1.0)  # the shipped models' budget
-    p.add_argument("--w", type=float, default=0.8,
+    p.add_argument("--w", type=float, default=defaults.W,
                    help="utility trade-off w in U = w q - (1 - w) t (default: %(default)s)")
     p.add_argument("--policy", default="auto",
                    help="meta-reasoner policy (default: auto = a trained model if one is "

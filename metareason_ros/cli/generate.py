@@ -1,6 +1,7 @@
 """`metareason generate`: datasets of performance profiles, on a process pool or Ray."""
 from __future__ import annotations
 
+from metareason_ros.core import defaults
 from metareason_ros.cli.common import FOOTPRINT_HELP, add_footprint_arg, dump_json, robot_from_args
 
 
@@ -30,7 +31,7 @@ def add_parser(sub) -> None:
     p.add_argument("--phase1-time", type=float, default=5.0,
                    help="seconds allowed for the first solution (default: 5)")
     p.add_argument("--seed", type=int, default=0, help="dataset seed (default: 0)")
-    p.add_argument("--clock", choices=("work", "wall"), default="work",
+    p.add_argument("--clock", choices=("work", "wall"), default=defaults.DATASET_CLOCK,
                    help="work (default): time in planner work, reproducible with --seed; "
                         "wall: the steady clock")
     p.add_argument("--reference-planners", nargs="+", default=["RRTstar", "BITstar"],

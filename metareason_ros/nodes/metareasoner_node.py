@@ -19,6 +19,7 @@ import collections
 import math
 import sys
 import time
+from dataclasses import dataclass, field
 
 import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus
@@ -27,13 +28,13 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.logging import LoggingSeverity
 from rclpy.lifecycle import TransitionCallbackReturn
 
+from metareason_ros.core import defaults
 from metareason_ros.core.normalise.normalisers import StraightLine
 from metareason_ros.core.policies.base import EpisodeContext
 from metareason_ros.core.planning.profile import quality, utility
 from metareason_ros.nodes import protocol as proto
 from metareason_ros.nodes._managed import ManagedNode
 from metareason_ros.nodes._runner import StartupError, destroy_all, run
-from metareason_ros.nodes.metareasoner_episode import Episode as _Ep
 from metareason_ros.core.policies.builtin import BUILTIN_POLICIES, FractionPolicy
 from metareason_ros.core.normalise.named import names as normaliser_names
 from metareason_ros.nodes.map_input import (MAP_PARAMETERS, map_qos, robot_from_values,
@@ -53,7 +54,7 @@ PARAMETERS = {
                "best_fixed_time, fixed_time, ...; needs model_dir/policies/<planner>/"
                "<method>.npz), auto (the first of " + ", ".join(AUTO_POLICIES) + " with a "
                "file, else fraction), or the built-ins fraction / none", {}),
-    "w": (0.8, "utility trade-off w in U = w q - (1 - w) t",
+    "w": (defaults.W, "utility trade-off w in U = w q - (1 - w) t",
           {"floating_point_range": [FloatingPointRange(from_value=0.0, to_value=1.0)],
            "additional_constraints": "strictly between 0 and 1 for a trained policy (the "
                                      "built-ins fraction and none also take 0 and 1)"}),
@@ -61,7 +62,7 @@ PARAMETERS = {
                   "share/metareason_ros/models)", {}),
     "model_file": ("", "a policy model file to load and check (optional; default: found in "
                    "model_dir by the loader)", {}),
-    "planner": ("RRTstar", "planner whose models are loaded at start-up (an episode of another "
+    "planner": (defaults.PLANNER, "planner whose models are loaded at start-up (an episode of another "
                 "planner loads that planner's model)", {}),
     "normaliser": ("auto", "optimal-cost predictor: " + ", ".join(normaliser_names()) + " (cnn "
                    "needs model_dir/normaliser/cnn.pt), or auto (cnn if present, else "
@@ -75,6 +76,29 @@ PARAMETERS = {
                   "start-up; false: wait for a lifecycle manager", {"read_only": True}),
     **MAP_PARAMETERS,  # the planner's map input: the normaliser reads the same map
 }
+
+
+@dataclass
+class Episode:
+    """What the node knows of one episode: filled from the planner's ``metareason/episode``
+    events (request, start) and updated per profile step; the node holds the current one."""
+
+    id: int
+    info: dict
+    predicted: float = math.nan
+    normaliser_note: str = ""
+    first_cost: float = math.nan
+    steps: int = 0
+    ready: bool = False  # reset with the first cost: decisions can be made
+    last_step: int = -1
+    stopped: bool = False
+    stop_step: int | None = None
+    pending: list = field(default_factory=list)  # samples that came before the first cost
+    policy: object = None
+    policy_name: str = ""
+    policy_loaded: object = None
+    w: float = defaults.W
+    levels: int = 30
 
 
 class MetareasonerNode(ManagedNode):
@@ -93,7 +117,7 @@ class MetareasonerNode(ManagedNode):
         self._workspace = None
         self._map_stamp = math.nan
         self._map_fingerprint: str | None = None  # of self._workspace
-        self._current: _Ep | None = None
+        self._current: Episode | None = None
         self._finished = collections.OrderedDict()  # episode ids that ended (bounded)
         self._orphans = collections.OrderedDict()  # samples of episodes not announced yet
         self._decisions = 0
@@ -358,10 +382,10 @@ class MetareasonerNode(ManagedNode):
         if event == "start" and not cur.ready:
             self._start(cur, info)
 
-    def _begin(self, eid: int, info: dict) -> _Ep:
+    def _begin(self, eid: int, info: dict) -> Episode:
         self._apply_pending()
         cfg = self._config
-        ep = _Ep(eid, info, w=float(cfg["w"]), levels=int(cfg["levels"]))
+        ep = Episode(eid, info, w=float(cfg["w"]), levels=int(cfg["levels"]))
         running_time = float(info.get("running_time_s") or 0.0)
         instances = info.get("instances")
         ep.policy_loaded = self._policy_for(info.get("planner", ""), running_time,
@@ -406,7 +430,7 @@ class MetareasonerNode(ManagedNode):
             ep.pending.append(s)
         return ep
 
-    def _start(self, ep: _Ep, info: dict) -> None:
+    def _start(self, ep: Episode, info: dict) -> None:
         ep.first_cost = float(info.get("first_cost", math.nan))
         ep.steps = int(info.get("steps") or 0)
         if not (math.isfinite(ep.first_cost) and ep.steps > 0):
@@ -458,7 +482,7 @@ class MetareasonerNode(ManagedNode):
         while len(self._orphans) > 4:
             self._orphans.popitem(last=False)
 
-    def _decide(self, ep: _Ep, s: proto.ProfileSample) -> None:
+    def _decide(self, ep: Episode, s: proto.ProfileSample) -> None:
         if s.step <= ep.last_step:
             return  # a duplicate or out-of-order sample
         ep.last_step = s.step

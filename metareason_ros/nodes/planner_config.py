@@ -13,6 +13,7 @@ from dataclasses import dataclass
 
 from rclpy.parameter import Parameter
 
+from metareason_ros.core import defaults
 from metareason_ros.core.planning.planner import (ANYTIME_PLANNERS, PlannerSpec, PlanningError,
                                                   RunConfig)
 from metareason_ros.nodes.map_input import (MAP_PARAMETERS, float_range, int_range,
@@ -22,16 +23,16 @@ CLOCKS = ("wall", "work")
 
 # Options both planner_node and `metareason demo` take: name -> (default, description, extra).
 PLANNER_OPTIONS = {
-    "planner": ("RRTstar", "OMPL anytime planner", {
+    "planner": (defaults.PLANNER, "OMPL anytime planner", {
         "additional_constraints": "one of " + ", ".join(ANYTIME_PLANNERS)}),
     "planner_params": ("", "the planner's OMPL parameters as 'key=value' pairs separated by "
                        "spaces or commas, e.g. 'range=100 goal_bias=0.05' (RRT* family "
                        "default: range = 0.2 x the map's larger side)", {}),
-    "running_time": (1.0, "seconds of phase 2 (improvement after the first solution)",
+    "running_time": (defaults.RUNNING_TIME, "seconds of phase 2 (improvement after the first solution)",
                      {"floating_point_range": float_range(0.01, 3600.0)}),
-    "steps": (200, "decision steps T; the profile has T + 1 samples",
+    "steps": (defaults.STEPS, "decision steps T; the profile has T + 1 samples",
               {"integer_range": int_range(1, 100000)}),
-    "phase1_time": (5.0, "seconds allowed to find a first solution (then TIMEOUT)",
+    "phase1_time": (defaults.PHASE1_TIME, "seconds allowed to find a first solution (then TIMEOUT)",
                     {"floating_point_range": float_range(0.01, 3600.0)}),
     "instances": (1, "planner instances per request, each a worker process of its own (one "
                   "per core) seeded seed + i; the profile is their best cost at each step, "
@@ -53,7 +54,7 @@ PARAMETERS = {
                         "map's resolution", {"floating_point_range": float_range(0.0, 1e6)}),
     "autostart": (True, "configure and activate at start-up; false: wait for a lifecycle "
                   "manager (nav2_lifecycle_manager)", {"read_only": True}),
-    "clock": ("wall", "wall: steady clock; work: planner work (repeatable with a seed)",
+    "clock": (defaults.CLOCK, "wall: steady clock; work: planner work (repeatable with a seed)",
               {"additional_constraints": "wall or work"}),
     "seed": (-1, "OMPL random seed; -1: not seeded",
              {"integer_range": int_range(-1, 2**31 - 1)}),

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from metareason_ros.core import defaults
 from metareason_ros.core.world.collision import CSpaceMap, kernels
 from metareason_ros.core.planning.profile import Profile
 from metareason_ros.core.world.robot import Robot
@@ -172,14 +173,14 @@ class PlannerSpec:
 class RunConfig:
     """How long and how finely to run: running time (s) of phase 2, decision steps T, ..."""
 
-    running_time: float = 2.0
-    steps: int = 200
-    phase1_time: float = 5.0
+    running_time: float = defaults.RUNNING_TIME
+    steps: int = defaults.STEPS
+    phase1_time: float = defaults.PHASE1_TIME
     goal_tolerance: float = 1.0  # OMPL's SE(2) distance: metres + 0.5 x |yaw difference|
     seed: int | None = None
     # "wall": steady clock; "work": collision-checking work (reproducible); "cpu": this
     # process's CPU time (long reference runs that other load must not shorten)
-    clock: str = "wall"
+    clock: str = defaults.CLOCK
     work_rate: float | None = None  # units per simulated second (a v1 clock); None: work_model
     work_model: str = WORK_MODEL  # "v3" (CPU-proportional at every budget); "v2", "v1": old data
     record_profile: bool = True  # False only to measure what recording costs
