@@ -15,13 +15,14 @@
     #   planner_params: "range=5"
     goal_tolerance: 0.0           # OMPL SE(2) distance (m + 0.5 rad) before the last stretch to the exact goal; 0 = min(1, 2 map cells)
     path_resolution: 0.0          # m between consecutive path poses; 0 = the map's resolution
-    autostart: true               # configure + activate at start-up; false: wait for a lifecycle manager
+    autostart_node: false         # Nav2's: true configures + activates at start-up (standalone); false waits for a lifecycle manager
+    bond_heartbeat_period: 0.1    # s between bond heartbeats to nav2_lifecycle_manager; <= 0: no bond
     clock: wall                   # wall (steady clock) or work (repeatable with a seed)
     seed: -1                      # OMPL seed; -1 = not seeded
     map_wait_time: 30.0           # s a request waits for the first map to be built
     global_frame: map             # Nav2's names: the frame of plans (= frame_id) ...
     robot_base_frame: base_link   # ... the robot's frame in TF (start of use_start false) ...
-    transform_tolerance: 0.1      # ... and how old (s) a TF transform may be
+    transform_tolerance: 0.3      # ... and how long (s) a TF lookup waits for a transform (no age limit, as Nav2)
     timing_log: ""                # JSON lines of step timings per episode (benchmarking)
     # start: [x, y, yaw]          # start for goal_pose requests before any initialpose
 
@@ -35,7 +36,8 @@
     normaliser: auto              # auto (cnn if models/normaliser/cnn.pt, else geodesic) | cnn cnn_net footprint_geodesic geodesic straight_line
     levels: 30                    # Q
     stop_fraction: 0.3            # the built-in 'fraction' policy's stop point
-    autostart: true               # configure (load models) + activate at start-up
+    autostart_node: false         # as planner_node's: true loads the models and activates at start-up
+    bond_heartbeat_period: 0.1    # as planner_node's
 
 # Both nodes. Keep this section last: `--ros-args -p` values join the file's wildcard section,
 # and a section later in the file wins over an earlier one (rcl applies them in order), so with

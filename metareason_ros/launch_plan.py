@@ -63,12 +63,13 @@ def node_specs(args: dict, *, bond_available: bool) -> list:
     if a["footprint"]:
         planner["footprint"] = mr["footprint"] = parse_footprint(a["footprint"])
     managed, with_map = _true(a["managed"]), bool(a["map"])
-    if managed:
-        planner["autostart"] = mr["autostart"] = False
+    # Nav2's autostart_node: standalone nodes bring themselves up; managed ones wait
+    planner["autostart_node"] = mr["autostart_node"] = not managed
     remappings = []
     if _true(a["costmap"]):
         planner["map_kind"] = mr["map_kind"] = "costmap"
-        remappings = [("map", "global_costmap/costmap")]
+        remappings = [("map", "global_costmap/costmap"),
+                      ("map_updates", "global_costmap/costmap_updates")]
     common = {"namespace": a["namespace"], "remappings": remappings,
               "arguments": ["--ros-args", "--log-level", a["log_level"]]}
     specs = [

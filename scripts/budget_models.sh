@@ -37,7 +37,7 @@ for m in models/budgets/5s models; do  # the 5 s set, then the 1 s set on the sa
   "$MR" evaluate --data "${SETS[@]}" --models "$m" --normaliser cnn --normaliser-models models \
     --no-table2 --json "reports/budget5_models_$tag.json" --out "reports/budget5_models_$tag.md"
 done
-.venv/bin/python scripts/compare_budget_sets.py reports/budget5_models_5s.json \
+.venv/bin/python -m metareason_ros.offline.studies.compare_budget_sets reports/budget5_models_5s.json \
   reports/budget5_models_1s.json --methods dos model_based --json reports/budget5_models.json \
   | tee reports/budget5_models.md
 # the gate on the shipped 5 s set, from its own held-out evaluation: each manifest records its

@@ -4,11 +4,14 @@ Run by scripts/dev.sh after its pip installs, as ``.venv/bin/python scripts/buil
 The packages (``PACKAGES`` below):
 
 - ``metareason_msgs`` (metareason_msgs/): this package's own interfaces, always built;
-- ``tf2_msgs`` (interfaces/tf2_msgs/) and ``bond`` (interfaces/bond/): stand-ins for the ROS
+- ``tf2_msgs`` (interfaces/tf2_msgs/), ``bond`` (interfaces/bond/), ``map_msgs``
+  (interfaces/map_msgs/) and ``nav2_msgs`` (interfaces/nav2_msgs/): stand-ins for the ROS
   packages of those names, with the same definitions (so the same type hashes on the wire) of
-  the messages planner_node needs: ``tf2_msgs/msg/TFMessage`` (/tf, /tf_static) and
-  ``bond/msg/Status`` (+ ``Constants``). PyPI has no wheels for them. Each is built only where no
-  other installation of it imports (an apt/colcon ROS has the real ones; nothing is shadowed).
+  the interfaces planner_node needs: ``tf2_msgs/msg/TFMessage`` (/tf, /tf_static),
+  ``bond/msg/Status`` (+ ``Constants``), ``map_msgs/msg/OccupancyGridUpdate`` (costmap updates)
+  and Nav2 Jazzy's ``nav2_msgs/action/ComputePathToPose``, ``ComputePathThroughPoses`` and
+  ``nav2_msgs/srv/IsPathValid``. PyPI has no wheels for them. Each is built only where no other
+  installation of it imports (an apt/colcon ROS has the real ones; nothing is shadowed).
 
 Steps:
 
@@ -87,6 +90,39 @@ round_trip(Status(id="planner_node", instance_id="x", active=True, heartbeat_tim
                   heartbeat_period=0.5))
 assert abs(Constants.DEFAULT_HEARTBEAT_TIMEOUT - 4.0) < 1e-6
 """
+SMOKE_MAP = _ROUND_TRIP + """
+from map_msgs.msg import OccupancyGridUpdate
+round_trip(OccupancyGridUpdate())
+u = OccupancyGridUpdate(x=-3, y=4, width=2, height=2, data=[0, -1, 100, 99])
+u.header.frame_id = "map"
+round_trip(u)
+"""
+SMOKE_NAV2 = _ROUND_TRIP + """
+from geometry_msgs.msg import PoseStamped
+from nav2_msgs.action import ComputePathThroughPoses, ComputePathToPose
+from nav2_msgs.srv import IsPathValid
+for cls in (ComputePathToPose.Goal, ComputePathToPose.Result, ComputePathToPose.Feedback,
+            ComputePathThroughPoses.Goal, ComputePathThroughPoses.Result,
+            ComputePathThroughPoses.Feedback, IsPathValid.Request, IsPathValid.Response):
+    round_trip(cls())
+p = PoseStamped()
+p.header.frame_id = "map"
+p.pose.position.x = 1.5
+round_trip(ComputePathToPose.Goal(goal=p, start=p, planner_id="GridBased", use_start=True))
+round_trip(ComputePathThroughPoses.Goal(goals=[p, p], planner_id="GridBased"))
+r = ComputePathToPose.Result(error_code=ComputePathToPose.Result.NO_VALID_PATH, error_msg="x")
+r.path.poses = [p]
+round_trip(r)
+round_trip(ComputePathThroughPoses.Result(
+    error_code=ComputePathThroughPoses.Result.NO_VIAPOINTS_GIVEN, error_msg="no goals"))
+assert ComputePathToPose.Result.NONE == 0 and ComputePathToPose.Result.UNKNOWN == 200
+assert ComputePathToPose.Result.NO_VALID_PATH == 208
+assert ComputePathThroughPoses.Result.UNKNOWN == 300
+assert ComputePathThroughPoses.Result.NO_VALID_PATH == 308
+assert ComputePathThroughPoses.Result.NO_VIAPOINTS_GIVEN == 309
+round_trip(IsPathValid.Request(path=r.path))
+round_trip(IsPathValid.Response(is_valid=False, invalid_pose_indices=[2, 5]))
+"""
 
 
 @dataclass(frozen=True)
@@ -118,6 +154,8 @@ PACKAGES = (
     Package("metareason_msgs", PKG_DIR, SMOKE, False, STAMP_NAME, MANIFEST_NAME),
     _stand_in("tf2_msgs", SMOKE_TF2),
     _stand_in("bond", SMOKE_BOND),
+    _stand_in("map_msgs", SMOKE_MAP),
+    _stand_in("nav2_msgs", SMOKE_NAV2),
 )
 BY_NAME = {p.name: p for p in PACKAGES}
 
@@ -334,8 +372,8 @@ def main(argv=None) -> int:
         return 2
     reason = toolchain_missing()
     if reason:
-        print(f"metareason_msgs, tf2_msgs, bond not built: {reason}; continuing without them "
-              "(the rest of metareason_ros works without the interfaces).")
+        print(f"{', '.join(p.name for p in PACKAGES)} not built: {reason}; continuing without "
+              "them (the rest of metareason_ros works without the interfaces).")
         return 0
     todo = plan(prefix, args.force)
     if not todo:

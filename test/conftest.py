@@ -31,6 +31,80 @@ def two_passage_context(two_passage_problem):
     return PlanningContext(two_passage_problem.workspace)
 
 
+# ------------------------------------------------------------------ the node stacks
+# test_nodes_*.py: the sample map, a stack shared by a module's tests, stacks of a test's own
+# (the Stack class and the helpers are in _node_stack.py). Module scope: once per test file.
+@pytest.fixture(scope="module")
+def bundled():
+    """The bundled sample map (1 m cells), its start and goal: the shared stack's map."""
+    import yaml
+    from metareason_ros.core.world.workspace import Workspace
+    from metareason_ros.data import SAMPLE_MAP
+
+    ws = Workspace.from_yaml(SAMPLE_MAP)
+    with open(SAMPLE_MAP, encoding="utf-8") as f:
+        meta = yaml.safe_load(f)
+    return ws, tuple(meta["start"]), tuple(meta["goal"])
+
+
+@pytest.fixture(scope="module")
+def sample(bundled):
+    """The sample map at 2 m cells (max-pooled: no wall gets thinner), same start and goal:
+    the map of the tests' own stacks, whose collision structures build 8 times faster."""
+    from metareason_ros.core.world.workspace import Workspace
+
+    ws, start, goal = bundled
+    occ = ws.occupied.reshape(ws.height // 2, 2, ws.width // 2, 2).any(axis=(1, 3))
+    return Workspace(occ, 2.0 * ws.resolution, ws.origin_x, ws.origin_y), start, goal
+
+
+@pytest.fixture(scope="module")
+def shared_stack(bundled, tmp_path_factory):
+    from _node_stack import Stack
+
+    s = Stack(str(tmp_path_factory.mktemp("shared")), bundled[0])
+    try:
+        s.ready()
+        yield s
+    finally:
+        s.close()
+
+
+@pytest.fixture
+def stack(shared_stack):
+    """The shared stack, in the state every test of it expects, before and after."""
+    s = shared_stack
+    s.revive()
+    assert s.idle(), "an episode of an earlier test is still running"
+    s.reset_parameters()
+    if s.mon._stop_pub is not None:
+        s.mon.node.destroy_publisher(s.mon._stop_pub)
+        s.mon._stop_pub = None
+    yield s
+    s.revive()
+    assert s.idle(), "the test left an episode running"
+    s.reset_parameters()
+
+
+@pytest.fixture
+def make_stack(sample, tmp_path):
+    """make(**Stack kwargs, publish_map=True, ready=True): a stack of the test's own."""
+    from _node_stack import Stack
+
+    made = []
+
+    def make(*, publish_map=True, ready=True, ws=None, **kw):
+        s = Stack(str(tmp_path / f"stack{len(made)}"), sample[0] if ws is None else ws, **kw)
+        made.append(s)
+        if ready:
+            s.ready(publish_map)
+        return s
+
+    yield make
+    for s in made:
+        s.close()
+
+
 # ------------------------------------------------------------------ the `slow` marker
 # `-m "not slow"` is the edit-test loop: at most 40% of the tests, under 2 minutes on the 2-core
 # VM; CI runs every test. Slow are: whole modules that run real pipelines or processes (named
@@ -39,7 +113,9 @@ def two_passage_context(two_passage_problem):
 # either kind is caught too, and the tests of otherwise quick modules that took more than
 # 0.2 s (`pytest -m "not slow" --durations=0`, 2026-12-24).
 SLOW_MODULES = frozenset({
-    "test_nodes", "test_nav2", "test_msgs", "test_reproduce", "test_walkthrough",
+    "test_nodes_planning", "test_nodes_parameters", "test_nodes_errors", "test_nodes_faults",
+    "test_nodes_models", "test_nodes_shutdown", "test_nodes_demo", "test_nav2", "test_msgs",
+    "test_reproduce", "test_walkthrough",
     "test_budget_study", "test_budgets", "test_generate", "test_relabel", "test_planning",
     "test_planning_worker", "test_profile_recording", "test_training", "test_cnn_normaliser",
     "test_optimum", "test_packaging", "test_cli_errors", "test_cspace_band",

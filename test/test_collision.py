@@ -124,3 +124,54 @@ def test_motion_check_rejects_a_wall_crossing_and_paths_verify():
     assert not cs.motion_free((50, 100, 0.0), (160, 100, 0.0))  # both ends free, wall between
     assert cs.path_free(np.array([(50, 100, 0.0), (60, 120, 1.0)]))
     assert not cs.path_free(np.array([(50, 100, 0.0), (160, 100, 0.0)]))
+
+
+def _corner_map():
+    occ = np.zeros((40, 40), bool)
+    occ[20, 20] = True  # one occupied cell: [1.00, 1.05] x [1.00, 1.05] m
+    return Workspace(occ, 0.05, 0.0, 0.0), Robot(np.array([[-0.25, -0.2], [0.25, -0.2],
+                                                           [0.25, 0.2], [-0.25, 0.2]]))
+
+
+def _swept_collides(ws, robot, a, b, n=4000) -> bool:
+    """The reference: the true footprint at n + 1 poses along the stretch (under 0.1 mm
+    apart here), each checked exactly."""
+    return any(exact_collides(ws, robot, *(np.asarray(a) + f * (np.asarray(b) - a)))
+               for f in np.linspace(0.0, 1.0, n + 1))
+
+
+def test_an_added_stretch_that_cuts_a_corner_is_refused():
+    ws, robot = _corner_map()
+    cs = CSpaceMap.build(ws, robot)
+    a, b = np.array([0.71575, 0.84225, 0.0]), np.array([0.78375, 0.77425, 0.0])
+    assert not exact_collides(ws, robot, *a) and not exact_collides(ws, robot, *b)
+    assert _swept_collides(ws, robot, a, b)  # the footprint's corner sweeps the cell
+    assert not cs.stretch_free(a, b)
+    assert not cs.motion_free(a, b)
+
+
+def test_stretches_near_the_corner_agree_with_the_swept_reference():
+    """Stretches that end on either side of the cell: none that sweeps the cell is called
+    free (free ones may be refused: the margin)."""
+    ws, robot = _corner_map()
+    cs = CSpaceMap.build(ws, robot)
+    rng = np.random.default_rng(7)
+    hits = sampled_only = 0
+    for _ in range(200):
+        a = np.array([rng.uniform(0.68, 0.76), rng.uniform(0.80, 0.88), 0.0])
+        b = a + np.array([rng.uniform(0.02, 0.1), -rng.uniform(0.02, 0.1), 0.0])
+        if exact_collides(ws, robot, *a) or exact_collides(ws, robot, *b):
+            continue
+        if _swept_collides(ws, robot, a, b, n=300):
+            hits += 1
+            sampled_only += cs.path_free(np.array([a, b]))
+            assert not cs.stretch_free(a, b), (a, b)
+    assert hits >= 5  # the sample holds corner cuts ...
+    assert sampled_only >= 1  # ... that the sampled exact check alone lets through
+
+
+@pytest.mark.parametrize("margin", [0, -0.25, math.nan, math.inf, "x"])
+def test_margin_is_validated(margin):
+    ws, robot = _corner_map()
+    with pytest.raises(ValueError, match="margin"):
+        CSpaceMap.build(ws, robot, margin=margin)

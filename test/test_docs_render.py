@@ -1,4 +1,4 @@
-"""The figures of README.md and docs/ that come from reports/ are what scripts/render_docs.py
+"""The figures of README.md and docs/ that come from reports/ are what offline/docs_render.py
 renders from the committed JSON: a doc edited by hand, or a report regenerated without
 re-rendering, fails here."""
 import json
@@ -7,16 +7,15 @@ import shutil
 
 import pytest
 
-from _scripts import load_script
+from metareason_ros.offline import docs_render as render_docs
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-render_docs = load_script("render_docs")
 
 
 def test_committed_docs_are_what_the_reports_render():
     stale = [p for p, (old, new) in render_docs.render_all().items() if old != new]
-    assert not stale, (f"{stale} differ from reports/: run `.venv/bin/python "
-                       "scripts/render_docs.py` (or `--check` to see the lines)")
+    assert not stale, (f"{stale} differ from reports/: run `.venv/bin/python -m "
+                       "metareason_ros.offline.docs_render` (or `--check` to see the lines)")
 
 
 def test_check_exits_1_on_a_changed_report_and_names_the_line(tmp_path, capsys):

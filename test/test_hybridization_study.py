@@ -1,4 +1,4 @@
-"""scripts/hybridization_study.py on one held-out published workspace, k = 2, 0.2 s: the hybrid
+"""offline.studies.hybridization on one held-out published workspace, k = 2, 0.2 s: the hybrid
 is a valid path (every state and motion checked by the SpaceInformation, and the product's
 exact footprint check) from the start into the goal region, never longer than the best of the
 paths it was made from (what OMPL's PathHybridization guarantees: each input is a path of its
@@ -10,19 +10,14 @@ import os
 
 import pytest
 
-from _scripts import load_script
+from metareason_ros.offline.studies import hybridization as hs
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 DATA = os.path.join(ROOT, "data", "published", "two_passages")
 pytestmark = pytest.mark.slow  # real planning runs (about 10 s)
 
 
-def _script():
-    return load_script("hybridization_study")
-
-
 def test_hybrid_is_valid_never_longer_than_its_best_input_and_the_report_is_finite():
-    hs = _script()
     from metareason_ros.offline.generation.datasets import dataset_robot, load_dataset
     from metareason_ros.core.planning.planner import PlanningContext, RunConfig
 
@@ -81,7 +76,6 @@ def test_hybrid_is_valid_never_longer_than_its_best_input_and_the_report_is_fini
 
 
 def test_arguments_are_checked():
-    hs = _script()
     args = hs.parse_args(["--k", "4", "2", "2", "--workspaces", "1"])
     assert args.k == [2, 4] and args.workspaces == 1
     with pytest.raises(SystemExit):

@@ -2,8 +2,9 @@
 scripts/dev.sh): metareason_msgs imports, matches protocol.py's layouts and Nav2 Jazzy's
 ComputePathToPose, ComputePathThroughPoses and IsPathValid (fields, constants, and the error-code
 tables of nodes/interfaces.py), and works over DDS between two processes (Profile pub/sub, an
-ActionServer/ActionClient round trip); the tf2_msgs and bond stand-ins have Jazzy's definitions
-(TFMessage: Jazzy's type hash).
+ActionServer/ActionClient round trip); the tf2_msgs, bond, map_msgs and nav2_msgs stand-ins have
+Jazzy's definitions (TFMessage, OccupancyGridUpdate, ComputePathToPose, ComputePathThroughPoses
+and IsPathValid: Jazzy's type hashes).
 
 Skipped only where the set-up could not build the packages because no compiler (or no Python
 headers) exists, and then only outside CI: under CI=true a missing build fails. With a
@@ -180,6 +181,63 @@ def test_stand_ins_have_jazzys_definitions(msgs):
             C.DEFAULT_DISCONNECT_TIMEOUT, C.DEFAULT_HEARTBEAT_PERIOD) == pytest.approx(
         (0.05, 10.0, 4.0, 2.0, 1.0))
     assert C.DISABLE_HEARTBEAT_TIMEOUT_PARAM == "/bond_disable_heartbeat_timeout"
+
+
+# ROS 2 Jazzy's type hashes (nav2_msgs 1.3.7, map_msgs of navigation_msgs), as published in
+# generated rosidl code / `ros2 topic info -v` output of real installations
+JAZZY_HASHES = {
+    "map_msgs/msg/OccupancyGridUpdate":
+        "RIHS01_c4095b0be2e4363f8978a1570e0293ee093436f1e1c61d99b48502ac317025e8",
+    "nav2_msgs/action/ComputePathToPose":
+        "RIHS01_b11d50c914791956069419b8f4ad441e3c66fcfbd9461f8e87110b77dc6febe9",
+    "nav2_msgs/action/ComputePathThroughPoses":
+        "RIHS01_bb3cde2342f7eadfe65ed4dff5253edc37e44ae14a3fcee77272d7fef552440c",
+    "nav2_msgs/srv/IsPathValid":
+        "RIHS01_0949cf401a29b88bd6e2a8cd8c1df0ccd9374ca4e51557266eaab2b0a9db5778",
+}
+
+
+def test_map_msgs_and_nav2_msgs_stand_ins_have_jazzys_definitions(msgs):
+    import map_msgs.msg
+    import nav2_msgs.action
+    import nav2_msgs.srv
+    from metareason_msgs.action import ComputePathThroughPoses, ComputePathToPose
+    from metareason_msgs.srv import IsPathValid
+
+    assert _fields(map_msgs.msg.OccupancyGridUpdate) == [
+        ("header", "std_msgs/Header"), ("x", "int32"), ("y", "int32"), ("width", "uint32"),
+        ("height", "uint32"), ("data", "sequence<int8>")]
+    N = nav2_msgs.action
+    assert _fields(N.ComputePathToPose.Goal) == [
+        ("goal", "geometry_msgs/PoseStamped"), ("start", "geometry_msgs/PoseStamped"),
+        ("planner_id", "string"), ("use_start", "boolean")]
+    assert _fields(N.ComputePathThroughPoses.Goal) == [
+        ("goals", "sequence<geometry_msgs/PoseStamped>"), ("start", "geometry_msgs/PoseStamped"),
+        ("planner_id", "string"), ("use_start", "boolean")]
+    for action in (N.ComputePathToPose, N.ComputePathThroughPoses):
+        assert _fields(action.Result) == [
+            ("path", "nav_msgs/Path"), ("planning_time", "builtin_interfaces/Duration"),
+            ("error_code", "uint16"), ("error_msg", "string")]
+        assert _fields(action.Feedback) == []  # Nav2's feedback is empty
+    assert N.ComputePathToPose.Result.NO_VALID_PATH == 208
+    assert N.ComputePathThroughPoses.Result.NO_VIAPOINTS_GIVEN == 309
+    assert _fields(nav2_msgs.srv.IsPathValid.Request) == [("path", "nav_msgs/Path")]
+    assert _fields(nav2_msgs.srv.IsPathValid.Response) == [
+        ("is_valid", "boolean"), ("invalid_pose_indices", "sequence<int32>")]
+    # metareason_msgs has the same goals, results, error codes and IsPathValid (its feedback
+    # differs: Nav2's is empty)
+    for ours, nav2 in ((ComputePathToPose, N.ComputePathToPose),
+                       (ComputePathThroughPoses, N.ComputePathThroughPoses)):
+        assert _fields(ours.Goal) == _fields(nav2.Goal)
+        assert _fields(ours.Result) == _fields(nav2.Result)
+        assert _constants(ours.Result) == _constants(nav2.Result)
+    assert _fields(IsPathValid.Request) == _fields(nav2_msgs.srv.IsPathValid.Request)
+    assert _fields(IsPathValid.Response) == _fields(nav2_msgs.srv.IsPathValid.Response)
+    for module, type_name in ((map_msgs.msg, "map_msgs/msg/OccupancyGridUpdate"),
+                              (nav2_msgs.action, "nav2_msgs/action/ComputePathToPose"),
+                              (nav2_msgs.action, "nav2_msgs/action/ComputePathThroughPoses"),
+                              (nav2_msgs.srv, "nav2_msgs/srv/IsPathValid")):
+        assert _type_hash(module, type_name) == JAZZY_HASHES[type_name], type_name
 
 
 PREAMBLE = r'''

@@ -81,7 +81,7 @@ class Nav2Stack:
     def __init__(self, tmp, *, autostart=True, planner_params=None, domains=(91, 96)):
         self.tmp = tmp
         self.domain = new_domain(*domains)
-        extra = {} if autostart else {"autostart": False}
+        extra = {} if autostart else {"autostart_node": False}
         self.planner = self.start("planner_node", {**PLANNER, **extra, **(planner_params or {})})
         self.mr = self.start("metareasoner_node", {**NODE_PARAMS, **extra, "policy": "fraction",
                                                    "normaliser": "geodesic"})
@@ -108,7 +108,7 @@ class Nav2Stack:
         return "\n".join(f"--- {kind}\n{harness.read_log(p)[-3000:]}"
                          for kind, p in (("planner", self.planner), ("mr", self.mr)))
 
-    def publish_map_until_ready(self):
+    def publish_map_until_ready(self, node="planner_node"):
         t0 = time.monotonic()
         msg = conv.workspace_to_occupancy_grid(self.ws)
         deadline = t0 + STARTUP
@@ -117,7 +117,7 @@ class Nav2Stack:
             self.volatile.publish(msg)
             if self.mon.wait_for(lambda: any(
                     st.message.startswith("ready:") for _, st in
-                    self.mon.statuses("planner_node: map", t0)), 1.0):
+                    self.mon.statuses(f"{node}: map", t0)), 1.0):
                 return
         raise AssertionError("the planner never built the volatile map\n" + self.logs())
 

@@ -10,7 +10,7 @@ The same scenario is `metareason bench costmap`.
 """
 import pytest
 
-from metareason_ros.cli.bench_costmap import scenario
+from metareason_ros.offline.bench.costmap_bench import scenario
 from metareason_ros.nodes import interfaces
 from metareason_ros.testing import harness
 pytestmark = [

@@ -1,5 +1,6 @@
 """planner_node inside a Nav2-like stack, on real processes over DDS: the robot's pose from TF
-(``/tf_static`` map -> odom, ``/tf`` odom -> base_link at 20 Hz) for ``use_start: false``, a goal
+(``/tf_static`` map -> odom, ``/tf`` odom -> base_link at 10 Hz, each transform stamped 0.15-0.3 s
+before it is sent, as late odometry) for ``use_start: false``, a goal
 in ``odom``, Nav2's planner ids, ComputePathThroughPoses, IsPathValid on a map that changes,
 and the warning for a footprint that cannot fit the map.
 
@@ -52,7 +53,7 @@ def _publish_until_ready(stack, ws, timeout=STARTUP):
 def stack(tmp_path_factory):
     s = Nav2Stack(str(tmp_path_factory.mktemp("nav2_stack")), planner_params=IDS,
                   domains=(97, 101))
-    tf = TfBroadcaster(s.mon.node, 20.0)
+    tf = TfBroadcaster(s.mon.node, 10.0, lag_s=(0.15, 0.3))
     try:
         tf.static("map", "odom", MAP_ODOM)
         tf.moving = ("odom", "base_link", ODOM_BASE)
@@ -77,19 +78,6 @@ def _through(stack, start, goals, **kw):
     return stack.mon.compute_path_through(start, goals, timeout=120.0, **kw)
 
 
-def _plan_on_fresh_tf(stack, start, goal, timeout=10.0, **kw):
-    """_plan, asked again while the only complaint is a stale odom -> base_link: the test's
-    20 Hz publisher shares the machine with the nodes, and a loaded host can delay it past
-    transform_tolerance (0.1 s); that is TF's answer to a late transform, not what is tested."""
-    deadline = time.monotonic() + timeout
-    while True:
-        result, fb = _plan(stack, start, goal, **kw)
-        if result.error_code != 202 or "stale" not in result.error_msg \
-                or time.monotonic() > deadline:
-            return result, fb
-        time.sleep(0.1)
-
-
 def _same_pose(a, b, tol=1e-6) -> bool:
     return (abs(a[0] - b[0]) < tol and abs(a[1] - b[1]) < tol
             and abs(math.remainder(a[2] - b[2], math.tau)) < tol)
@@ -98,7 +86,7 @@ def _same_pose(a, b, tol=1e-6) -> bool:
 def test_use_start_false_starts_at_the_tf_pose_and_a_goal_in_odom_ends_at_its_map_pose(stack):
     robot = compose(MAP_ODOM, ODOM_BASE)  # where TF says the robot is, in map
     goal_in_odom = compose(invert(MAP_ODOM), GOAL)
-    result, _ = _plan_on_fresh_tf(stack, (0.0, 0.0, 0.0), goal_in_odom, use_start=False,
+    result, _ = _plan(stack, (0.0, 0.0, 0.0), goal_in_odom, use_start=False,
                                   frame_id="odom")
     assert result.error_code == 0, result.error_msg
     assert result.path.header.frame_id == "map"
@@ -107,19 +95,23 @@ def test_use_start_false_starts_at_the_tf_pose_and_a_goal_in_odom_ends_at_its_ma
     assert _same_pose(poses[-1], GOAL), (poses[-1], GOAL)
 
 
-def test_a_stale_or_unknown_transform_is_tf_error_naming_the_frames(stack):
-    stack.tf.moving = None  # odometry stops: odom -> base_link goes stale
+def test_an_old_transform_is_used_and_an_unknown_frame_is_tf_error(stack):
+    """As Nav2: the robot's pose is the latest transform whatever its age (odometry stopped
+    a second ago still answers); a frame no transform reaches within transform_tolerance is
+    TF_ERROR naming both frames."""
+    stack.tf.moving = None  # odometry stops
     try:
-        time.sleep(0.5)  # > transform_tolerance (0.1 s)
+        time.sleep(1.0)  # > transform_tolerance (0.3 s)
         result, _ = _plan(stack, START, GOAL, use_start=False)
-        assert result.error_code == 202, result.error_msg
-        assert "'map'" in result.error_msg and "'base_link'" in result.error_msg
-        assert "stale" in result.error_msg, result.error_msg
+        assert result.error_code == 0, result.error_msg
+        poses = conv.path_from_msg(result.path)
+        assert _same_pose(poses[0], compose(MAP_ODOM, ODOM_BASE)), poses[0]
     finally:
         stack.tf.moving = ("odom", "base_link", ODOM_BASE)
     result, _ = _plan(stack, START, GOAL, frame_id="nowhere")
     assert result.error_code == 202 and "'nowhere'" in result.error_msg, result.error_msg
-    result, _ = _plan_on_fresh_tf(stack, START, GOAL, use_start=False)  # odometry back: served
+    assert "'map'" in result.error_msg, result.error_msg
+    result, _ = _plan(stack, START, GOAL, use_start=False)  # odometry back: served
     assert result.error_code == 0, result.error_msg
 
 
@@ -185,6 +177,40 @@ def test_is_path_valid_before_and_after_an_obstacle_appears_on_the_path(stack):
     assert stack.mon.is_path_valid(poses) == (True, [])
     outside = np.vstack([poses, [[-5.0, -5.0, 0.0]]])  # off the map: invalid too
     assert stack.mon.is_path_valid(outside) == (False, [len(poses)])
+
+
+def _with_box(ws, x, y, half=4):
+    occ = ws.occupied.copy()
+    c, r = ws.world_to_cell(x, y)
+    occ[max(0, r - half):r + half + 1, max(0, c - half):c + half + 1] = True
+    return Workspace(occ, ws.resolution, ws.origin_x, ws.origin_y)
+
+
+def test_is_path_valid_checks_from_the_pose_nearest_the_robot_onward(stack):
+    """As Jazzy's planner_server: an obstacle on the part of the path already driven does not
+    invalidate it; one ahead of the robot does, and only poses from the robot on are named."""
+    result, _ = _plan(stack, START, GOAL)
+    assert result.error_code == 0, result.error_msg
+    poses = conv.path_from_msg(result.path)
+    n = len(poses)
+    k = n // 2
+    stack.tf.moving = ("odom", "base_link", compose(invert(MAP_ODOM), tuple(poses[k])))
+    robot = Robot.from_nav2(FOOTPRINT)
+    try:
+        time.sleep(1.0)  # the robot's new pose reaches the node
+        behind = _with_box(stack.ws, *poses[n // 6][:2])
+        _publish_until_ready(stack, behind)
+        assert any(exact_collides(behind, robot, *p) for p in poses[:k])  # a real obstacle
+        assert stack.mon.is_path_valid(poses) == (True, [])
+        ahead = _with_box(stack.ws, *poses[5 * n // 6][:2])
+        _publish_until_ready(stack, ahead)
+        valid, bad = stack.mon.is_path_valid(poses)
+        expected = [i for i in range(k, n) if exact_collides(ahead, robot, *poses[i])]
+        assert not valid and bad == expected and expected, (bad, expected, k)
+    finally:
+        stack.tf.moving = ("odom", "base_link", ODOM_BASE)
+        _publish_until_ready(stack, stack.ws)
+        time.sleep(1.0)
 
 
 def test_a_footprint_that_cannot_fit_the_map_is_named(tmp_path):

@@ -86,7 +86,9 @@ def test_error_codes_are_nav2s():
 
 def test_nav2_planner_ids_resolve_as_nav2s_planner_server():
     from metareason_ros.core.planning.planner import PlanningError
-    from metareason_ros.nodes.planner_config import PARAMETERS, resolve_planner, validate
+    from metareason_ros.core.planning.planner import ANYTIME_PLANNERS
+    from metareason_ros.nodes.planner_config import (PARAMETERS, nav2_plugin_warnings,
+                                                     resolve_planner, validate)
 
     base = {k: (v[0] if not hasattr(v[0], "name") else None) for k, v in PARAMETERS.items()}
     assert resolve_planner(base, "")[0] == "GridBased"  # one id: an empty one selects it
@@ -101,7 +103,17 @@ def test_nav2_planner_ids_resolve_as_nav2s_planner_server():
             resolve_planner(two, planner_id)
         assert err.value.code == "INVALID_PLANNER" and text in err.value.message
         assert "INVALID_PLANNER" not in err.value.message  # the code is said once, by the caller
-    assert "Fast.plugin" in validate({**two, "Fast.plugin": "nav2_navfn_planner::NavfnPlanner"})
+    # a Nav2 plugin class (the stock params') is accepted: the planner parameter runs instead
+    nav2 = {**two, "Fast.plugin": "nav2_navfn_planner::NavfnPlanner"}
+    assert validate(nav2) is None
+    pid, spec = resolve_planner(nav2, "Fast")
+    assert (pid, spec.name) == ("Fast", "RRTstar")
+    assert nav2_plugin_warnings(nav2) == [
+        "Fast.plugin: 'nav2_navfn_planner::NavfnPlanner' is a Nav2 planner plugin; planner id "
+        "'Fast' runs the OMPL planner RRTstar (the planner parameter) instead. Set Fast.plugin "
+        "to one of " + ", ".join(ANYTIME_PLANNERS) + " to choose another"]
+    assert validate({**two, "Fast.plugin": "nav2/Bad/x"}) is None  # the older 'pkg/Class' form
+    assert "Fast.plugin" in validate({**two, "Fast.plugin": "NotAPlanner"})
     assert "Fast.planner_params" in validate({**two, "Fast.planner_params": "nope=1"})
     assert "planner_plugins" in validate({**base, "planner_plugins": ["a.b"]})
     assert "global_frame" in validate({**base, "global_frame": "odom"})

@@ -164,7 +164,10 @@ def test_shipped_config_matches_the_nodes_parameters():
 
     shared = dict(flat(cfg["/**"]["ros__parameters"]))  # the wildcard section: both nodes
     assert "footprint" in shared
-    for node, params in (("planner_node", pn.PARAMETERS), ("metareasoner_node", mn.PARAMETERS)):
+    from metareason_ros.nodes._managed import LIFECYCLE_PARAMETERS
+
+    for node, params in (("planner_node", {**LIFECYCLE_PARAMETERS, **pn.PARAMETERS}),
+                         ("metareasoner_node", {**LIFECYCLE_PARAMETERS, **mn.PARAMETERS})):
         values = {**shared, **dict(flat(cfg[f"/**/{node}"]["ros__parameters"]))}
         assert set(values) <= set(params), set(values) - set(params)
         for k, v in values.items():
@@ -200,7 +203,8 @@ def test_launch_plan_per_argument():
     base = node_specs({"params_file": "p.yaml"}, bond_available=True)
     assert [s["name"] for s in base] == ["planner_node", "metareasoner_node"]
     for s in base:
-        assert s["parameters"] == ["p.yaml", {}] and s["remappings"] == []
+        # standalone (no manager): the nodes bring themselves up
+        assert s["parameters"] == ["p.yaml", {"autostart_node": True}] and s["remappings"] == []
         assert s["namespace"] == "" and s["arguments"] == ["--ros-args", "--log-level", "info"]
     got = node_specs({"params_file": "p.yaml", "w": "0.6", "policy": "dos",
                       "planner": "PRMstar", "namespace": "robot1", "log_level": "debug",
@@ -208,14 +212,16 @@ def test_launch_plan_per_argument():
                      bond_available=True)
     pl, mr = _spec(got, "planner_node"), _spec(got, "metareasoner_node")
     fp = [-0.25, -0.2, 0.25, -0.2, 0.25, 0.2]
-    assert pl["parameters"][1] == {"planner": "PRMstar", "footprint": fp}
+    assert pl["parameters"][1] == {"planner": "PRMstar", "footprint": fp,
+                                   "autostart_node": True}
     assert mr["parameters"][1] == {"w": 0.6, "policy": "dos", "planner": "PRMstar",
-                                   "footprint": fp}
+                                   "footprint": fp, "autostart_node": True}
     assert pl["namespace"] == mr["namespace"] == "robot1"
     assert pl["arguments"][-1] == "debug"
     costmap = node_specs({"costmap": "true"}, bond_available=True)
     for s in costmap:
-        assert s["remappings"] == [("map", "global_costmap/costmap")]
+        assert s["remappings"] == [("map", "global_costmap/costmap"),
+                                   ("map_updates", "global_costmap/costmap_updates")]
         assert s["parameters"][1]["map_kind"] == "costmap"
     managed = node_specs({"managed": "true", "map": "m.yaml"}, bond_available=False)
     assert [s["name"] for s in managed] == ["planner_node", "metareasoner_node", "map_server",
@@ -223,12 +229,12 @@ def test_launch_plan_per_argument():
     lm = _spec(managed, "lifecycle_manager_metareason")["parameters"][0]
     assert lm == {"autostart": True, "bond_timeout": 0.0,
                   "node_names": ["map_server", "planner_node", "metareasoner_node"]}
-    assert _spec(managed, "planner_node")["parameters"][1] == {"autostart": False}
+    assert _spec(managed, "planner_node")["parameters"][1] == {"autostart_node": False}
     assert _spec(managed, "map_server")["parameters"] == [{"yaml_filename": "m.yaml"}]
     only_map = node_specs({"map": "m.yaml"}, bond_available=True)
     lm = _spec(only_map, "lifecycle_manager_metareason")["parameters"][0]
     assert lm["node_names"] == ["map_server"] and lm["bond_timeout"] == 4.0
-    assert "autostart" not in _spec(only_map, "planner_node")["parameters"][1]
+    assert _spec(only_map, "planner_node")["parameters"][1] == {"autostart_node": True}
     with pytest.raises(ValueError, match="unknown launch arguments"):
         node_specs({"nope": "1"}, bond_available=True)
     with pytest.raises(ValueError, match="footprint"):

@@ -96,7 +96,8 @@ def _hiding(tmp_path, module):
 
 
 def test_a_node_without_ompl_says_what_to_install_and_exits_2(tmp_path):
-    proc = subprocess.run([sys.executable, "-m", "metareason_ros.nodes.planner_node"],
+    proc = subprocess.run([sys.executable, "-m", "metareason_ros.nodes.planner_node",
+                           "--ros-args", "-p", "autostart_node:=true"],
                           capture_output=True, text=True, timeout=120, cwd=ROOT,
                           env=_hiding(tmp_path, "ompl"))
     assert proc.returncode == 2, proc.stderr[-2000:]
@@ -112,7 +113,7 @@ def test_a_metareasoner_without_torch_falls_back_to_the_geodesic_or_exits_2(tmp_
 
     env = _hiding(tmp_path, "torch")
     cmd = [sys.executable, "-m", "metareason_ros.nodes.metareasoner_node", "--ros-args",
-           "-p", "policy:=fraction"]
+           "-p", "policy:=fraction", "-p", "autostart_node:=true"]
     proc = subprocess.run(cmd + ["-p", "normaliser:=cnn"], capture_output=True, text=True,
                           timeout=120, cwd=ROOT, env=env)
     assert proc.returncode == 2, proc.stderr[-2000:]

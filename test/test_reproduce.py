@@ -32,11 +32,12 @@ def test_published_sizes_are_the_committed_datasets():
 
 
 def test_dataset_sizes_counts_the_committed_datasets_as_the_docs_say():
-    """scripts/dataset_sizes.py on the committed data: counts that add up, an exit status that
-    says whether the targets are met, and the ranges docs/results.md quotes are its numbers."""
+    """offline.generation.dataset_sizes on the committed data: counts that add up, an exit
+    status that says whether the targets are met, and the ranges docs/results.md quotes are its
+    numbers."""
     import re
 
-    r = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "dataset_sizes.py"),
+    r = subprocess.run([sys.executable, "-m", "metareason_ros.offline.generation.dataset_sizes",
                         "--data", os.path.join(ROOT, "data", "published")],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode in (0, 1), r.stderr[-2000:]
@@ -141,7 +142,7 @@ def test_reproduce_quick_end_to_end(tmp_path):
     # refuses most learned files.)
     ceiling_out = tmp_path / "ceiling"
     dirs = [str(out / "data" / e) for e in ("two_passages", "forest", "maze", "bugtrap", "rooms")]
-    r = subprocess.run([sys.executable, os.path.join(ROOT, "scripts", "ceiling.py"), "--data",
+    r = subprocess.run([sys.executable, "-m", "metareason_ros.offline.studies.ceiling", "--data",
                         *dirs, "--models", str(out / "candidates"), "--planner", "RRTstar",
                         "--fractions",
                         "--out", str(ceiling_out)], capture_output=True, text=True,

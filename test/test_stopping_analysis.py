@@ -3,8 +3,8 @@ continuation learner's rule reads only the past."""
 import numpy as np
 import pytest
 
-from _scripts import load_script
 from metareason_ros.offline.evaluation.variance import variance_components, within_share_ci
+from metareason_ros.offline.studies import stopping as sa
 
 
 def _groups(sizes):
@@ -55,12 +55,7 @@ def test_bad_input_names_the_problem():
         variance_components([1.0, np.nan, 2.0, 3.0], [0, 0, 1, 1])
 
 
-def _script():
-    return load_script("stopping_analysis")
-
-
 def test_features_at_a_step_see_no_later_sample():
-    sa = _script()
     rng = np.random.default_rng(3)
     lv = np.maximum.accumulate(rng.integers(0, 31, (5, 41)), axis=1)
     X = sa.past_features(lv, np.full(5, 0.4), np.full(5, 10.0), 30, 40)
@@ -73,7 +68,6 @@ def test_features_at_a_step_see_no_later_sample():
 
 
 def test_follow_values_is_the_utility_of_the_next_stop():
-    sa = _script()
     U = np.array([[0.0, 1.0, 2.0, 3.0, 4.0]])
     stop = np.array([[False, False, True, False, True]])
     # after step 0 or 1 the rule stops at 2; after 2 or 3, at 4 (the last step always stops)
@@ -82,7 +76,6 @@ def test_follow_values_is_the_utility_of_the_next_stop():
 
 
 def test_workspace_fixed_time_leaves_the_run_out():
-    sa = _script()
     from metareason_ros.offline.training.profilesets import ProfileSet
 
     # two runs on one map: run 0 improves at step 1, run 1 at step 3 (costs 10 -> 0)
@@ -108,7 +101,6 @@ def _telltale_profiles(n: int, seed: int):
 
 def test_the_learner_reads_a_telltale_that_fixed_time_cannot():
     pytest.importorskip("lightgbm")
-    sa = _script()
     fit, val, test = (_telltale_profiles(n, s) for n, s in ((200, 0), (100, 1), (100, 2)))
     w = 0.8
     best = sa.tune(fit, val, w, (sa.TreeConfig(15, 50),), rounds=2, seed=0)

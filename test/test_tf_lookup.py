@@ -1,5 +1,5 @@
 """tf_lookup's planar chain maths, without ROS: yaw from quaternions, composition, and chain
-lookups through the latest transforms (common ancestor, staleness, the errors' wording).
+lookups through the latest transforms (common ancestor, no age limit, the errors' wording).
 The expected poses are worked out by hand in the comments, not with the module's own helpers."""
 import math
 import random
@@ -56,54 +56,49 @@ def _tree(stamp: float = 10.0) -> TransformTree:
 def test_lookup_composes_the_chain_through_the_common_ancestor():
     tree = _tree()
     # robot 3 m along odom's x, odom rotated +90 deg at (1, 2) in map: robot at (1, 5), +90 deg
-    assert tree.lookup("map", "base_link", 10.05, 0.1) == pytest.approx((1.0, 5.0, HALF_PI))
+    assert tree.lookup("map", "base_link") == pytest.approx((1.0, 5.0, HALF_PI))
     # the other way round: map's origin is 5 m behind the robot and 1 m to its left
-    assert tree.lookup("base_link", "map", 10.05, 0.1) == pytest.approx((-5.0, 1.0, -HALF_PI))
+    assert tree.lookup("base_link", "map") == pytest.approx((-5.0, 1.0, -HALF_PI))
     # siblings under odom: the laser 1 m to the robot's left, never through map
-    assert tree.lookup("base_link", "laser", 10.0, 0.1) == pytest.approx((0.0, 1.0, 0.0))
+    assert tree.lookup("base_link", "laser") == pytest.approx((0.0, 1.0, 0.0))
     # leading slashes are dropped as tf2 does, and a frame in itself is the identity
-    assert tree.lookup("/map", "/base_link", 10.0, 0.1) == pytest.approx((1.0, 5.0, HALF_PI))
-    assert tree.lookup("odom", "odom", 1e9, 0.0) == (0.0, 0.0, 0.0)
+    assert tree.lookup("/map", "/base_link") == pytest.approx((1.0, 5.0, HALF_PI))
+    assert tree.lookup("odom", "odom") == (0.0, 0.0, 0.0)
     # the latest transform of a child replaces the earlier one
     tree.set(Transform2D("odom", "base_link", (4.0, 0.0, 0.0), 11.0, static=False))
-    assert tree.lookup("map", "base_link", 11.0, 0.1) == pytest.approx((1.0, 6.0, HALF_PI))
+    assert tree.lookup("map", "base_link") == pytest.approx((1.0, 6.0, HALF_PI))
 
 
-def test_staleness_is_judged_on_dynamic_links_only():
+def test_the_latest_transform_is_used_whatever_its_age():
+    """As tf2 at time 0 (Nav2's getCurrentPose): no age limit, static or dynamic."""
     tree = _tree(stamp=10.0)
-    with pytest.raises(TransformUnavailable) as err:
-        tree.lookup("map", "base_link", 10.5, 0.1)
-    assert str(err.value) == ("no transform from 'base_link' to 'map': odom -> base_link is "
-                              "stale, 0.50 s old (transform_tolerance 0.10 s)")
-    # the static map -> odom link is never stale
-    assert tree.lookup("map", "odom", 1e6, 0.1) == pytest.approx((1.0, 2.0, HALF_PI))
-    # the sibling lookup uses only odom's dynamic children: stale too, named
-    with pytest.raises(TransformUnavailable, match="odom -> base_link is stale"):
-        tree.lookup("laser", "base_link", 12.0, 1.0)
-    assert tree.lookup("map", "base_link", 10.5, 0.6) == pytest.approx((1.0, 5.0, HALF_PI))
+    assert tree.lookup("map", "base_link") == pytest.approx((1.0, 5.0, HALF_PI))
+    tree.set(Transform2D("odom", "base_link", (4.0, 0.0, 0.0), 9.0, static=False))
+    # a later message with an older stamp still replaces it: the latest received
+    assert tree.lookup("map", "base_link") == pytest.approx((1.0, 6.0, HALF_PI))
 
 
 def test_errors_name_both_frames_and_why():
     tree = _tree()
     with pytest.raises(TransformUnavailable) as err:
-        tree.lookup("map", "base_footprint", 10.0, 0.1)
+        tree.lookup("map", "base_footprint")
     assert str(err.value) == (
         "no transform from 'base_footprint' to 'map': frame 'base_footprint' unknown (frames "
         "seen on /tf and /tf_static: base_link, laser, map, odom)")
     empty = TransformTree()
     with pytest.raises(TransformUnavailable, match=r"frame 'base_link' and 'map' unknown .*"
                                                    r"none yet\)"):
-        empty.lookup("map", "base_link", 0.0, 0.1)
+        empty.lookup("map", "base_link")
     tree.set(Transform2D("world", "gps", (0.0, 0.0, 0.0), 10.0, static=True))
     with pytest.raises(TransformUnavailable) as err:
-        tree.lookup("gps", "base_link", 10.0, 0.1)
+        tree.lookup("gps", "base_link")
     assert str(err.value) == ("no transform from 'base_link' to 'gps': they are in different "
                               "frame trees (roots 'map' and 'world')")
     loop = TransformTree()
     loop.set(Transform2D("a", "b", (1.0, 0.0, 0.0), 0.0, static=True))
     loop.set(Transform2D("b", "a", (1.0, 0.0, 0.0), 0.0, static=True))
     with pytest.raises(TransformUnavailable, match="loop"):
-        loop.lookup("a", "b", 0.0, 0.1)
+        loop.lookup("a", "b")
 
 
 def test_malformed_transforms_are_ignored_as_tf2_does():

@@ -1,7 +1,8 @@
 """TfListener over DDS between real processes: a publisher process sends /tf_static map -> odom
 (transient local, as tf2_ros's static broadcaster) and /tf odom -> base_link at 20 Hz for a few
 seconds; a listener process composes the robot's pose in map, moves a goal from odom into map,
-and sees the robot's pose turn stale once the publisher stops (the static link never does).
+and, once the publisher stops, still gets the robot's latest pose (Nav2's semantics: no age
+limit), while a frame nobody publishes fails after waiting the tolerance.
 The /tf publisher's type hash is checked against ROS 2 Jazzy's tf2_msgs/msg/TFMessage.
 
 Skipped only where neither tf2_ros nor tf2_msgs imports because no compiler exists to build
@@ -102,21 +103,20 @@ while time.monotonic() < deadline and len(out["poses"]) < 10:
     spin(0.1)
     try:
         out["poses"].append(pose())
-    except TransformUnavailable as exc:
-        out.setdefault("misses", []).append(str(exc))
+    except TransformUnavailable as exc:  # after the first pose: a refused lookup
+        if out["poses"]:
+            out.setdefault("misses", []).append(str(exc))
 out["goal"] = tf.transform_pose(2.0, 0.0, 0.0, "odom", "map", 0.1)
 hashes = [f"RIHS{i.topic_type_hash.version:02d}_{i.topic_type_hash.value.hex()}"
           for i in node.get_publishers_info_by_topic("/tf")]
 out["tf_hashes"] = hashes
-deadline = time.monotonic() + 20
-while time.monotonic() < deadline:
-    spin(0.1)
-    try:
-        pose()
-    except TransformUnavailable as exc:
-        if "stale" in str(exc):
-            out["stale"] = str(exc)
-            break
+spin(float(sys.argv[2]))  # the publisher has stopped /tf by now
+out["after"] = [pose() for _ in range(3)]
+t0 = time.monotonic()
+try:
+    tf.lookup_pose("map", "base_footprint", 0.3)
+except TransformUnavailable as exc:
+    out["unknown"], out["unknown_wait_s"] = str(exc), time.monotonic() - t0
 out["static_after"] = tf.lookup_pose("map", "odom", 0.1)
 tf.close()
 print("RESULT " + json.dumps(out), flush=True)
@@ -124,7 +124,7 @@ print("RESULT " + json.dumps(out), flush=True)
 
 
 @pytest.mark.slow
-def test_listener_composes_tf_between_processes_and_sees_it_go_stale(backend, tmp_path):
+def test_listener_composes_tf_between_processes_and_keeps_the_latest(backend, tmp_path):
     tag = uuid.uuid4().hex[:8]
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=DOMAIN_ID)
     (tmp_path / "pub.py").write_text(PUBLISHER)
@@ -132,7 +132,8 @@ def test_listener_composes_tf_between_processes_and_sees_it_go_stale(backend, tm
     pub = subprocess.Popen([sys.executable, str(tmp_path / "pub.py"), str(PUBLISH_S), "25", tag],
                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
-        sub = subprocess.run([sys.executable, str(tmp_path / "sub.py"), tag], env=env,
+        sub = subprocess.run([sys.executable, str(tmp_path / "sub.py"), tag,
+                              str(PUBLISH_S + 2.0)], env=env,
                              capture_output=True, text=True, timeout=90)
     finally:
         pub.kill()
@@ -154,8 +155,13 @@ def test_listener_composes_tf_between_processes_and_sees_it_go_stale(backend, tm
     # a goal 2 m along odom's x, in map
     assert out["goal"] == pytest.approx([1.0, 4.0, math.pi / 2])
     assert set(out["tf_hashes"]) == {JAZZY_TFMESSAGE_HASH}
-    # once the publisher stops: the robot's pose is stale, the static link still answers
-    assert out["stale"].startswith("no transform from 'base_link' to 'map': ")
-    assert "stale" in out["stale"] and "transform_tolerance 0.10 s" in out["stale"]
+    assert not out.get("misses"), out  # no lookup refused once TF was coming
+    # once the publisher stops: the latest pose, seconds old, still answers (no age limit)
+    assert out["after"][0][1] >= ss[-1] and out["after"] == [out["after"][0]] * 3, out
+    # a frame nobody publishes: refused after waiting the tolerance, both frames named
+    assert out["unknown"].startswith("no transform from 'base_footprint' to 'map': ")
+    if backend == "tf2_msgs":
+        assert "waited 0.30 s" in out["unknown"]
+    assert 0.25 <= out["unknown_wait_s"] < 5.0, out
     assert out["static_after"] == pytest.approx([1.0, 2.0, math.pi / 2])
     assert "published" in pub_out

@@ -9,10 +9,6 @@ shared virtual machine the same run's CPU time varies up to twofold from minute 
 """
 from __future__ import annotations
 
-import statistics
-import time
-import os
-
 PROBLEMS = (("forest", 84), ("two_passages", 5), ("forest", 12), ("two_passages", 40),
             ("maze", 3), ("rooms", 7))
 
@@ -40,9 +36,8 @@ def add_parser(bsub) -> None:
 
 
 def run(args) -> int:
-    from metareason_ros.offline.generation import distributions
-    from metareason_ros.core.planning.planner import PlannerSpec, PlanningContext, RunConfig
-    from metareason_ros.cli.bench import machine_info
+    # library imports when the command runs: metareason --help builds every parser
+    from metareason_ros.offline.bench.clock_bench import clock_bench
     from metareason_ros.cli.common import emit_json
 
     if not 1 <= args.problems <= len(PROBLEMS):
@@ -51,52 +46,7 @@ def run(args) -> int:
     if args.repeats < 1:
         print("--repeats: give 1 or more")
         return 2
-
-    t0 = time.monotonic()
-    load_start = os.getloadavg()[0]
-    rows = []
-    for env, seed in PROBLEMS[:args.problems]:
-        pr = distributions.sample(env, seed)
-        ctx = PlanningContext(pr.workspace)
-        mine = {}
-        for _ in range(args.repeats):
-            for model in args.models:
-                for name in args.planners:
-                    for budget in args.budgets:
-                        cfg = RunConfig(running_time=budget, steps=50, seed=3, clock="work",
-                                        work_model=model)
-                        c0 = time.process_time()
-                        res = ctx.plan(pr.start, pr.goal, PlannerSpec(name), cfg)
-                        cpu = time.process_time() - c0
-                        row = mine.setdefault((model, name, budget), {
-                            "problem": f"{env}:{seed}", "model": model, "planner": name,
-                            "budget": budget, "cpu_s_all": [],
-                            "clock_s": round(res.clock_seconds, 3)})
-                        row["cpu_s_all"].append(round(cpu, 3))
-        for row in mine.values():
-            row["cpu_s"] = min(row["cpu_s_all"])
-            row["ratio"] = round(row["cpu_s"] / row["clock_s"], 4)
-            rows.append(row)
-    summary = {}
-    for model in args.models:
-        for name in args.planners:
-            mine = [r for r in rows if r["model"] == model and r["planner"] == name]
-            base = {r["problem"]: r["ratio"] for r in mine if r["budget"] == args.budgets[0]}
-            per_budget = {}
-            for budget in args.budgets:
-                sel = [r for r in mine if r["budget"] == budget]
-                rel = [r["ratio"] / base[r["problem"]] for r in sel if r["problem"] in base]
-                per_budget[f"{budget:g}"] = {
-                    "cpu_per_clock_s_median": round(statistics.median(r["ratio"] for r in sel),
-                                                    3),
-                    f"vs_{args.budgets[0]:g}s_median": round(statistics.median(rel), 3),
-                    f"vs_{args.budgets[0]:g}s_min": round(min(rel), 3),
-                    f"vs_{args.budgets[0]:g}s_max": round(max(rel), 3)}
-            summary.setdefault(model, {})[name] = per_budget
-    out = {"bench": "clock", **machine_info(), "repeats": args.repeats, "summary": summary,
-           "runs": rows,
-           "load_average_1min": {"start": round(load_start, 2),
-                                 "end": round(os.getloadavg()[0], 2)},
-           "bench_seconds": round(time.monotonic() - t0, 1)}
+    out = clock_bench(PROBLEMS[:args.problems], args.planners, args.budgets, args.models,
+                      args.repeats)
     emit_json(out, args.out)
     return 0

@@ -2,10 +2,6 @@
 from __future__ import annotations
 
 import argparse
-import json
-import os
-import sys
-import time
 
 from metareason_ros.cli.common import add_quality_normaliser_args
 
@@ -44,123 +40,14 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _policy_dir(models):
-    sub = os.path.join(models, "policies")
-    return sub if os.path.isdir(sub) else models
-
-
 def run(args) -> int:
-    from metareason_ros.offline.evaluation.scoring import (evaluate, feature_set_table,
-                                                           markdown_table, markdown_table2,
-                                                           plot_utilities, summarise)
-    from metareason_ros.core.modelfiles import manifest_path
-    from metareason_ros.offline.training.profilesets import load_many
-    from metareason_ros.core.policies.registry import METHODS, load_policy_for
-    from metareason_ros.core.policies.simple import RandomStopPolicy
+    # library imports when the command runs: metareason --help builds every parser
+    from metareason_ros.offline.evaluation.heldout import evaluate_models, write_evaluation
 
-    t_start = time.monotonic()
-    for w in args.w:  # U = w q - (1 - w) t: a trained policy serves 0 < w < 1 only
-        if not 0.0 < w < 1.0:
-            raise ValueError(f"--w: each trade-off must lie strictly between 0 and 1, got {w:g}")
-    pdir = _policy_dir(args.models)
-    if not os.path.isdir(pdir):
-        raise ValueError(f"--models: {args.models} is not a directory")
-    planners = args.planner or sorted(d for d in os.listdir(pdir)
-                                      if os.path.isdir(os.path.join(pdir, d)))
-    if not planners:
-        raise ValueError(f"--models: no <planner>/ folders of model files in {pdir}")
-    results, table2, loaded, data_info = {}, {}, {}, {}
-    for planner in planners:
-        pols = {}
-        for m in METHODS:
-            try:
-                pols[m] = load_policy_for(pdir, m, planner)
-            except FileNotFoundError:
-                continue
-        if not pols:
-            print(f"evaluate: no model files for {planner} in {pdir}; skipped", file=sys.stderr)
-            continue
-        if "fixed_time" not in pols:
-            print(f"evaluate: {planner}: no fixed_time model, G vs fixed time is n/a",
-                  file=sys.stderr)
-        data = load_many(args.data, planner=planner, normaliser=args.normaliser,
-                         model_dir=args.normaliser_models or args.models)
-        test = data.subset(data.held_out)
-        if len(test) == 0:
-            print(f"evaluate: {planner}: no held-out profiles in the data; skipped",
-                  file=sys.stderr)
-            continue
-        seen = {m: (getattr(p, "manifest", {}) or {}).get("data", {}).get("spec", {}).get(
-            "normaliser") for m, p in pols.items()}
-        other = sorted(m for m, n in seen.items() if n and n != args.normaliser)
-        if other:
-            print(f"evaluate: {planner}: {', '.join(other)} trained with another normaliser "
-                  f"({', '.join(sorted({seen[m] for m in other}))}) than --normaliser "
-                  f"{args.normaliser}; train with the same one for a fair test",
-                  file=sys.stderr)
-        pols["random"] = RandomStopPolicy(0)
-        results[planner] = evaluate(pols, test, args.w)
-        loaded[planner] = sorted(pols)
-        data_info[planner] = {"test_profiles": len(test),
-                              "test_workspaces": int(len(set(test.workspace_id.tolist()))),
-                              "training_profiles": int((~data.held_out).sum())}
-        if not args.no_table2:
-            train = data.subset(~data.held_out)
-            table2[planner] = feature_set_table(train, test)
-        print(f"evaluate: {planner}: {len(test)} held-out profiles, "
-              f"{len(pols) + 1} methods", file=sys.stderr)
-    if not results:
-        raise ValueError("nothing to evaluate (no model files matching held-out data)")
-    methods = sorted({m for r in loaded.values() for m in r})
-    summary = {m: summarise(results, m) for m in methods}
-    out = {"normaliser": args.normaliser, "w": args.w,
-           "data": [manifest_path(d) for d in args.data], "models": manifest_path(args.models),
-           "test": data_info, "table3": results, "table2": table2, "summary": summary,
-           "seconds": round(time.monotonic() - t_start, 1)}
-    order = ["oracle", args.ours] + [m for m in ("model_based", "mlp", "rnn", "fixed_time",
-                                                  "best_fixed_time", "fixed_quality",
-                                                  "cost_convergence_default",
-                                                  "cost_convergence_tuned", "projection",
-                                                  "random") if m != args.ours]
-    cols = [m for m in order if m in methods or m == "oracle"]
-    lines = ["# Stopping policies on held-out workspaces", "",
-             f"Normaliser seen by the policies: {args.normaliser}. Data: "
-             + ", ".join(args.data) + f". Models: {args.models}.", "",
-             "## Summary: mean G over the (planner, w) cells", "",
-             "| method | cells | mean G vs fixed time | mean G, cells with a clear oracle gain "
-             "| mean G vs best fixed time | cells below fixed time (paired difference's 95% CI "
-             "below 0) |", "|---|---|---|---|---|---|"]
-    for m in cols:
-        if m == "oracle":
-            continue
-        s = summary[m]
-        lines.append(f"| {m} | {s['cells']} | {s['mean_G_fixed_time']:.3f} | "
-                     f"{s['mean_G_fixed_time_clear_cells']:.3f} ({s['clear_cells']} cells) | "
-                     f"{s['mean_G_best_fixed_time']:.3f} | "
-                     f"{', '.join(s['cells_below_fixed_time']) or 'none'} |")
-    lines += ["", "A cell has a clear oracle gain when the oracle's paired gain over fixed time "
-              "has a 95% interval (clustered by workspace) above 0; elsewhere G is mostly noise.",
-              ""]
-    lines += ["", "## Table III: mean utility ± 95% CI (G vs fixed time / vs best fixed time)",
-              "", markdown_table(results, cols), ""]
-    lines += ["Test sets: " + "; ".join(f"{p}: {d['test_profiles']} profiles from "
-                                        f"{d['test_workspaces']} workspaces"
-                                        for p, d in data_info.items()), ""]
-    if table2:
-        lines += ["## Table II: transition models per feature set", "",
-                  markdown_table2(table2), ""]
-    report = "\n".join(lines)
-    if args.plot:
-        plot_utilities(results, args.plot, cols)
-    if args.json:
-        from metareason_ros.offline.reports import dump_json, finite
-
-        with open(args.json, "w", encoding="utf-8") as f:
-            f.write(json.dumps(json.loads(dump_json(finite(out))), indent=1) + "\n")
-    if args.out:
-        with open(args.out, "w", encoding="utf-8") as f:
-            f.write(report + "\n")
-    print(report)
+    ev = evaluate_models(args.data, args.models, args.w, planners=args.planner,
+                         normaliser=args.normaliser, normaliser_models=args.normaliser_models,
+                         table2=not args.no_table2)
+    report = write_evaluation(ev, json_path=args.json, md_path=args.out, plot_path=args.plot,
+                              ours=args.ours, data=args.data, models=args.models)
+    print(report, end="")
     return 0
-
-

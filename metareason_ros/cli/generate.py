@@ -69,6 +69,7 @@ def add_parser(sub) -> None:
 
 
 def spec_from_args(args):
+    # library imports when the command runs: metareason --help builds every parser
     from metareason_ros.offline.generation.datasets import GenerateSpec, ReferenceSpec
 
     params = {}
@@ -93,26 +94,10 @@ def spec_from_args(args):
 
 
 def run(args) -> int:
-    from metareason_ros.offline.generation.datasets import generate, read_manifest
+    from metareason_ros.offline.generation.dataset_jobs import generate_with_report
 
     spec = spec_from_args(args)
-    summary = generate(spec, args.out, workers=args.workers, ray=args.ray,
-                       progress=not args.no_progress)
-    manifest = read_manifest(args.out)
-    out = {"out": args.out, "status": manifest["status"], "runs_this_call": summary.runs,
-           "failures_this_call": summary.failures, "workspaces_done_before": summary.skipped,
-           "core_seconds": round(summary.core_seconds, 1),
-           "wall_seconds": round(summary.wall_seconds, 1), "counts": manifest["counts"]}
-    if args.json:
-        print(dump_json(out))
-    else:
-        c = manifest["counts"]
-        print(f"{args.out}: {manifest['status']}; {c.get('workspaces', 0)} workspaces, "
-              f"{c.get('runs', 0)} runs ({c.get('failed', 0)} failed); this call "
-              f"{summary.runs} runs, {summary.failures} failures, "
-              f"{summary.core_seconds:.0f} core-seconds in {summary.wall_seconds:.0f} s"
-              + (f" (resumed: {summary.skipped} workspaces were already done)"
-                 if summary.skipped else ""))
-        print(f"reference optimum converged on {c.get('reference_converged', 0)} workspaces; "
-              f"profile runs beating it: {c.get('reference_beaten', 0)}")
+    out, text = generate_with_report(spec, args.out, workers=args.workers, ray=args.ray,
+                                     progress=not args.no_progress)
+    print(dump_json(out) if args.json else text)
     return 0

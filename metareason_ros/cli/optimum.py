@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import os
 
 
 def add_parser(sub) -> None:
@@ -40,27 +39,20 @@ def add_parser(sub) -> None:
     r.set_defaults(func=run_rerun)
 
 
-def _check(paths):
-    for path in paths:
-        if not os.path.isfile(os.path.join(path, "manifest.json")):
-            raise ValueError(f"--data {path!r}: not a dataset directory (no manifest.json)")
-
-
 def run_optimum(args) -> int:
-    from metareason_ros.offline.generation.relabel import relabel
+    # library imports when the command runs: metareason --help builds every parser
+    from metareason_ros.offline.generation.dataset_jobs import relabel_datasets
 
-    _check(args.data)
-    for path in args.data:
-        print(json.dumps({path: relabel(path, args.workers, not args.no_progress,
-                                        args.limit, args.redo_older)}), flush=True)
+    for path, done in relabel_datasets(args.data, args.workers, not args.no_progress,
+                                       args.limit, args.redo_older):
+        print(json.dumps({path: done}), flush=True)
     return 0
 
 
 def run_rerun(args) -> int:
-    from metareason_ros.offline.generation.relabel import rerun
+    from metareason_ros.offline.generation.dataset_jobs import rerun_datasets
 
-    _check(args.data)
-    for path in args.data:
-        print(json.dumps({path: rerun(path, args.planner, args.workers, not args.no_progress,
-                                      args.limit, args.work_model)}), flush=True)
+    for path, done in rerun_datasets(args.data, args.planner, args.workers,
+                                     not args.no_progress, args.limit, args.work_model):
+        print(json.dumps({path: done}), flush=True)
     return 0

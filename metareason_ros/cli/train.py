@@ -2,10 +2,8 @@
 from __future__ import annotations
 
 import json
-import os
 import shlex
 import sys
-import time
 
 DESCRIPTION = """\
 Train a stopping policy from one or more datasets written by `metareason generate`.
@@ -60,75 +58,22 @@ def add_parser(sub) -> None:
     p.set_defaults(func=run)
 
 
-QUICK = {"mlp": dict(epochs=3, rows_per_epoch=30_000), "rnn": dict(epochs=3, hidden=64),
-         "dos": dict(epochs=15, min_steps=60), "model_based": {}}
-
-
-def _opts(method, args):
-    o = dict(QUICK.get(method, {})) if args.quick else {}
-    if method == "model_based" and args.features:
-        o["features"] = args.features
-    return o
-
-
-def _log(msg):
-    print(msg, file=sys.stderr, flush=True)
-
 
 def run(args) -> int:
     if args.method == "cnn":
         from metareason_ros.cli.train_normaliser import train_cnn_command
 
         return train_cnn_command(args)
-    from metareason_ros.offline.training.profilesets import load_many, planners_in
-    from metareason_ros.core.policies.registry import METHODS
-    from metareason_ros.offline.training.policy_training import train_and_save
+    # library imports when the command runs: metareason --help builds every parser
+    from metareason_ros.offline.training.training_jobs import train_policies
 
-    for w in args.w:
-        if not 0.0 < w < 1.0:
-            raise ValueError(f"--w: {w} is not in (0, 1)")
-    for d in args.data:
-        if not os.path.isdir(d):
-            raise ValueError(f"--data: {d} is not a directory")
     command = "metareason " + " ".join(shlex.quote(a) for a in sys.argv[1:]) \
         if sys.argv and sys.argv[0].endswith("metareason") else " ".join(
             shlex.quote(a) for a in sys.argv)
-    if args.method == "all":
-        planners = [args.planner] if args.planner else planners_in(args.data)
-        methods = args.methods or list(METHODS)
-        bad = [m for m in methods if m not in METHODS]
-        if bad:
-            raise ValueError(f"--methods: unknown {bad}")
-        jobs = [(pl, m, os.path.join(args.out, pl, f"{m}.npz")) for pl in planners
-                for m in methods]
-    else:
-        planners = [args.planner]
-        out = args.out if args.out.endswith(".npz") else args.out + ".npz"
-        jobs = [(args.planner, args.method, out)]
-    summary = []
-    cache = {}
-    for planner, method, out in jobs:
-        if planner not in cache:
-            cache.clear()
-            data = load_many(args.data, planner=planner, normaliser=args.normaliser,
-                             model_dir=args.models)
-            train = data.subset(~data.held_out)
-            if len(train) == 0:
-                raise ValueError(f"--data: no complete {planner or ''} runs outside the "
-                                 "held-out workspaces")
-            cache[planner] = train
-            _log(f"{train.planner}: {len(train)} training profiles from "
-                 f"{len(set(train.workspace_id.tolist()))} workspaces "
-                 f"({int(data.held_out.sum())} held-out profiles left for evaluation)")
-        train = cache[planner]
-        t0 = time.monotonic()
-        path, policy, info = train_and_save(
-            method, train, out, ws=args.w, seed=args.seed, val_fraction=args.val_fraction,
-            progress=not args.no_progress, command=command, **_opts(method, args))
-        val = info["validation"].get("utility", {})
-        _log(f"  {train.planner}/{method}: {time.monotonic() - t0:.1f} s -> {path}; validation "
-             "utility " + ", ".join(f"w={w}: {u:.4f}" for w, u in val.items()))
-        summary.append({"planner": train.planner, "method": method, "path": path,
-                        "seconds": info["seconds"], "validation_utility": val})
+    summary = train_policies(
+        args.data, args.method, args.out, args.planner, args.w, seed=args.seed,
+        val_fraction=args.val_fraction, normaliser=args.normaliser, models=args.models,
+        features=args.features, methods=args.methods, quick=args.quick,
+        progress=not args.no_progress, command=command)
     print(json.dumps({"trained": summary}, indent=None))
     return 0

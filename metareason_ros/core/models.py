@@ -1,4 +1,7 @@
-"""Where the meta-reasoner gets its policy and normaliser, always saying which it uses.
+"""Model sets: where the meta-reasoner and the tools get a policy and a normaliser, always
+saying which they use. A set is a folder laid out as ``models/``; besides the single-run set,
+``budgets/<b>s/`` holds sets for other running times and ``instances/<k>/`` sets for k planner
+instances (the nearest set below k stands in for a missing one).
 
 Policies come from ``models/policies/<planner>/<method>.npz`` through the core's
 ``load_policy_for(model_dir, method, planner, w)``; normalisers through
@@ -22,10 +25,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from metareason_ros.core.policies import builtin
-from metareason_ros.core.policies import load_policy_for as core_load
-from metareason_ros.core.policies.registry import METHODS, policy_path
+from metareason_ros.core.policies.registry import METHODS, load_policy as load_file, policy_path
+from metareason_ros.core.policies.registry import load_policy_for as registry_load_for
 from metareason_ros.core.modelfiles import ModelFileError, read_manifest
-from metareason_ros.core.normalise import named as registry
+from metareason_ros.core.normalise import named
 PACKAGE = "metareason_ros"
 # "auto" picks the first of these with a model file: ours first, then the paper's best. Not the
 # RNN: its files fail the shipping gate (below fixed time in some cells), so none ships.
@@ -73,16 +76,16 @@ def _is_missing(exc: BaseException) -> bool:
 
 
 # --------------------------------------------------------------------------- policies
-def load_policy_for(model_dir: str, method: str, planner: str, w: float):
-    """The core's loader (core.policies.load_policy_for); a missing file is reported by path."""
-
+def _policy_file(model_dir: str, method: str, planner: str, w: float):
+    """``method``'s file for ``planner`` (policies.registry.load_policy_for), a missing one named by
+    its path and how a shipped set comes to lack it."""
     path = policy_path(model_dir, method, planner)
     if not os.path.isfile(path):
         raise FileNotFoundError(f"{path}: no such file (a shipped set holds only the files "
                                 "that pass the shipping gate: reports/checks.json names the "
                                 f"refused ones; train it with `metareason train --method "
                                 f"{method} ...`)")
-    return core_load(model_dir, method, planner, w)
+    return registry_load_for(model_dir, method, planner, w)
 
 
 def load_policy(method: str, *, planner: str, w: float, model_dir: str, model_file: str = "",
@@ -95,9 +98,6 @@ def load_policy(method: str, *, planner: str, w: float, model_dir: str, model_fi
         raise ModelLoadError(f"w: {w:g} must lie strictly between 0 and 1 for a trained policy "
                              "(U = w q - (1 - w) t)")
     if model_file:
-        from metareason_ros.core.modelfiles import ModelFileError
-        from metareason_ros.core.policies.registry import load_policy as load_file
-
         try:
             obj, man = load_file(model_file, None if method == "auto" else method)
         except ModelFileError as exc:
@@ -117,7 +117,7 @@ def load_policy(method: str, *, planner: str, w: float, model_dir: str, model_fi
     shipped = shipped_manifests(model_dir, planner)
     for m in AUTO_POLICIES if method == "auto" else (method,):
         try:
-            obj = load_policy_for(model_dir, m, planner, w)
+            obj = _policy_file(model_dir, m, planner, w)
         except Exception as exc:  # noqa: BLE001 - every loader error becomes a named failure
             if method == "auto" and _is_missing(exc):
                 tried.append(m)
@@ -215,17 +215,17 @@ def shipped_manifests(model_dir: str, planner: str) -> dict:
 def load_normaliser(name: str, *, model_dir: str, robot=None) -> Loaded:
     """The named normaliser for ``robot`` (default the L shape). ``auto`` passes over a CNN that
     is missing or that learned another robot's optima, and says so in the note."""
-    if name != "auto" and name not in registry.names():
+    if name != "auto" and name not in named.names():
         raise ModelLoadError(f"normaliser: {name!r} is not one of auto, "
-                             f"{', '.join(registry.names())}")
+                             f"{', '.join(named.names())}")
     skipped = ""
     for n in AUTO_NORMALISERS if name == "auto" else (name,):
         try:
-            obj = registry.load_normaliser(n, model_dir, robot=robot)
+            obj = named.load_normaliser(n, model_dir, robot=robot)
         except Exception as exc:  # noqa: BLE001
             if name == "auto" and _is_missing(exc):
                 continue
-            if name == "auto" and isinstance(exc, registry.NormaliserRobotError):
+            if name == "auto" and isinstance(exc, named.NormaliserRobotError):
                 skipped = str(exc)
                 continue
             if name == "auto" and isinstance(exc, ImportError) and exc.name == "torch":
@@ -238,10 +238,10 @@ def load_normaliser(name: str, *, model_dir: str, robot=None) -> Loaded:
                                      "geodesic normaliser") from exc
             raise ModelLoadError(f"normaliser {n!r} from {model_dir}: {exc}") from exc
         return Loaded(obj, n, f"auto: chose {n!r}" if name == "auto" else "")
-    cnn = os.path.join(model_dir, registry.CNN_FILE)
+    cnn = os.path.join(model_dir, named.CNN_FILE)
     why = (f"auto: {skipped}" if skipped else
            f"auto: no trained normaliser ({cnn}.pt / .json missing)")
-    return Loaded(registry.load_normaliser(FALLBACK_NORMALISER, model_dir, robot=robot),
+    return Loaded(named.load_normaliser(FALLBACK_NORMALISER, model_dir, robot=robot),
                   FALLBACK_NORMALISER,
                   f"{why}; using the built-in '{FALLBACK_NORMALISER}' normaliser (fast marching "
                   "for a disc of the robot's inscribed radius)", fallback=True)

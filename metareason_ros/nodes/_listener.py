@@ -17,11 +17,12 @@ from __future__ import annotations
 
 import threading
 
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+
 
 class Listener:
     def __init__(self, node, msg_type, topic: str, qos, callback):
-        from rclpy.impl.implementation_singleton import (rclpy_implementation as _rclpy)  # ROS: the core and the CLI's parser stay importable without a ROS context
-
         self._rclpy = _rclpy
         self._callback = callback
         self._sub = node.create_subscription(msg_type, topic, lambda m: None, qos)
@@ -58,8 +59,6 @@ class Listener:
 def make_listener(main_node, msg_type, topic: str, qos, callback):
     """(Listener, helper node) for ``topic`` as ``main_node`` resolves it (namespace and
     remapping included), or (None, None) if this rclpy cannot provide one."""
-    from rclpy.node import (Node)  # ROS: the core and the CLI's parser stay importable without a ROS context
-
     try:
         resolved = main_node.resolve_topic_name(topic)
         helper = Node(f"_{main_node.get_name()}_listener", context=main_node.context,

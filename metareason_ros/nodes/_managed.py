@@ -19,9 +19,21 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import Image
 
 from metareason_ros.nodes import conversions as conv
+from metareason_ros.nodes import interfaces
 from metareason_ros.nodes import protocol as proto
 from metareason_ros.nodes._runner import start_lifecycle
 from metareason_ros.nodes.map_input import grid_workspace, image_workspace
+
+
+# Nav2's lifecycle parameters (nav2_util::LifecycleNode), declared by both nodes.
+LIFECYCLE_PARAMETERS = {
+    "autostart_node": (False, "configure and activate at start-up, without a lifecycle manager "
+                       "(standalone: ros2 run, the demo); false, as Nav2's servers: wait for "
+                       "nav2_lifecycle_manager", {"read_only": True}),
+    "bond_heartbeat_period": (0.1, "seconds between bond heartbeats to nav2_lifecycle_manager "
+                              "(Nav2's default 0.1); 0 or less: no bond",
+                              {"read_only": True}),
+}
 
 
 class ManagedNode(LifecycleNode):
@@ -38,7 +50,7 @@ class ManagedNode(LifecycleNode):
     def __init__(self, node_name: str, parameters: dict, **kwargs):
         super().__init__(node_name, **kwargs)
         self._parameter_table = {}
-        self._declare(parameters)
+        self._declare({**LIFECYCLE_PARAMETERS, **parameters})
         self._pub_diag = self.create_publisher(DiagnosticArray, proto.TOPIC_DIAGNOSTICS,
                                                proto.DIAGNOSTICS_QOS)
         self._bond = None
@@ -47,9 +59,9 @@ class ManagedNode(LifecycleNode):
 
     def _start_lifecycle(self) -> None:
         """The end of a subclass's __init__: the state on /diagnostics every second, and
-        configure + activate now with ``autostart`` (else wait for a manager)."""
+        configure + activate now with ``autostart_node`` (else wait for a manager)."""
         self.create_timer(1.0, self._diag_state)
-        start_lifecycle(self, self.get_parameter("autostart").value)
+        start_lifecycle(self, self.get_parameter("autostart_node").value)
 
     def _diag_state(self) -> None:
         raise NotImplementedError
@@ -58,10 +70,10 @@ class ManagedNode(LifecycleNode):
         return "active" if active else ("inactive" if self._entities else "unconfigured")
 
     def _configure_failed(self, reason: str):
-        """A failed configure: the reason kept for start_lifecycle's exit line (autostart),
-        else logged for the manager's operator."""
+        """A failed configure: the reason kept for start_lifecycle's exit line
+        (autostart_node), else logged for the manager's operator."""
         self.configure_error = reason
-        if not self.get_parameter("autostart").value:
+        if not self.get_parameter("autostart_node").value:
             self.get_logger().error(f"configure failed: {reason}")
         return TransitionCallbackReturn.FAILURE
 
@@ -117,12 +129,17 @@ class ManagedNode(LifecycleNode):
     # ------------------------------------------------------------------ bond
     def _bond_start(self) -> None:
         """Heartbeats on ``bond`` for nav2_lifecycle_manager (bond_heartbeat.py), where the
-        bond interface is built: started on activate, as Nav2's servers do."""
+        bond interface is built: started on activate, as Nav2's servers do; none with
+        ``bond_heartbeat_period`` <= 0 (Nav2's switch)."""
+        period = float(self.get_parameter("bond_heartbeat_period").value)
+        if self._bond is None and period <= 0:
+            self._bond = False
+            self.get_logger().info(f"no bond heartbeats: bond_heartbeat_period is {period:g}")
         if self._bond is None:
             try:
                 from metareason_ros.nodes.bond_heartbeat import BondHeartbeat
 
-                self._bond = BondHeartbeat(self, self.get_name(),
+                self._bond = BondHeartbeat(self, self.get_name(), heartbeat_period_s=period,
                                            callback_group=MutuallyExclusiveCallbackGroup())
             except ImportError as exc:  # no bond type here: no heartbeats (docs/ros.md)
                 self._bond = False
@@ -155,6 +172,22 @@ class ManagedNode(LifecycleNode):
         return "formed" if self._bond.formed else "sending"
 
     # ------------------------------------------------------------------ parameters
+    def unused_parameters(self) -> list:
+        """Names given to this node (params file, -p) that it does not declare: keys of
+        Nav2's planner_server section (expected_planner_frequency, <id>.tolerance, ...) or
+        of the lifecycle manager (autostart) that have no effect here."""
+        given = getattr(self, "_parameter_overrides", None) or {}
+        return sorted(n for n in given if not self.has_parameter(n))
+
+    def _warn_unused_parameters(self) -> None:
+        """One warning at configure naming every given parameter this node does not use."""
+        unused = self.unused_parameters()
+        if unused:
+            self.get_logger().warning(
+                f"{len(unused)} given parameter(s) have no effect on this node: "
+                f"{', '.join(unused)} (Nav2 keys it does not use; `ros2 param list "
+                f"{self.get_fully_qualified_name()}` shows the ones it does)")
+
     def _declare(self, parameters: dict) -> None:
         """Declare a table of parameters and add it to the node's own."""
         for name, (default, description, extra) in parameters.items():
@@ -194,15 +227,61 @@ class ManagedNode(LifecycleNode):
         up behind it (a multi-threaded executor can leave a message of a busy group untaken
         until a later wake-up: rclcpp#832, #2012)."""
         out = []
-        for msg_type, topic, callback in ((OccupancyGrid, proto.TOPIC_MAP, self._on_map),
-                                          (Image, proto.TOPIC_MAP_IMAGE, self._on_map_image)):
+        grid_group = MutuallyExclusiveCallbackGroup()  # full maps and their patches in order
+        for msg_type, topic, callback, group in (
+                (OccupancyGrid, proto.TOPIC_MAP, self._on_map, grid_group),
+                (Image, proto.TOPIC_MAP_IMAGE, self._on_map_image,
+                 MutuallyExclusiveCallbackGroup())):
             out.append((self.destroy_subscription, self.create_subscription(
-                msg_type, topic, callback, qos,
-                callback_group=MutuallyExclusiveCallbackGroup())))
+                msg_type, topic, callback, qos, callback_group=group)))
+        update_type = interfaces.occupancy_grid_update()
+        if update_type is None:
+            self.get_logger().info(f"no '{proto.TOPIC_MAP_UPDATES}' subscription: "
+                                   "map_msgs/OccupancyGridUpdate does not import (build it with "
+                                   "scripts/build_msgs.py); full maps only")
+        else:  # Nav2's costmap publishes its patches reliable + transient local, depth 1
+            out.append((self.destroy_subscription, self.create_subscription(
+                update_type, proto.TOPIC_MAP_UPDATES, self._on_map_update, qos,
+                callback_group=grid_group)))
         return out
 
+    _grid = None  # (the last full OccupancyGrid message, its values with patches applied)
+
     def _on_map(self, msg) -> None:
-        self._on_any_map(msg, grid_workspace, proto.TOPIC_MAP)
+        try:
+            grid = conv.grid_values(msg)
+        except conv.ConversionError as exc:
+            self._map_rejected(f"{proto.TOPIC_MAP}: {exc}",
+                               conv.stamp_to_float(msg.header.stamp), proto.TOPIC_MAP)
+            return
+        self._grid = (msg, grid)
+        self._on_any_map(msg, lambda m, v: grid_workspace(m, v, grid), proto.TOPIC_MAP)
+
+    def _on_map_update(self, msg) -> None:
+        """A patch of the last full map (Nav2's costmap_updates): applied to it and offered as
+        the new map; one that does not fit, or comes before any full map, is refused with a log
+        line and the current map kept."""
+        stamp = conv.stamp_to_float(msg.header.stamp)
+        source = proto.TOPIC_MAP_UPDATES
+        if self._grid is None:
+            self.get_logger().warning(f"{source}: a patch before any full map on "
+                                      f"'{proto.TOPIC_MAP}': refused (a costmap publishes its "
+                                      "full map first, transient local)")
+            return
+        full, grid = self._grid
+        frame = msg.header.frame_id
+        if frame and frame != full.header.frame_id:
+            self.get_logger().warning(f"{source}: header.frame_id {frame!r} is not the map's "
+                                      f"{full.header.frame_id!r}: patch refused, the map kept")
+            return
+        try:
+            patched = conv.apply_grid_update(grid, msg)
+            ws = grid_workspace(full, self._values(), patched)
+        except conv.ConversionError as exc:
+            self.get_logger().warning(f"{source}: {exc}")
+            return
+        self._grid = (full, patched)
+        self._map_received(ws, stamp, source)
 
     def _on_map_image(self, msg) -> None:
         self._on_any_map(msg, image_workspace, proto.TOPIC_MAP_IMAGE)

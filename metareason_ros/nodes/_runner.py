@@ -10,6 +10,12 @@ from __future__ import annotations
 import signal
 import sys
 
+from rclpy.lifecycle import TransitionCallbackReturn
+import rclpy
+from rclpy.exceptions import InvalidParameterValueException, ParameterException
+from rclpy.executors import MultiThreadedExecutor, SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
+
 
 class StartupError(RuntimeError):
     """A configuration problem found while starting a node (shown as one line, exit 2)."""
@@ -26,8 +32,6 @@ INSTALL_HINTS = {
 def start_lifecycle(node, autostart: bool) -> None:
     """``autostart``: configure and activate now, as nav2_lifecycle_manager would (a failed
     configure is a StartupError: one line, exit 2); else wait in unconfigured for a manager."""
-    from rclpy.lifecycle import (TransitionCallbackReturn)  # ROS: the core and the CLI's parser stay importable without a ROS context
-
     if not autostart:
         node.get_logger().info("unconfigured: waiting for lifecycle transitions (autostart "
                                "is false)")
@@ -54,10 +58,6 @@ def missing_dependency(exc: ImportError, prog: str) -> str:
 
 
 def run(node_cls, args=None, *, num_threads: int = 1, prog: str = "") -> int:
-    import rclpy  # ROS: the core and the CLI's parser stay importable without a ROS context
-    from rclpy.exceptions import (InvalidParameterValueException, ParameterException)  # ROS: the core and the CLI's parser stay importable without a ROS context
-    from rclpy.executors import (MultiThreadedExecutor, SingleThreadedExecutor)  # ROS: the core and the CLI's parser stay importable without a ROS context
-    from rclpy.signals import (SignalHandlerOptions)  # ROS: the core and the CLI's parser stay importable without a ROS context
 
     prog = prog or node_cls.__name__
     received = []

@@ -33,6 +33,9 @@ import threading
 import time
 import uuid
 
+from rclpy.clock import Clock, ClockType
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
 BOND_TOPIC = "bond"
 HEARTBEAT_PERIOD_S = 0.1  # nav2_util::LifecycleNode's bond_heartbeat_period default
 HEARTBEAT_TIMEOUT_S = 4.0  # nav2_util's server side (and the manager's bond_timeout default)
@@ -56,8 +59,6 @@ class BondHeartbeat:
     def __init__(self, node, bond_id: str | None = None, *,
                  heartbeat_period_s: float = HEARTBEAT_PERIOD_S,
                  heartbeat_timeout_s: float = HEARTBEAT_TIMEOUT_S, callback_group=None) -> None:
-        from rclpy.clock import (Clock, ClockType)  # ROS: the core and the CLI's parser stay importable without a ROS context
-        from rclpy.qos import (DurabilityPolicy, QoSProfile, ReliabilityPolicy)  # ROS: the core and the CLI's parser stay importable without a ROS context
 
         if not heartbeat_period_s > 0.0 or not heartbeat_timeout_s > heartbeat_period_s:
             raise ValueError(f"bond: heartbeat_period_s {heartbeat_period_s} must be > 0 and "

@@ -129,8 +129,46 @@ def _origin_of(pose: Pose, field: str) -> tuple[float, float]:
     return ox, oy
 
 
+def grid_values(msg: OccupancyGrid) -> np.ndarray:
+    """The (height, width) int8 values of an OccupancyGrid (row 0 at the origin); a data
+    length that is not width x height raises ConversionError."""
+    width, height = int(msg.info.width), int(msg.info.height)
+    if width <= 0 or height <= 0:
+        raise ConversionError(f"info.width/info.height: must be > 0, got {width} x {height}")
+    try:
+        flat = np.frombuffer(msg.data, dtype=np.int8)
+    except (TypeError, ValueError):
+        flat = np.asarray(msg.data, dtype=np.int16).astype(np.int8)
+    if flat.size != width * height:
+        raise ConversionError(f"data: length {flat.size} does not match info.width x "
+                              f"info.height = {width} x {height} = {width * height}")
+    return flat.reshape(height, width)
+
+
+def apply_grid_update(values: np.ndarray, msg) -> np.ndarray:
+    """A copy of ``values`` with map_msgs/OccupancyGridUpdate ``msg``'s patch written in (the
+    patch's x, y, width, height in cells of the grid, data row-major from (x, y));
+    ConversionError names the field of a patch that does not fit the grid."""
+    h, w = values.shape
+    x, y, pw, ph = int(msg.x), int(msg.y), int(msg.width), int(msg.height)
+    if x < 0 or y < 0 or pw < 0 or ph < 0 or x + pw > w or y + ph > h:
+        raise ConversionError(f"x/y/width/height: the patch {pw} x {ph} at ({x}, {y}) does not "
+                              f"fit the {w} x {h} map; patch refused, the map kept")
+    try:
+        data = np.frombuffer(msg.data, dtype=np.int8)
+    except (TypeError, ValueError):
+        data = np.asarray(msg.data, dtype=np.int16).astype(np.int8)
+    if data.size != pw * ph:
+        raise ConversionError(f"data: length {data.size} does not match width x height = "
+                              f"{pw} x {ph}; patch refused, the map kept")
+    out = values.copy()
+    out[y:y + ph, x:x + pw] = data.reshape(ph, pw)
+    return out
+
+
 def occupancy_grid_to_workspace(msg: OccupancyGrid, *, unknown_is_occupied: bool = True,
-                                occupied_threshold: int = 65) -> Workspace:
+                                occupied_threshold: int = 65,
+                                values: np.ndarray | None = None) -> Workspace:
     """nav_msgs/OccupancyGrid -> Workspace (row 0 = the row at the origin, as in the message).
 
     Cells >= ``occupied_threshold`` (0..100) are occupied; -1 (unknown) is occupied unless
@@ -141,20 +179,10 @@ def occupancy_grid_to_workspace(msg: OccupancyGrid, *, unknown_is_occupied: bool
     res = float(info.resolution)
     if not (math.isfinite(res) and res > 0):
         raise ConversionError(f"info.resolution: must be a finite number > 0 (m/cell), got {res}")
-    width, height = int(info.width), int(info.height)
-    if width <= 0 or height <= 0:
-        raise ConversionError(f"info.width/info.height: must be > 0, got {width} x {height}")
     ox, oy = _origin_of(info.origin, "info.origin")
-    data = msg.data
+    grid = grid_values(msg) if values is None else values
     try:
-        flat = np.frombuffer(data, dtype=np.int8)
-    except (TypeError, ValueError):
-        flat = np.asarray(data, dtype=np.int16)
-    if flat.size != width * height:
-        raise ConversionError(f"data: length {flat.size} does not match info.width x "
-                              f"info.height = {width} x {height} = {width * height}")
-    try:
-        return Workspace.from_array(flat.reshape(height, width).astype(np.int16), res, (ox, oy),
+        return Workspace.from_array(grid.astype(np.int16), res, (ox, oy),
                                     unknown_is_occupied=unknown_is_occupied,
                                     occupied_threshold=occupied_threshold)
     except WorkspaceError as exc:
@@ -166,7 +194,8 @@ COSTMAP_LETHAL = 100
 COSTMAP_INSCRIBED = 99
 
 
-def costmap_to_workspace(msg: OccupancyGrid, *, allow_unknown: bool = True) -> Workspace:
+def costmap_to_workspace(msg: OccupancyGrid, *, allow_unknown: bool = True,
+                         values: np.ndarray | None = None) -> Workspace:
     """Nav2's global costmap (0 free, 1-98 inflation, 99 inscribed, 100 lethal, -1 unknown) ->
     Workspace: the lethal cells are the obstacles; unknown cells are free with
     ``allow_unknown`` (as Nav2's planners), else obstacles.
@@ -175,7 +204,7 @@ def costmap_to_workspace(msg: OccupancyGrid, *, allow_unknown: bool = True) -> W
     the inflation band (the robot already drawn around them) must not count a second time.
     """
     return occupancy_grid_to_workspace(msg, unknown_is_occupied=not allow_unknown,
-                                       occupied_threshold=COSTMAP_LETHAL)
+                                       occupied_threshold=COSTMAP_LETHAL, values=values)
 
 
 def workspace_to_occupancy_grid(ws: Workspace, frame_id: str = "map", stamp=None) -> OccupancyGrid:

@@ -1,8 +1,11 @@
 """Which Nav2-shaped interface types the planner serves, and Nav2's error codes for its failures.
 
-Each type comes from ``nav2_msgs`` where Nav2 is installed (an apt ROS install), else from the
-same-shaped ``metareason_msgs`` built at set-up; (None, None) where neither has it (then the
-matching endpoint is not served). The accessors return ``(type, package it came from)``.
+Under the project's own names (``metareason/compute_path_to_pose``, ...) the types come from
+``metareason_msgs`` (Nav2's definitions plus per-step feedback), else from ``nav2_msgs``; in
+planner_server mode (Nav2's names, for bt_navigator) only from ``nav2_msgs``: the real package
+where Nav2 is installed, else the stand-in built from Jazzy's definitions by
+scripts/build_msgs.py (the same type hashes). (None, None) where none has it (then the matching
+endpoint is not served). The accessors return ``(type, package it came from)``.
 """
 from __future__ import annotations
 
@@ -41,9 +44,10 @@ def nav2_through_poses_error_code(code: str) -> int:
     return _code(NAV2_THROUGH_POSES_ERROR_CODES, code)
 
 
-def _nav2_or_ours(kind: str, name: str):
-    """(type, package) for `<package>.<kind>.<name>`, nav2_msgs first; (None, None) if absent."""
-    for package in ("nav2_msgs", "metareason_msgs"):
+def _nav2_or_ours(kind: str, name: str, nav2_only: bool = False):
+    """(type, package) for `<package>.<kind>.<name>`: metareason_msgs first (nav2_msgs only with
+    ``nav2_only``); (None, None) if absent."""
+    for package in ("nav2_msgs",) if nav2_only else ("metareason_msgs", "nav2_msgs"):
         try:
             return getattr(importlib.import_module(f"{package}.{kind}"), name), package
         except (ImportError, AttributeError):  # not installed, or a release without the type
@@ -51,16 +55,26 @@ def _nav2_or_ours(kind: str, name: str):
     return None, None
 
 
-def compute_path_to_pose():
+def compute_path_to_pose(nav2_only: bool = False):
     """(ComputePathToPose action type, the package it came from) or (None, None)."""
-    return _nav2_or_ours("action", "ComputePathToPose")
+    return _nav2_or_ours("action", "ComputePathToPose", nav2_only)
 
 
-def compute_path_through_poses():
+def compute_path_through_poses(nav2_only: bool = False):
     """(ComputePathThroughPoses action type, the package it came from) or (None, None)."""
-    return _nav2_or_ours("action", "ComputePathThroughPoses")
+    return _nav2_or_ours("action", "ComputePathThroughPoses", nav2_only)
 
 
-def is_path_valid():
+def is_path_valid(nav2_only: bool = False):
     """(IsPathValid service type, the package it came from) or (None, None)."""
-    return _nav2_or_ours("srv", "IsPathValid")
+    return _nav2_or_ours("srv", "IsPathValid", nav2_only)
+
+
+def occupancy_grid_update():
+    """map_msgs/OccupancyGridUpdate (Nav2's ``<costmap>_updates``: the real map_msgs, or the
+    stand-in scripts/build_msgs.py builds where no wheel exists), or None."""
+    try:
+        from map_msgs.msg import OccupancyGridUpdate  # optional: built by scripts/build_msgs.py
+    except ImportError:
+        return None
+    return OccupancyGridUpdate

@@ -141,15 +141,17 @@ def _check_frame(msg, values: dict, what: str) -> None:
                                    f"{values['frame_id']!r}")
 
 
-def grid_workspace(msg, values: dict):
-    """The workspace of an OccupancyGrid on ``map``; ConversionError names the field."""
+def grid_workspace(msg, values: dict, grid=None):
+    """The workspace of an OccupancyGrid on ``map`` (``grid``: its values with costmap patches
+    applied, else the message's own); ConversionError names the field."""
     _check_frame(msg, values, "map")
     try:
         if values.get("map_kind") == "costmap":
-            return conv.costmap_to_workspace(msg, allow_unknown=values["allow_unknown"])
+            return conv.costmap_to_workspace(msg, allow_unknown=values["allow_unknown"],
+                                             values=grid)
         return conv.occupancy_grid_to_workspace(
             msg, unknown_is_occupied=values["unknown_is_occupied"],
-            occupied_threshold=values["occupied_threshold"])
+            occupied_threshold=values["occupied_threshold"], values=grid)
     except conv.ConversionError as exc:
         raise conv.ConversionError(f"{proto.TOPIC_MAP}: {exc}") from exc
 

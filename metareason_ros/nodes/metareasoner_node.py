@@ -72,8 +72,6 @@ PARAMETERS = {
     "stop_fraction": (0.3, "the built-in 'fraction' policy stops at this share of the running "
                       "time", {"floating_point_range": [FloatingPointRange(from_value=0.0,
                                                                            to_value=1.0)]}),
-    "autostart": (True, "configure (load the models) and activate (answer profiles) at "
-                  "start-up; false: wait for a lifecycle manager", {"read_only": True}),
     **MAP_PARAMETERS,  # the planner's map input: the normaliser reads the same map
 }
 
@@ -127,6 +125,7 @@ class MetareasonerNode(ManagedNode):
     def on_configure(self, state) -> TransitionCallbackReturn:
         """Load the policy and the normaliser (a broken model file fails the transition) and
         subscribe to the map and the episodes; decisions wait for activate."""
+        self._warn_unused_parameters()
         v = self._values()
         try:
             self._policy = self._make_policy(v)

@@ -52,8 +52,6 @@ PARAMETERS = {
                        "min(1, 2 map cells)", {"floating_point_range": float_range(0.0, 1e6)}),
     "path_resolution": (0.0, "metres between consecutive poses of a returned path; 0: the "
                         "map's resolution", {"floating_point_range": float_range(0.0, 1e6)}),
-    "autostart": (True, "configure and activate at start-up; false: wait for a lifecycle "
-                  "manager (nav2_lifecycle_manager)", {"read_only": True}),
     "clock": (defaults.CLOCK, "wall: steady clock; work: planner work (repeatable with a seed)",
               {"additional_constraints": "wall or work"}),
     "seed": (-1, "OMPL random seed; -1: not seeded",
@@ -64,9 +62,15 @@ PARAMETERS = {
                      "pose is looked up in TF from it", {"read_only": True}),
     "robot_base_frame": ("base_link", "Nav2's robot_base_frame: the robot's frame in TF "
                          "(the start of use_start false requests)", {"read_only": True}),
-    "transform_tolerance": (0.1, "seconds a TF transform may be older than the request "
-                            "(Nav2's transform_tolerance)",
+    "transform_tolerance": (0.3, "seconds a TF lookup waits for a transform to exist "
+                            "(Nav2's transform_tolerance, the costmap's default); the latest "
+                            "transform is used whatever its age, as in Nav2",
                             {"floating_point_range": float_range(0.0, 3600.0)}),
+    "planner_server_mode": (False, "serve Nav2's planner_server interfaces under Nav2's names "
+                            "(compute_path_to_pose, compute_path_through_poses, is_path_valid) "
+                            "with nav2_msgs' types, for bt_navigator's stock behaviour trees; "
+                            "run the node named planner_server (docs/ros.md). False: the "
+                            "project's own metareason/ names", {"read_only": True}),
     "map_wait_time": (30.0, "seconds a request waits for the first map to be built",
                       {"floating_point_range": float_range(0.0, 3600.0)}),
     "timing_log": ("", "if set, append one JSON line of step timings per episode to this file "
@@ -106,7 +110,8 @@ _DUMMY_SI = None
 def check_planner(name: str, params: dict, field: str = "planner_params") -> None:
     """Raise ValueError if OMPL's planner ``name`` does not take these parameters."""
     global _DUMMY_SI
-    from metareason_ros.core.planning._ompl import ob, og  # lazy: pulls ompl
+    # lazy: without OMPL the node still starts far enough to say what to install (_runner.py)
+    from metareason_ros.core.planning._ompl import ob, og
 
     spec = PlannerSpec(name, params)  # raises PlanningError (a ValueError) for a bad name
     if _DUMMY_SI is None:
@@ -127,6 +132,32 @@ def check_planner(name: str, params: dict, field: str = "planner_params") -> Non
                              f"{', '.join(sorted(ps.getParams().keys()))}")
         if not ps.setParam(key, str(value)):
             raise ValueError(f"{field}: {name} rejects {key}={value}")
+
+
+def is_nav2_plugin(name: str) -> bool:
+    """A Nav2 plugin class name (``nav2_navfn_planner::NavfnPlanner``, the older
+    ``nav2_navfn_planner/NavfnPlanner``), as the stock nav2_params.yaml gives ``<id>.plugin``."""
+    return "::" in name or "/" in name
+
+
+def ompl_plugin(values: dict, pid: str) -> str:
+    """``<id>.plugin`` when it names an OMPL planner; "" when it is empty or a Nav2 class (the
+    node's ``planner`` runs instead)."""
+    plugin = values.get(f"{pid}.plugin") or ""
+    return "" if is_nav2_plugin(plugin) else plugin
+
+
+def nav2_plugin_warnings(values: dict) -> list:
+    """One line per planner id whose ``<id>.plugin`` is a Nav2 plugin class: what runs instead."""
+    out = []
+    for pid in values.get("planner_plugins") or ():
+        plugin = values.get(f"{pid}.plugin") or ""
+        if is_nav2_plugin(plugin):
+            out.append(f"{pid}.plugin: {plugin!r} is a Nav2 planner plugin; planner id "
+                       f"{pid!r} runs the OMPL planner {values['planner']} (the planner "
+                       f"parameter) instead. Set {pid}.plugin to one of "
+                       f"{', '.join(ANYTIME_PLANNERS)} to choose another")
+    return out
 
 
 def _check_ids(ids) -> str | None:
@@ -152,10 +183,11 @@ def validate(values: dict) -> str | None:
         if reason:
             return reason
         for pid in values.get("planner_plugins") or ():
-            plugin = values.get(f"{pid}.plugin") or ""
+            plugin = ompl_plugin(values, pid)
             if plugin and plugin not in ANYTIME_PLANNERS:
-                return (f"{pid}.plugin: {plugin!r} is not one of {', '.join(ANYTIME_PLANNERS)} "
-                        "(this node runs OMPL planners, not Nav2 plugins)")
+                return (f"{pid}.plugin: {plugin!r} is neither one of "
+                        f"{', '.join(ANYTIME_PLANNERS)} nor a Nav2 plugin class (a name with "
+                        "'::', whose place the planner parameter's OMPL planner takes)")
             if plugin:
                 field = f"{pid}.planner_params"
                 check_planner(plugin, parse_planner_params(values.get(field) or "", field),
@@ -189,7 +221,7 @@ def resolve_planner(values: dict, planner_id: str = "") -> tuple[str, PlannerSpe
     if not pid and len(ids) == 1:
         pid = ids[0]
     if pid in ids:
-        plugin = values.get(f"{pid}.plugin") or ""
+        plugin = ompl_plugin(values, pid)
         if plugin:
             field = f"{pid}.planner_params"
             return pid, PlannerSpec(plugin, parse_planner_params(values.get(field) or "",

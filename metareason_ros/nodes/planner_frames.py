@@ -1,11 +1,12 @@
 """Where poses are: the robot's pose from TF, and request poses in other frames transformed
 into the global frame, as Nav2's planner server does (Nav2's parameter names and defaults:
-``global_frame`` map, ``robot_base_frame`` base_link, ``transform_tolerance`` 0.1 s).
+``global_frame`` map, ``robot_base_frame`` base_link, ``transform_tolerance`` 0.3 s, the
+costmap's: how long a lookup waits for a transform to exist, not an age limit).
 
 TF comes from tf_lookup.py (tf2_ros where it imports, else the latest transforms of ``/tf`` and
 ``/tf_static``); where neither is available, poses must already be in the global frame and the
 robot's pose comes from ``initialpose`` or the ``start`` parameter. A transform that is unknown
-or older than the tolerance is Nav2's TF_ERROR (202), the frames named.
+after that wait is Nav2's TF_ERROR (202), the frames named.
 """
 from __future__ import annotations
 
@@ -71,9 +72,11 @@ class Frames:
         ps.pose = msg.pose.pose
         self.initial_pose = ps
 
-    def to_global(self, frame: str, pose, which: str):
-        """``pose`` ((x, y, yaw) in ``frame``) in the global frame; PlanFailure WRONG_FRAME
-        (Nav2's TF_ERROR, 202) when the transform is unknown or stale."""
+    def to_global(self, frame: str, pose, which: str, stamp_s: float = 0.0):
+        """``pose`` ((x, y, yaw) in ``frame``, stamped ``stamp_s``: transformed at that time
+        where tf2_ros is available, else with the latest transform) in the global frame;
+        PlanFailure WRONG_FRAME (Nav2's TF_ERROR, 202) when no transform comes within
+        transform_tolerance."""
         target = self.global_frame
         if not frame or frame == target:
             return pose
@@ -82,7 +85,7 @@ class Frames:
                               f"{target!r}: this node has no TF reader here (transform it "
                               "first)")
         try:
-            return self.tf.transform_pose(*pose, frame, target, self._tolerance())
+            return self.tf.transform_pose(*pose, frame, target, self._tolerance(), stamp_s)
         except self._unavailable as exc:
             raise PlanFailure("WRONG_FRAME", f"{which} is in frame {frame!r}: no transform to "
                               f"{target!r}: {exc}") from None
@@ -139,6 +142,7 @@ class Frames:
                     raise PlanFailure(code, f"{which} pose has NaN or infinity, or its "
                                       f"orientation is not a rotation: "
                                       f"{tuple(round(v, 4) for v in pose)}")
-                pose = self.to_global(ps.header.frame_id, pose, which)
+                pose = self.to_global(ps.header.frame_id, pose, which,
+                                      conv.stamp_to_float(ps.header.stamp))
             out.append(tuple(float(v) for v in pose))
         return out

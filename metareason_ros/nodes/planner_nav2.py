@@ -12,12 +12,14 @@ from __future__ import annotations
 import math
 import time
 
+import numpy as np
 from builtin_interfaces.msg import Duration
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 
 from metareason_ros.core.world.collision import exact_collides
 from metareason_ros.nodes import interfaces
 from metareason_ros.nodes import protocol as proto
+from metareason_ros.nodes.planner_episode import PlanFailure
 
 _NAMES = {number: name for name, number in interfaces.NAV2_ERROR_CODES.items()}
 
@@ -32,9 +34,9 @@ def result_code(result_type, code: str) -> int:
     return int(getattr(result_type, name, interfaces.NAV2_ERROR_CODES[name]))
 
 
-def _accessor(name: str):
+def _accessor(name: str, nav2_only: bool = False):
     fn = getattr(interfaces, name, None)
-    return fn() if fn is not None else (None, None)
+    return fn(nav2_only) if fn is not None else (None, None)
 
 
 def invalid_poses(workspace, robot, poses) -> list:
@@ -61,14 +63,28 @@ class Nav2Servers:
         self._action_types = {}
         self._service = None
         log = node.get_logger()
+        self.nav2_mode = bool(node.get_parameter("planner_server_mode").value)
+        if self.nav2_mode:
+            self.to_pose, self.through = (proto.NAV2_ACTION_COMPUTE_PATH,
+                                          proto.NAV2_ACTION_COMPUTE_THROUGH)
+            self.valid = proto.NAV2_SERVICE_IS_PATH_VALID
+            if node.get_name() != "planner_server":
+                log.warning(f"planner_server_mode: this node is named {node.get_name()!r}; "
+                            "bt_navigator's trees and Nav2's lifecycle manager expect "
+                            "planner_server (ros2 run ... --ros-args -r __node:=planner_server)")
+        else:
+            self.to_pose, self.through = proto.ACTION_COMPUTE_PATH, proto.ACTION_COMPUTE_THROUGH
+            self.valid = proto.SERVICE_IS_PATH_VALID
         for accessor, name, execute in (
-                ("compute_path_to_pose", proto.ACTION_COMPUTE_PATH, self._execute_to_pose),
-                ("compute_path_through_poses", proto.ACTION_COMPUTE_THROUGH,
-                 self._execute_through_poses)):
-            action_type, source = _accessor(accessor)
+                ("compute_path_to_pose", self.to_pose, self._execute_to_pose),
+                ("compute_path_through_poses", self.through, self._execute_through_poses)):
+            action_type, source = _accessor(accessor, self.nav2_mode)
             if action_type is None:
-                log.warning(f"no action '{name}': neither nav2_msgs nor metareason_msgs has "
-                            "its type here (bash scripts/dev.sh builds metareason_msgs)")
+                log.warning(f"no action '{name}': " + (
+                    "nav2_msgs does not import here (scripts/build_msgs.py builds its "
+                    "Jazzy definitions into the venv; an apt ROS has ros-jazzy-nav2-msgs)"
+                    if self.nav2_mode else "neither nav2_msgs nor metareason_msgs has its "
+                    "type here (bash scripts/dev.sh builds metareason_msgs)"))
                 continue
             self.sources[name] = source
             self._action_types[name] = action_type
@@ -76,12 +92,12 @@ class Nav2Servers:
                 node, action_type, name, execute, goal_callback=self._on_goal_request,
                 cancel_callback=self._on_cancel, handle_accepted_callback=self._on_accepted,
                 callback_group=callback_group))
-        srv_type, source = _accessor("is_path_valid")
+        srv_type, source = _accessor("is_path_valid", self.nav2_mode)
         if srv_type is None:
-            log.warning(f"no service '{proto.SERVICE_IS_PATH_VALID}': no IsPathValid type here")
+            log.warning(f"no service '{self.valid}': no IsPathValid type here")
         else:
-            self.sources[proto.SERVICE_IS_PATH_VALID] = source
-            self._service = node.create_service(srv_type, proto.SERVICE_IS_PATH_VALID,
+            self.sources[self.valid] = source
+            self._service = node.create_service(srv_type, self.valid,
                                                 self._on_is_path_valid,
                                                 callback_group=callback_group)
 
@@ -166,34 +182,51 @@ class Nav2Servers:
         return self._finish(goal_handle, result, out, t0, result_type)
 
     def _execute_to_pose(self, goal_handle):
-        return self._run(goal_handle, proto.ACTION_COMPUTE_PATH, [goal_handle.request.goal],
+        return self._run(goal_handle, self.to_pose, [goal_handle.request.goal],
                          legs_feedback=False)
 
     def _execute_through_poses(self, goal_handle):
-        return self._run(goal_handle, proto.ACTION_COMPUTE_THROUGH,
-                         list(goal_handle.request.goals), legs_feedback=True)
+        return self._run(goal_handle, self.through, list(goal_handle.request.goals),
+                         legs_feedback=True)
 
     # ------------------------------------------------------------------ IsPathValid
+    def _nearest_to_robot(self, poses) -> int:
+        """Index of the pose nearest the robot (in the plane), 0 when its pose is unknown."""
+        if not len(poses):
+            return 0
+        try:
+            x, y, _ = self.node.frames.robot_pose(strict=False)
+        except PlanFailure as exc:
+            self.node.get_logger().info(f"{self.valid}: the robot's pose is "
+                                        f"not known ({exc.reason}): every pose checked")
+            return 0
+        return int(np.argmin(np.hypot(poses[:, 0] - x, poses[:, 1] - y)))
+
     def _on_is_path_valid(self, request, response):
-        """Each pose of the path checked with the robot's footprint on the current map (in the
-        global frame; a path in another frame is transformed first)."""
+        """As Jazzy's planner_server: the path (in the global frame; a path in another frame is
+        transformed first) is checked with the robot's footprint on the current map's
+        obstacles (lethal cells with ``map_kind: costmap``) from the pose nearest the robot
+        onward: poses already driven never invalidate it. Where the robot's pose is not known
+        (no TF, initialpose or start), every pose is checked. ``invalid_pose_indices`` (an
+        extension of ours) names the failing poses in the path's own numbering."""
         node = self.node
         response.is_valid = False
         response.invalid_pose_indices = []
         state = node.maps.state
         n = len(request.path.poses)
         if state.status != "ready":
-            node.get_logger().warning(f"{proto.SERVICE_IS_PATH_VALID}: no map to check "
+            node.get_logger().warning(f"{self.valid}: no map to check "
                                       f"against ({state.status}): every pose invalid")
             response.invalid_pose_indices = list(range(n))
             return response
         try:
             poses = node.frames.path_in_global_frame(request.path)
         except Exception as exc:  # noqa: BLE001 - a TF failure: nothing can be checked
-            node.get_logger().warning(f"{proto.SERVICE_IS_PATH_VALID}: {exc}")
+            node.get_logger().warning(f"{self.valid}: {exc}")
             response.invalid_pose_indices = list(range(n))
             return response
-        bad = invalid_poses(state.workspace, node.robot, poses)
+        first = self._nearest_to_robot(poses)
+        bad = [first + i for i in invalid_poses(state.workspace, node.robot, poses[first:])]
         response.is_valid = not bad and n > 0
         response.invalid_pose_indices = [int(i) for i in bad]
         return response

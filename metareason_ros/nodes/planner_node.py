@@ -24,8 +24,8 @@ lifecycle and turns requests (action, service, topic) into episodes.
 - Managed (lifecycle) node: configure starts the planning worker and the map input (maps are
   built while inactive), activate serves requests, deactivate stops a running plan, cleanup
   releases everything; a transition the current state does not offer is refused and the node
-  keeps serving (_managed.py). ``autostart`` (default true) configures and activates at
-  start-up.
+  keeps serving (_managed.py). ``autostart_node`` (Nav2's, default false) configures and
+  activates at start-up without a manager; ``bond_heartbeat_period`` <= 0 turns the bond off.
 - Failures: Nav2's code in the action result; for make_plan an empty path; always a warning in
   the log and a ``diagnostics`` status with the code (NO_MAP, INVALID_MAP, TF_ERROR,
   START_INVALID / GOAL_INVALID (NaN), START_OUTSIDE_MAP, GOAL_OUTSIDE_MAP, START_OCCUPIED,
@@ -57,6 +57,7 @@ from metareason_ros.nodes._managed import ManagedNode
 from metareason_ros.nodes._runner import StartupError, destroy_all, run
 from metareason_ros.nodes.map_input import map_qos, robot_from_values
 from metareason_ros.nodes.planner_config import (PARAMETERS, footprint_fit_warning,
+                                                 nav2_plugin_warnings,
                                                  parse_planner_params, plugin_parameters,
                                                  run_config, validate)
 from metareason_ros.nodes.planner_episode import EpisodeRunner, PlanFailure, pose_failure
@@ -110,6 +111,9 @@ class PlannerNode(ManagedNode):
     # ------------------------------------------------------------------ lifecycle
     def on_configure(self, state) -> TransitionCallbackReturn:
         """Start the planning worker and the map input: maps are built while inactive."""
+        self._warn_unused_parameters()
+        for line in nav2_plugin_warnings(self._values()):
+            self.get_logger().warning(line)
         try:
             self.maps.start()  # the worker starts now: its imports overlap ours
         except Exception as exc:  # noqa: BLE001 - reported as a failed transition
@@ -229,9 +233,8 @@ class PlannerNode(ManagedNode):
                     "maps_built": self.maps.builds, "maps_unchanged": self.maps.unchanged,
                     "planner": self.get_parameter("planner").value, "tf": self.frames.source,
                     "bond": self.bond_state,
-                    "action": proto.ACTION_COMPUTE_PATH if nav2 and nav2.sources else "",
-                    "action_type": (nav2.sources.get(proto.ACTION_COMPUTE_PATH, "")
-                                    if nav2 else "")})
+                    "action": nav2.to_pose if nav2 and nav2.sources else "",
+                    "action_type": nav2.sources.get(nav2.to_pose, "") if nav2 else ""})
 
     # ------------------------------------------------------------------ maps
     def _map_received(self, ws, stamp: float, source: str) -> None:

@@ -29,6 +29,8 @@ from std_msgs.msg import Float64MultiArray, MultiArrayDimension
 
 TOPIC_MAP = "map"
 TOPIC_MAP_IMAGE = "map_image"
+# patches of the map (map_msgs/OccupancyGridUpdate), Nav2's <costmap>_updates; remap it with map
+TOPIC_MAP_UPDATES = "map_updates"
 TOPIC_PROFILE = "metareason/profile"
 TOPIC_STOP = "metareason/stop"
 TOPIC_EPISODE = "metareason/episode"
@@ -40,6 +42,10 @@ SERVICE_MAKE_PLAN = "make_plan"
 ACTION_COMPUTE_PATH = "metareason/compute_path_to_pose"  # not Nav2's compute_path_to_pose
 ACTION_COMPUTE_THROUGH = "metareason/compute_path_through_poses"
 SERVICE_IS_PATH_VALID = "metareason/is_path_valid"
+# planner_server mode: Nav2's own names (the node runs as planner_server)
+NAV2_ACTION_COMPUTE_PATH = "compute_path_to_pose"
+NAV2_ACTION_COMPUTE_THROUGH = "compute_path_through_poses"
+NAV2_SERVICE_IS_PATH_VALID = "is_path_valid"
 
 PROFILE_FIELDS = ("episode_id", "step", "steps", "time_s", "cost", "first_cost",
                   "running_time_s")

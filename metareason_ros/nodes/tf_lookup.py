@@ -11,16 +11,22 @@ does the lookups that needs, and nothing more:
   and the latest transform of each child frame is kept; a lookup composes the chain of those
   latest transforms through the frames' common ancestor (``TransformTree``).
 
-Both give the latest transform, never one at a past time: no buffer of past transforms, no
-interpolation. In the plane: x, y and the yaw of each rotation quaternion; roll, pitch and z are
-ignored (a tilted frame composes as if it were level). Staleness: a dynamic transform older
-than ``tolerance_s`` against the node's clock is stale; a static one never is.
+Nav2's semantics (nav2_util getCurrentPose, tf2's Buffer::transform): the robot's pose is the
+latest transform (time 0), whatever its age, and a lookup waits up to ``transform_tolerance``
+for a transform to exist; a pose with a stamp is transformed at that stamp where tf2_ros is
+available (tf2 interpolates between its buffered transforms), else with the latest. In the
+plane: x, y and the yaw of each rotation quaternion; roll, pitch and z are ignored (a tilted
+frame composes as if it were level).
 """
 from __future__ import annotations
 
 import math
 import threading
+import time
 from dataclasses import dataclass
+
+import rclpy.duration
+import rclpy.time
 
 Pose2D = tuple[float, float, float]  # x, y, yaw (radians)
 TF_TOPIC = "/tf"
@@ -98,11 +104,10 @@ class TransformTree:
             frame = edge.parent
         return path
 
-    def lookup(self, target: str, source: str, now_s: float, tolerance_s: float) -> Pose2D:
-        """The pose of `source`'s origin in `target`, from the latest transforms.
-
-        Raises TransformUnavailable for an unknown frame, frames in different trees, or a
-        dynamic transform on the chain older than `tolerance_s` at `now_s`."""
+    def lookup(self, target: str, source: str) -> Pose2D:
+        """The pose of `source`'s origin in `target`, from the latest transforms (whatever
+        their age, as tf2 at time 0). Raises TransformUnavailable for an unknown frame or frames
+        in different trees."""
         target, source = _frame(target), _frame(source)
         if target == source:
             return (0.0, 0.0, 0.0)
@@ -126,13 +131,6 @@ class TransformTree:
                 f"trees (roots {ancestors_s[-1]!r} and {ancestors_t[-1]!r})")
         chain_s = up_s[:ancestors_s.index(common)]
         chain_t = up_t[:ancestors_t.index(common)]
-        for edge in chain_s + chain_t:
-            age = now_s - edge.stamp_s
-            if not edge.static and age > tolerance_s:
-                raise TransformUnavailable(
-                    f"no transform from {source!r} to {target!r}: {edge.parent} -> "
-                    f"{edge.child} is stale, {age:.2f} s old (transform_tolerance "
-                    f"{tolerance_s:.2f} s)")
         return compose(invert(_to_common(chain_t)), _to_common(chain_s))
 
 
@@ -205,39 +203,43 @@ class TfListener:
         for t in msg.transforms:
             self._tree.set(_from_msg(t, static))
 
-    def _now_s(self) -> float:
-        return self._node.get_clock().now().nanoseconds * 1e-9
-
-    def lookup_pose(self, target_frame: str, source_frame: str, tolerance_s: float) -> Pose2D:
+    def lookup_pose(self, target_frame: str, source_frame: str, wait_s: float,
+                    stamp_s: float = 0.0) -> Pose2D:
         """The pose (x, y, yaw) of `source_frame`'s origin in `target_frame` (the robot's pose
-        for target = map, source = base_link). Raises TransformUnavailable."""
+        for target = map, source = base_link): at ``stamp_s`` with tf2_ros (0: the latest),
+        the latest otherwise; waits up to ``wait_s`` (Nav2's transform_tolerance) for it to
+        exist. Raises TransformUnavailable."""
         if self.backend == "tf2_msgs":
-            return self._tree.lookup(target_frame, source_frame, self._now_s(), tolerance_s)
-        return self._tf2_lookup(target_frame, source_frame, tolerance_s)
+            deadline = time.monotonic() + max(0.0, wait_s)
+            while True:
+                try:
+                    return self._tree.lookup(target_frame, source_frame)
+                except TransformUnavailable as exc:
+                    if time.monotonic() >= deadline:
+                        raise TransformUnavailable(f"{exc} (waited {wait_s:.2f} s: "
+                                                   "transform_tolerance)") from None
+                time.sleep(0.005)
+        return self._tf2_lookup(target_frame, source_frame, wait_s, stamp_s)
 
-    def _tf2_lookup(self, target: str, source: str, tolerance_s: float) -> Pose2D:
-        import rclpy.time  # ROS: the core and the CLI's parser stay importable without a ROS context
-        import tf2_ros  # ROS: the core and the CLI's parser stay importable without a ROS context
+    def _tf2_lookup(self, target: str, source: str, wait_s: float, stamp_s: float) -> Pose2D:
+        import tf2_ros  # optional: tf2_ros where installed (an apt ROS), else the chain lookup
 
+        at = rclpy.time.Time(nanoseconds=int(stamp_s * 1e9)) if stamp_s > 0 else \
+            rclpy.time.Time()
         try:
-            t = self._buffer.lookup_transform(target, source, rclpy.time.Time())
+            t = self._buffer.lookup_transform(target, source, at,
+                                              timeout=rclpy.duration.Duration(seconds=wait_s))
         except (tf2_ros.LookupException, tf2_ros.ConnectivityException,
                 tf2_ros.ExtrapolationException, tf2_ros.InvalidArgumentException) as exc:
             raise TransformUnavailable(
                 f"no transform from {source!r} to {target!r}: {exc}") from None
-        e = _from_msg(t, static=False)
-        # tf2 stamps a chain with its latest common time; 0 when every link is static
-        if e.stamp_s > 0.0 and self._now_s() - e.stamp_s > tolerance_s:
-            raise TransformUnavailable(
-                f"no transform from {source!r} to {target!r}: the latest is stale, "
-                f"{self._now_s() - e.stamp_s:.2f} s old (transform_tolerance "
-                f"{tolerance_s:.2f} s)")
-        return e.pose
+        return _from_msg(t, static=False).pose
 
     def transform_pose(self, x: float, y: float, yaw: float, from_frame: str, to_frame: str,
-                       tolerance_s: float) -> Pose2D:
-        """The pose (x, y, yaw) given in `from_frame`, expressed in `to_frame`."""
-        return compose(self.lookup_pose(to_frame, from_frame, tolerance_s), (x, y, yaw))
+                       wait_s: float, stamp_s: float = 0.0) -> Pose2D:
+        """The pose (x, y, yaw) given in `from_frame` (stamped ``stamp_s``; 0: the latest),
+        expressed in `to_frame`."""
+        return compose(self.lookup_pose(to_frame, from_frame, wait_s, stamp_s), (x, y, yaw))
 
     def close(self) -> None:
         """Drop the subscriptions (the node lives on)."""

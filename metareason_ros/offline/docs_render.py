@@ -1,8 +1,8 @@
 """Render the figures of README.md and docs/*.md that come from a report in reports/, so that
 the docs cannot drift from the JSON they cite (test/test_docs_render.py fails when they do).
 
-    .venv/bin/python scripts/render_docs.py           # rewrite the docs from reports/
-    .venv/bin/python scripts/render_docs.py --check   # exit 1 and name each stale figure
+    .venv/bin/python -m metareason_ros.offline.docs_render          # rewrite the docs from reports/
+    .venv/bin/python -m metareason_ros.offline.docs_render --check  # exit 1, name each stale figure
 
 Two kinds of rendered text:
 - blocks: whatever stands between `<!-- render:NAME -->` and `<!-- /render:NAME -->` (tables);
@@ -26,7 +26,10 @@ import sys
 from dataclasses import dataclass
 from typing import Callable
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+from metareason_ros.offline.evaluation import paper
+
+# the repository root (README.md, docs/, reports/, scripts/): two folders above this file
+ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 PLANNERS = ("RRTstar", "PRMstar", "LazyPRMstar")
 PLANNER_MD = {"RRTstar": "RRT\\*", "PRMstar": "PRM\\*", "LazyPRMstar": "Lazy PRM\\*"}
 STUDY = ("bugtrap", "forest", "maze", "rooms", "two_passages")
@@ -93,8 +96,6 @@ def table2b(r: Reports) -> str:
 
 
 def table1(r: Reports) -> str:
-    from metareason_ros.offline.evaluation import paper
-
     t1 = r["normaliser.json"]["table_1"]
     names = ("straight_line", "geodesic", "footprint_geodesic", "cnn_net", "cnn", "ground_truth")
     rows = []
@@ -285,7 +286,8 @@ def bench_normaliser_table(r: Reports) -> str:
 
 
 def _profile_stats(r: Reports, original: bool = False) -> dict:
-    """{distribution: {planner: stats}} of scripts/profile_stats.py's JSON (reruns or not)."""
+    """{distribution: {planner: stats}} of offline.generation.profile_stats's JSON (reruns or
+    not)."""
     name = "profile_stats_original.json" if original else "profile_stats.json"
     return {os.path.basename(k): v["planners"] for k, v in r[name].items()}
 
@@ -321,7 +323,7 @@ def _prm_shares(r: Reports) -> tuple:
 
 
 def hybridization_table(r: Reports) -> str:
-    """scripts/hybridization_study.py: what OMPL's path hybridization of k instances' paths adds
+    """offline.studies.hybridization: what OMPL's path hybridization of k instances' paths adds
     to the best one, and what it costs, beside simplifying the best path alone."""
     h = r["hybridization.json"]["headline"]
     rows = []
@@ -382,8 +384,6 @@ def _acc(r: Reports, name: str, dists) -> list:
 
 
 def _paper_t1() -> list:
-    from metareason_ros.offline.evaluation import paper
-
     return list(paper.TABLE_1.values())
 
 
@@ -666,7 +666,7 @@ def render_figure(text: str, fig: Figure, reports: Reports) -> str:
     if len(matches) != 1:
         raise RenderError(f"{fig.path}: the figure template {fig.template!r} occurs "
                           f"{len(matches)} times (must be once); edit the doc or the FIGURES "
-                          "entry in scripts/render_docs.py")
+                          "entry in metareason_ros/offline/docs_render.py")
     m, new = matches[0], _fields(fig.template, fig.values(reports))
     out, pos = [], m.start()
     for i, value in enumerate(new, start=1):
@@ -731,7 +731,8 @@ def main(argv=None) -> int:
     if args.check:
         for p in stale:
             old, new = docs[p]
-            print(f"{p}: differs from what scripts/render_docs.py renders from reports/")
+            print(f"{p}: differs from what metareason_ros.offline.docs_render "
+                  "renders from reports/")
             sys.stdout.writelines(difflib.unified_diff(
                 old.splitlines(True), new.splitlines(True), f"{p} (committed)",
                 f"{p} (rendered)", n=0))

@@ -1,10 +1,21 @@
-"""Pictures people would rather look at than read: the map with the path, and the profile."""
+"""Pictures people would rather look at than read: the map with the path, and the profile.
+
+Also the pictures of `metareason plot`: sample workspaces of each distribution with their first
+and final paths, and one workspace's profiles from a dataset.
+"""
 from __future__ import annotations
 
 import numpy as np
 
+from metareason_ros.core.planning.planner import (PlannerSpec, PlanningContext, RunConfig,
+                                                  StopHandle)
+from metareason_ros.core.planning.profile import normalised_time, quality
 from metareason_ros.core.world.robot import Robot
 from metareason_ros.core.world.workspace import Workspace
+from metareason_ros.offline.generation import distributions
+from metareason_ros.offline.generation.datasets import derive_seed, load_dataset
+
+MAIN_ENVS = ("two_passages", "forest", "maze", "bugtrap", "rooms")
 
 
 def _pyplot():
@@ -82,3 +93,87 @@ def plan_figure(out_png: str, ws: Workspace, robot: Robot, result, start, goal,
     fig.savefig(out_png, dpi=110)
     plt.close(fig)
     return out_png
+
+
+def workspaces_figure(out: str, envs, per_env: int, planner: str, running_time: float,
+                      seed: int) -> str:
+    """``per_env`` sample workspaces of each distribution of ``envs`` (None: those of
+    MAIN_ENVS there are) with the robot, start, goal, first and final paths, written to
+    ``out``."""
+    if per_env < 1:
+        raise ValueError(f"--per-env: must be >= 1, got {per_env}")
+    envs = envs or [e for e in MAIN_ENVS if e in distributions.DISTRIBUTIONS]
+    plt = _pyplot()
+    fig, axes = plt.subplots(len(envs), per_env, squeeze=False,
+                             figsize=(3.6 * per_env, 3.6 * len(envs)))
+    robot = Robot.l_shape()
+    for r, env in enumerate(envs):
+        for c in range(per_env):
+            pr = distributions.sample(env, derive_seed(seed, r, c))
+            ctx = PlanningContext(pr.workspace, robot)
+            cfg = RunConfig(running_time=running_time, seed=derive_seed(seed, c),
+                            clock="work")
+            # Same seed and the work clock: the stopped run's path is the full run's first one.
+            stop = StopHandle()
+            first = ctx.plan(pr.start, pr.goal, PlannerSpec(planner), cfg, stop=stop,
+                             on_first_solution=lambda cost: stop.stop("first"))
+            final = ctx.plan(pr.start, pr.goal, PlannerSpec(planner), cfg)
+            ax = axes[r][c]
+            draw_workspace(ax, pr.workspace, robot, final.path, pr.start, pr.goal,
+                           first_path=first.path, n_footprints=0)
+            title = f"{env} #{c}"
+            if final.profile is not None:
+                title += f": {final.profile.first_cost:.0f} -> {final.profile.final_cost:.0f}"
+            ax.set_title(title, fontsize=9)
+            ax.legend().remove()
+    fig.tight_layout()
+    fig.savefig(out, dpi=90)
+    plt.close(fig)
+    return out
+
+
+def profiles_figure(data: str, out: str, workspace: int | None = None,
+                    planner: str | None = None) -> str:
+    """Cost and normalised quality over time of every successful run of ``planner`` (None: the
+    first in the data) on one workspace of the dataset ``data`` (None: the one whose runs jump
+    the most), written to ``out``."""
+    try:
+        ds = load_dataset(data)
+    except ValueError as exc:  # DatasetError: name the option it came from
+        raise ValueError(f"--data: {exc}") from exc
+    ok = ds.ok & (ds.planner == (planner or ds.planner[0]))
+    if not ok.any():
+        raise ValueError(f"--data {data!r}: no successful runs to plot")
+    wid = workspace
+    if wid is None:  # the workspace whose runs jump the most: largest mean total q gain spread
+        ids = np.unique(ds.workspace_id[ok])
+        spread = [np.std(ds.final_cost[ok & (ds.workspace_id == i)]) /
+                  np.mean(ds.costs[ok & (ds.workspace_id == i), 0]) for i in ids]
+        wid = int(ids[int(np.argmax(spread))])
+    rows = ok & (ds.workspace_id == wid)
+    if not rows.any():
+        raise ValueError(f"--workspace {wid}: no successful runs of that workspace")
+    costs = ds.costs[rows]
+    q = quality(costs, costs[:, 0], ds.optimum[rows], levels=None)
+    t = normalised_time(ds.steps)
+    plt = _pyplot()
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+    for k in range(len(costs)):
+        a1.step(t * ds.running_time, costs[k], where="post", lw=1, alpha=0.8)
+        a2.step(t, q[k], where="post", lw=1, alpha=0.8)
+    a1.axhline(ds.optimum[rows][0], color="k", ls=":", lw=1, label="reference optimum")
+    a1.set_xlabel("time since first solution [s]")
+    a1.set_ylabel("best path cost")
+    a1.legend(fontsize=8)
+    a2.set_xlabel("normalised time t")
+    a2.set_ylabel("normalised quality q")
+    a2.set_ylim(-0.02, 1.02)
+    dist = ds.workspaces[wid]["distribution"]
+    fig.suptitle(f"{dist} workspace {wid}: {len(costs)} runs of {ds.planner[rows][0]}",
+                 fontsize=10)
+    for ax in (a1, a2):
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out

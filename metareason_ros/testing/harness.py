@@ -15,7 +15,22 @@ import sys
 import threading
 import time
 
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from nav_msgs.msg import OccupancyGrid, Path
+from nav_msgs.srv import GetPlan
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.executors import SingleThreadedExecutor
+from sensor_msgs.msg import Image
+from geometry_msgs.msg import PoseStamped, PoseWithCovarianceStamped
+from rclpy.action import ActionClient
+from lifecycle_msgs.msg import Transition
+from lifecycle_msgs.srv import ChangeState, GetState
+from rcl_interfaces.srv import SetParameters
+from rclpy.parameter import Parameter
+
 from metareason_ros.nodes import interfaces
+from metareason_ros.nodes import conversions as conv, protocol as proto
 
 NODE_MODULES = {"planner_node": "metareason_ros.nodes.planner_node",
                 "metareasoner_node": "metareason_ros.nodes.metareasoner_node"}
@@ -73,9 +88,15 @@ def node_command(kind: str, params: dict | None = None, params_file: str | None 
 
 def start_node(kind: str, domain_id: int, params: dict | None = None, *, log_path: str,
                params_file: str | None = None, log_level: str | None = None,
-               namespace: str | None = None, remaps: dict | None = None):
+               namespace: str | None = None, remaps: dict | None = None,
+               autostart_node: bool | None = True):
     """Popen a node with its output (stdout and stderr) in ``log_path``; ``remaps``: topic
-    remappings (old -> new name)."""
+    remappings (old -> new name). ``autostart_node``: the node brings itself up (True, as a
+    standalone node), waits for a lifecycle manager (False), or None: as ``params`` and
+    ``params_file`` say (Nav2's default: wait)."""
+    params = dict(params or {})
+    if autostart_node is not None:
+        params.setdefault("autostart_node", bool(autostart_node))
     log = open(log_path, "ab")
     proc = subprocess.Popen(node_command(kind, params, params_file, log_level, namespace,
                                          remaps),
@@ -116,13 +137,6 @@ class Monitor:
 
     def __init__(self, domain_id: int, name: str = "metareason_monitor", *,
                  record_steps: bool = True, message_format: str = "auto"):
-        import rclpy  # ROS: the core and the CLI's parser stay importable without a ROS context
-        from diagnostic_msgs.msg import (DiagnosticArray, DiagnosticStatus)  # ROS: the core and the CLI's parser stay importable without a ROS context
-        from nav_msgs.msg import (OccupancyGrid)  # ROS: the core and the CLI's parser stay importable without a ROS context
-        from nav_msgs.srv import (GetPlan)  # ROS: the core and the CLI's parser stay importable without a ROS context
-        from rclpy.executors import (SingleThreadedExecutor)  # ROS: the core and the CLI's parser stay importable without a ROS context
-        from sensor_msgs.msg import (Image)  # ROS: the core and the CLI's parser stay importable without a ROS context
-        from metareason_ros.nodes import protocol as proto  # lazy: pulls rclpy and ROS messages
 
         self._rclpy = rclpy
         use_domain(domain_id)
@@ -135,7 +149,6 @@ class Monitor:
         n = self.node
         self.map_pub = n.create_publisher(OccupancyGrid, proto.TOPIC_MAP, proto.MAP_QOS)
         self.image_pub = n.create_publisher(Image, proto.TOPIC_MAP_IMAGE, proto.MAP_QOS)
-        from geometry_msgs.msg import (PoseStamped, PoseWithCovarianceStamped)  # ROS: the core and the CLI's parser stay importable without a ROS context
 
         self.goal_pub = n.create_publisher(PoseStamped, proto.TOPIC_GOAL, proto.GOAL_QOS)
         self.initial_pose_pub = n.create_publisher(PoseWithCovarianceStamped,
@@ -154,7 +167,6 @@ class Monitor:
         n.create_subscription(DiagnosticArray, proto.TOPIC_DIAGNOSTICS,
                               self._rec(self.diagnostics, lambda m: list(m.status)),
                               proto.DIAGNOSTICS_QOS)
-        from nav_msgs.msg import (Path)  # ROS: the core and the CLI's parser stay importable without a ROS context
 
         n.create_subscription(Path, proto.TOPIC_PLAN, self._rec(self.plans, lambda m: m),
                               proto.PLAN_QOS)
@@ -225,8 +237,6 @@ class Monitor:
         return self.wait_for(pred, timeout)
 
     def publish_map(self, ws, frame_id: str = "map"):
-        from metareason_ros.nodes import conversions as conv  # lazy: pulls rclpy and ROS messages
-
         msg = conv.workspace_to_occupancy_grid(ws, frame_id, self.node.get_clock().now().to_msg())
         self.map_pub.publish(msg)
         return msg
@@ -237,8 +247,6 @@ class Monitor:
     def stop_publisher(self):
         """A publisher on metareason/stop in the nodes' message format (a stand-in
         meta-reasoner)."""
-        from metareason_ros.nodes import protocol as proto  # lazy: pulls rclpy and ROS messages
-
         if self._stop_pub is None:
             self._stop_pub = self.node.create_publisher(
                 proto.decision_type(self.message_format), proto.TOPIC_STOP, proto.STOP_QOS)
@@ -247,10 +255,6 @@ class Monitor:
     # ------------------------------------------------------------------ the action
     def through_poses_client(self):
         """An action client of metareason/compute_path_through_poses."""
-        from rclpy.action import (ActionClient)  # ROS: the core and the CLI's parser stay importable without a ROS context
-
-        from metareason_ros.nodes import protocol as proto  # lazy: pulls rclpy and ROS messages
-
         if getattr(self, "_through_client", None) is None:
             action_type, _ = interfaces.compute_path_through_poses()
             if action_type is None:
@@ -266,8 +270,6 @@ class Monitor:
                              feedback: list | None = None, timeout: float = 60.0):
         """One ComputePathThroughPoses round trip: (result, status); (None, None) if not
         accepted in time."""
-        from metareason_ros.nodes import conversions as conv  # lazy: pulls rclpy and ROS messages
-
         client = self.through_poses_client()
         if not client.wait_for_server(timeout_sec=timeout):
             return None, None
@@ -285,8 +287,6 @@ class Monitor:
     def is_path_valid(self, poses, frame_id: str = "map", timeout: float = 30.0):
         """metareason/is_path_valid on (x, y, yaw) poses: (is_valid, invalid indices), or None
         if it did not answer in time."""
-        from metareason_ros.nodes import conversions as conv  # lazy: pulls rclpy and ROS messages
-        from metareason_ros.nodes import protocol as proto  # lazy: pulls rclpy and ROS messages
 
         if getattr(self, "_valid_client", None) is None:
             srv_type, _ = interfaces.is_path_valid()
@@ -302,10 +302,6 @@ class Monitor:
         return None if res is None else (bool(res.is_valid), list(res.invalid_pose_indices))
 
     def action_client(self):
-        from rclpy.action import (ActionClient)  # ROS: the core and the CLI's parser stay importable without a ROS context
-
-        from metareason_ros.nodes import protocol as proto  # lazy: pulls rclpy and ROS messages
-
         if getattr(self, "_action_client", None) is None:
             action_type, _ = interfaces.compute_path_to_pose()
             if action_type is None:
@@ -319,8 +315,6 @@ class Monitor:
                   frame_id: str = "map", feedback: list | None = None, timeout: float = 30.0):
         """Send a ComputePathToPose goal; returns the goal handle (None if not accepted in
         time or rejected). ``feedback`` collects the feedback messages."""
-        from metareason_ros.nodes import conversions as conv  # lazy: pulls rclpy and ROS messages
-
         client = self.action_client()
         if not client.wait_for_server(timeout_sec=timeout):
             return None
@@ -363,8 +357,6 @@ class Monitor:
         new server before its reply path to this client is matched gets no reply ("failed to
         send response" in the server's log). It is a read, so asking again is safe; a
         transition is sent once, since a second one would be a different request."""
-        from lifecycle_msgs.msg import (Transition)  # ROS: the core and the CLI's parser stay importable without a ROS context
-        from lifecycle_msgs.srv import (ChangeState, GetState)  # ROS: the core and the CLI's parser stay importable without a ROS context
 
         clients = self._param_clients
         if (node_name, True) not in clients:  # both at once: discovery of one runs beside the other
@@ -402,8 +394,6 @@ class Monitor:
         return False
 
     def request(self, start, goal, frame_id: str = "map", goal_frame: str | None = None):
-        from metareason_ros.nodes import conversions as conv  # lazy: pulls rclpy and ROS messages
-
         req = self._GetPlan.Request()
         req.start = conv.pose_stamped(*start, frame_id=frame_id)
         req.goal = conv.pose_stamped(*goal, frame_id=frame_id if goal_frame is None
@@ -426,8 +416,6 @@ class Monitor:
 
     def set_parameters(self, node_name: str, values: dict, timeout: float = 10.0):
         """Set parameters on a running node; returns [(successful, reason)] or None."""
-        from rcl_interfaces.srv import (SetParameters)  # ROS: the core and the CLI's parser stay importable without a ROS context
-        from rclpy.parameter import (Parameter)  # ROS: the core and the CLI's parser stay importable without a ROS context
 
         client = self._param_clients.get(node_name)
         if client is None:
@@ -482,3 +470,49 @@ class Monitor:
 def finite(v) -> bool:
     return isinstance(v, (int, float)) and math.isfinite(v)
 
+
+
+class LifecycleManagerStandIn:
+    """What nav2_lifecycle_manager does at bring-up (``autostart: true``), through a Monitor's
+    node: ``configure`` every node in order, then ``activate`` every node, aborting the whole
+    bring-up at the first transition that fails (as Nav2's manager does, leaving the rest
+    untouched); after each activate it waits ``bond_timeout`` / 2 for the node's bond
+    heartbeats on ``bond`` (id = node name), as the manager's bond does, and counts a node it
+    does not hear as a failed bring-up. ``bond_timeout`` 0: no bonds (the manager's switch)."""
+
+    def __init__(self, monitor: "Monitor", node_names, bond_timeout: float = 4.0,
+                 transition_timeout: float = 60.0):
+        self.mon = monitor
+        self.names = list(node_names)
+        self.bond_timeout = float(bond_timeout)
+        self.timeout = float(transition_timeout)
+        self.heard = {}  # bond id -> monotonic time of its last active heartbeat
+        self.log = []  # (node, transition, result) in the order sent
+        if self.bond_timeout > 0:
+            from bond.msg import Status  # optional: built into the venv by scripts/build_msgs.py
+
+            qos = QoSProfile(depth=5, reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
+            self._sub = monitor.node.create_subscription(Status, "bond", self._on_bond, qos)
+
+    def _on_bond(self, msg) -> None:
+        if msg.active:
+            with self.mon.lock:
+                self.heard[msg.id] = time.monotonic()
+
+    def bring_up(self) -> tuple:
+        """(True, "") when every node is active (and bonded), else (False, why) at the first
+        failure; ``log`` holds every transition sent."""
+        for transition in ("configure", "activate"):
+            for name in self.names:
+                sent = time.monotonic()
+                ok = self.mon.lifecycle(name, transition, timeout=self.timeout)
+                self.log.append((name, transition, ok))
+                if not ok:
+                    return False, f"{transition} of {name} failed ({ok}): bring-up aborted"
+                if transition == "activate" and self.bond_timeout > 0:
+                    if not self.mon.wait_for(lambda n=name: self.heard.get(n, 0.0) >= sent,
+                                             self.bond_timeout / 2):
+                        return False, (f"{name} unable to be reached by bond within "
+                                       f"{self.bond_timeout / 2:g} s: bring-up aborted")
+        return True, ""

@@ -452,7 +452,7 @@ class PlanningContext:
         """False only when no path can exist: the goal region is not connected to the start
         through cells that the robot fits at some yaw (a relaxation of the C-space, so True
         does not promise a path). Tells "no path" (NO_VALID_PATH) from "none found in time"."""
-        from metareason_ros.core.world.relaxed import (relaxed_distance)  # lazy: pulls numba (~0.25 s)
+        from metareason_ros.core.world.relaxed import relaxed_distance  # lazy: pulls numba (~0.25 s)
 
         cs = self.cspace
         passable = cs.passable().astype(np.uint8)
@@ -800,11 +800,12 @@ class _Run:
                           True, seconds, **extra)
 
     def _controller_path(self, path):
-        """The verified path made dense and ending exactly at the goal (RunConfig), checked
-        again with the exact footprint; None when the last stretch to the goal collides."""
+        """The verified path made dense and ending exactly at the goal (RunConfig); None when
+        the added last stretch to the goal collides. That stretch is checked as the planner's
+        own motions are (``CSpaceMap.stretch_free``)."""
         if self.cfg.exact_goal:
             path = with_goal(path, self.goal)
-            if not self.ctx.cspace.path_free(path[-2:]):
+            if len(path) >= 2 and not self.ctx.cspace.stretch_free(path[-2], path[-1]):
                 return None
         if self.cfg.path_resolution > 0:
             path = densify(path, self.cfg.path_resolution)

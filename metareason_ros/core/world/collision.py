@@ -208,6 +208,7 @@ class CSpaceMap:
             mode = "band" if ws.width * ws.height * n_yaw > BAND_MODE_STATES else "cube"
         if mode not in ("cube", "band"):
             raise ValueError(f"mode must be 'auto', 'cube' or 'band', got {mode!r}")
+        check_margin(margin)
         geo = _cached_masks(robot, ws.resolution, n_yaw, sub_angles, margin)
         occ = np.ascontiguousarray(ws.occupied, dtype=np.uint8)
         if mode == "cube":
@@ -325,6 +326,12 @@ class CSpaceMap:
                                          self.origin_y, 1.0 / self.resolution, self.margin,
                                          self.radius, self.motion_step, *a, *b) > 0
 
+    def stretch_free(self, a, b) -> bool:
+        """A stretch a returned path adds (the last one to an exact goal): as strict as the
+        planner's own motions (``motion_free``: grown footprint, bounded steps), and free under
+        the exact check of the true footprint at its samples (``path_free``)."""
+        return self.motion_free(a, b) and self.path_free(np.array([a, b], dtype=float))
+
     def kernel_args(self) -> tuple:
         """(cmap, occupied, footprint, origin_x, origin_y, 1 / resolution, margin, radius,
         motion_step): the leading arguments of the compiled motion and search kernels."""
@@ -339,6 +346,20 @@ class CSpaceMap:
         return bool(_kernels()["path_exact_free"](self.occupied, self.footprint, self.origin_x,
                                                    self.origin_y, 1.0 / self.resolution,
                                                    self.radius, poses, step))
+
+
+def check_margin(margin) -> float:
+    """The planning margin in cells, or ValueError: it must be finite and > 0 (motions are
+    checked at steps of 2 x margin cells, so 0 would never end; below 0 the grown footprint
+    would shrink and accept motions through walls)."""
+    try:
+        m = float(margin)
+    except (TypeError, ValueError):
+        m = math.nan
+    if not (math.isfinite(m) and 0.0 < m <= 4.0):
+        raise ValueError(f"margin: {margin!r} cells must be a number in (0, 4] (the default "
+                         "0.25 grows the footprint by a quarter cell)")
+    return m
 
 
 def _row_prefix(occ: np.ndarray, R: int) -> np.ndarray:

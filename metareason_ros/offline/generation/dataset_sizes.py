@@ -3,7 +3,8 @@
 (the content-hash split every model and evaluation share), against 1,000 / 250 / 50. JSON out,
 one line per distribution on stderr. Works on a dataset that is still growing.
 
-    .venv/bin/python scripts/dataset_sizes.py [--data data/published] [--envs forest,maze]
+    .venv/bin/python -m metareason_ros.offline.generation.dataset_sizes [--data data/published] \\
+        [--envs forest,maze]
 
 Exit status 0 when every listed distribution meets all three targets, 1 otherwise (a growth
 driver can loop on it).
@@ -15,8 +16,8 @@ import sys
 
 import numpy as np
 
-from metareason_ros.cli.reproduce import TRAINING_ENVS
 from metareason_ros.offline.generation.datasets import load_dataset
+from metareason_ros.offline.generation.distributions import TRAINING_DISTRIBUTIONS
 
 TARGETS = {"training_profiles": 1000, "held_out_profiles": 250, "held_out_workspaces": 50}
 
@@ -39,11 +40,12 @@ def sizes(path: str) -> dict:
     return out
 
 
-def main() -> int:
+def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", default="data/published", help="dataset root (one dir per env)")
-    ap.add_argument("--envs", default=",".join(TRAINING_ENVS), help="comma-separated envs")
-    args = ap.parse_args()
+    ap.add_argument("--envs", default=",".join(TRAINING_DISTRIBUTIONS),
+                    help="comma-separated envs")
+    args = ap.parse_args(argv)
     result = {"targets": TARGETS, "distributions": {}}
     for env in [e for e in args.envs.split(",") if e]:
         path = os.path.join(args.data, env)

@@ -3,8 +3,9 @@ the process CPU time read at every profile step, and non-negative least squares 
 on the counters, in ratio space and with a level of its own per run: the clock must stay
 proportional to CPU time as a run goes on (at every budget), not be right on average.
 
-    .venv/bin/python scripts/fit_work_model.py --planner LazyPRMstar [--time 8] [--problems 8]
-        [--terms live_search removals] [--trace-on EARLIER_FIT.json] > fit.json
+    .venv/bin/python -m metareason_ros.offline.generation.fit_work_model --planner LazyPRMstar
+        [--time 8] [--problems 8] [--terms live_search removals] [--trace-on EARLIER_FIT.json]
+        > fit.json
 
 A clock whose events depend on the clock itself (PRM*'s slices end every 5 ms of it) is fitted
 in rounds: ``--trace-on`` runs the traces on the clock of an earlier fit's coefficients.
@@ -15,15 +16,17 @@ clock` then measures on other seeds). Run it on an otherwise idle machine: CPU t
 load runs high.
 """
 import argparse
+import dataclasses
 import json
 import sys
 import time
 
 import numpy as np
+from scipy.optimize import nnls
 
+from metareason_ros.core.planning.planner import (WORK_MODEL, WORK_MODELS, PlannerSpec,
+                                                  PlanningContext, RunConfig, work_model)
 from metareason_ros.offline.generation import distributions
-from metareason_ros.core.planning.planner import (WORK_MODEL, PlannerSpec, PlanningContext,
-                                                  RunConfig, work_model)
 
 # the distributions and seeds of the fit; `metareason bench clock` measures on its own problems
 PROBLEMS = (("two_passages", 101), ("forest", 101), ("maze", 101), ("bugtrap", 101),
@@ -51,8 +54,6 @@ def fit(runs: list, terms: tuple, rounds: int = 20) -> np.ndarray:
     a_run (a map that costs more per unit of work everywhere), the shape must be shared, since
     the clock's duty is to stay proportional to CPU time as a run goes on. Alternates NNLS for c
     (in ratio space) with the closed-form a_run; c is scaled so that the median a_run is 1."""
-    from scipy.optimize import nnls
-
     Xs, ys = [], []
     for run in runs:
         rows = [r for r in run["rows"] if r["cpu"] > 0.05]  # the first steps: set-up noise
@@ -71,10 +72,6 @@ def fit(runs: list, terms: tuple, rounds: int = 20) -> np.ndarray:
 
 def _register_fit(planner: str, base: str, path: str) -> str:
     """Register the clock of an earlier fit (this process only) and return its name."""
-    import dataclasses
-
-    from metareason_ros.core.planning.planner import WORK_MODELS
-
     with open(path) as f:
         coef = json.load(f)["coefficients"]
     field = {"states": "per_state", "iterations": "per_iteration", "growth": "per_growth",
@@ -87,7 +84,7 @@ def _register_fit(planner: str, base: str, path: str) -> str:
     return "earlier-fit"
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--planner", default="LazyPRMstar")
     ap.add_argument("--time", type=float, default=8.0, help="work-clock seconds per run")
@@ -99,7 +96,7 @@ def main() -> None:
     ap.add_argument("--trace-on", default=None, metavar="FIT_JSON",
                     help="run the traces on the clock of this earlier fit's coefficients "
                          "(the planner's; the exponent and other planners from --model)")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     if args.trace_on:
         args.model = _register_fit(args.planner, args.model, args.trace_on)
     runs = []

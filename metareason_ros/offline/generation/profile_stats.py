@@ -1,6 +1,7 @@
 """Do the recorded profiles follow the planner or a schedule? Per dataset and planner.
 
-    .venv/bin/python scripts/profile_stats.py data/published/{two_passages,forest,maze,bugtrap,rooms}
+    .venv/bin/python -m metareason_ros.offline.generation.profile_stats \\
+        data/published/{two_passages,forest,maze,bugtrap,rooms}
 
 For the runs as `load_dataset` reads them (a planner's complete rerun replaces its original
 runs): the share of improvements that fall on multiples of 16 steps (chance: 1/16), and the
@@ -31,11 +32,11 @@ def stats(ds) -> dict:
     return out
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("data", nargs="+")
     ap.add_argument("--original", action="store_true", help="ignore reruns")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     out = {}
     for path in args.data:
         if args.original:

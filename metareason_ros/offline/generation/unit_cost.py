@@ -3,7 +3,8 @@ each reference run, one profile run per planner (process seconds, JSON out). It 
 larger dataset costs and which part to shrink: the references are paid once per workspace, the
 profile runs once per run.
 
-    .venv/bin/python scripts/unit_cost.py [--data data/published/forest] [--index 400]
+    .venv/bin/python -m metareason_ros.offline.generation.unit_cost \\
+        [--data data/published/forest] [--index 400]
 
 The dataset's own spec is used (its references, running time and clock); ``--index`` picks a
 workspace the dataset does not hold yet, so nothing is written.
@@ -12,18 +13,18 @@ import argparse
 import json
 import time
 
+from metareason_ros.core.planning.planner import PlannerSpec, PlanningContext
 from metareason_ros.offline.generation import distributions
 from metareason_ros.offline.generation.datasets import (GenerateSpec, derive_seed,
                                                         profile_run_config, read_manifest,
                                                         reference_run_config)
-from metareason_ros.core.planning.planner import PlannerSpec, PlanningContext
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--data", default="data/published/forest", help="a dataset directory")
     ap.add_argument("--index", type=int, default=400, help="workspace index to plan")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     spec = GenerateSpec.from_dict(read_manifest(args.data)["spec"])
     out = {"data": args.data, "index": args.index}
 

@@ -1,6 +1,6 @@
 """The reference optimum against long sampling runs, per distribution (resumable JSON report).
 
-    .venv/bin/python scripts/check_optimum.py --per-env 50 --time 20 --clock cpu \
+    .venv/bin/python -m metareason_ros.offline.optimum.check --per-env 50 --time 20 --clock cpu \
         --planners BITstar RRTstar --seeds 1 --jobs 2 --out reports/optimum_check.json
 
 For workspaces drawn evenly from each published dataset (and the bundled sample map with its
@@ -25,11 +25,16 @@ import statistics
 import time
 
 import numpy as np
+import yaml
 
+from metareason_ros.core.planning.planner import PlannerSpec, PlanningContext, RunConfig
 from metareason_ros.core.process_pool import pool_map
+from metareason_ros.core.world.workspace import Workspace
+from metareason_ros.data import SAMPLE_MAP
 from metareason_ros.offline.generation.datasets import dataset_robot, load_dataset
 from metareason_ros.offline.optimum.lattice import METHOD, lattice_optimum
-from metareason_ros.core.planning.planner import PlannerSpec, PlanningContext, RunConfig
+
+MODULE = "metareason_ros.offline.optimum.check"  # run as python -m MODULE
 
 ENVS = ("two_passages", "forest", "maze", "bugtrap", "rooms")
 
@@ -45,10 +50,6 @@ def _problem_ids(data_dir, per_env):
 
 def _problem(data_dir, env, k):
     """(workspace, start, goal, robot, stored optimum) of one problem."""
-    from metareason_ros.core.world.workspace import Workspace
-    from metareason_ros.data import SAMPLE_MAP
-    import yaml
-
     if env == "sample_map":
         with open(SAMPLE_MAP, encoding="utf-8") as f:
             meta = yaml.safe_load(f)
@@ -197,7 +198,7 @@ def markdown(report: dict) -> str:
 def _write(path, args, entries, started, previous=None, mode="relattice"):
     """The report; with ``previous`` (a --relattice or --summarise call) the long runs'
     settings stay its."""
-    command = "scripts/check_optimum.py " + " ".join(
+    command = f"python -m {MODULE} " + " ".join(
         f"--{k.replace('_', '-')} " + (" ".join(map(str, v)) if isinstance(v, list) else str(v))
         for k, v in vars(args).items() if k not in ("relattice", "summarise"))
     report = {"command": command, "date": time.strftime("%Y-%m-%d"),
@@ -221,7 +222,7 @@ def _write(path, args, entries, started, previous=None, mode="relattice"):
         os.replace(tmp, name)
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", default="data/published", help="published datasets directory")
     ap.add_argument("--per-env", type=int, default=10, help="workspaces per distribution")
@@ -237,7 +238,7 @@ def main() -> None:
                     help="only rewrite --out's summary with the optima the datasets store "
                          "now (and their sampling costs); no search")
     ap.add_argument("--out", default="reports/optimum_check.json")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     started = time.monotonic()
     done, previous = {}, None
     if os.path.exists(args.out):

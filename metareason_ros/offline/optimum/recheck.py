@@ -1,6 +1,6 @@
 """Plan one dataset workspace again with longer reference runs, to judge its stored optimum.
 
-    .venv/bin/python scripts/recheck_reference.py data/published/two_passages 42 \
+    .venv/bin/python -m metareason_ros.offline.optimum.recheck data/published/two_passages 42 \
         --planner BITstar --time 8 --seeds 1 2
 
 Prints the stored reference runs and best-known optimum, then the cost of each new run (work
@@ -10,18 +10,18 @@ the best route (the label is an upper bound, not the optimum); the dataset is no
 import argparse
 import json
 
-from metareason_ros.offline.generation.datasets import dataset_robot, load_dataset
 from metareason_ros.core.planning.planner import PlannerSpec, PlanningContext, RunConfig
+from metareason_ros.offline.generation.datasets import dataset_robot, load_dataset
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("dataset", help="dataset directory")
     ap.add_argument("workspace", type=int, help="workspace id")
     ap.add_argument("--planner", default="BITstar", help="OMPL planner (default: BITstar)")
     ap.add_argument("--time", type=float, default=8.0, help="seconds per run (work clock)")
     ap.add_argument("--seeds", type=int, nargs="+", default=[1, 2], help="OMPL seeds")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     ds = load_dataset(args.dataset)
     if args.workspace not in ds.workspaces:
         raise SystemExit(f"workspace: {args.workspace} is not in {args.dataset} "

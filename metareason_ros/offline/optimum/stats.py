@@ -1,6 +1,7 @@
 """How the stored optima of the published datasets were obtained and how often runs beat them.
 
-    .venv/bin/python scripts/optimum_stats.py data/published/{two_passages,forest,maze,bugtrap,rooms}
+    .venv/bin/python -m metareason_ros.offline.optimum.stats \\
+        data/published/{two_passages,forest,maze,bugtrap,rooms}
 
 Per dataset (and planner): the lattice method the stored optima come from, what each method
 searched, how the stored optimum moved where a newer method replaced an older one, the share of
@@ -16,11 +17,12 @@ import json
 
 import numpy as np
 
-W = (0.8, 0.6, 0.4, 0.2)
-
+from metareason_ros.core.planning.profile import normalised_time, quality, utility
 from metareason_ros.offline.generation.datasets import (combined_optimum, load_dataset,
                                                         read_manifest, read_optima,
                                                         searched_optima)
+
+W = (0.8, 0.6, 0.4, 0.2)
 
 
 def method_change(path: str, ws: dict) -> dict:
@@ -68,7 +70,6 @@ def stats(path: str) -> dict:
     stored = np.array([ws[i]["reference_optimum"] for i in ds.workspace_id])
     sampling = np.array([ws[i].get("sampling_optimum", ws[i]["reference_optimum"])
                          for i in ds.workspace_id])
-    from metareason_ros.core.planning.profile import normalised_time, quality, utility
 
     def oracle_u(mask, optimum):
         q = quality(ds.costs[mask], ds.costs[mask, 0], optimum)
@@ -89,10 +90,10 @@ def stats(path: str) -> dict:
     return out
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("data", nargs="+")
-    args = ap.parse_args()
+    args = ap.parse_args(argv)
     print(json.dumps({p: stats(p) for p in args.data}, indent=1))
 
 

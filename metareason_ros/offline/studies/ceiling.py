@@ -14,8 +14,9 @@ target the data do not allow:
 Everything is scored like `metareason evaluate` (held-out workspaces, the CNN's q, G against the
 shipped fixed time). Writes JSON and a Markdown table:
 
-    .venv/bin/python scripts/ceiling.py --data data/published/{two_passages,forest,maze,bugtrap,rooms} \\
-        --models models --out reports/ceiling
+    .venv/bin/python -m metareason_ros.offline.studies.ceiling \\
+        --data data/published/{two_passages,forest,maze,bugtrap,rooms} --models models \\
+        --out reports/ceiling
 """
 from __future__ import annotations
 
@@ -28,11 +29,13 @@ import time
 
 import numpy as np
 
-from metareason_ros.offline.reports import finite
-from metareason_ros.offline.evaluation.scoring import evaluate, summarise
-from metareason_ros.offline.training.profilesets import load_many
 from metareason_ros.core.policies.registry import load_policy_for
+from metareason_ros.offline.evaluation.scoring import evaluate, summarise
+from metareason_ros.offline.reports import finite
 from metareason_ros.offline.training.policy_training import train_method
+from metareason_ros.offline.training.profilesets import load_many
+
+MODULE = "metareason_ros.offline.studies.ceiling"  # run as python -m MODULE
 
 WS = (0.8, 0.6, 0.4, 0.2)
 SHIPPED = ("fixed_time", "best_fixed_time", "model_based", "dos")
@@ -107,7 +110,7 @@ def main(argv=None) -> int:
     os.makedirs(os.path.dirname(os.path.abspath(args.out)), exist_ok=True)
     with open(args.out + ".json", "w", encoding="utf-8") as f:
         # a cell whose oracle equals its fixed time has no G: null, so the JSON stays standard
-        json.dump(finite({"command": " ".join(["scripts/ceiling.py"] + (argv or sys.argv[1:])),
+        json.dump(finite({"command": " ".join(["python -m", MODULE] + (argv or sys.argv[1:])),
                           "results": results, "summary": summary}), f, indent=1, default=float,
                   allow_nan=False)
     table = markdown(results, columns)

@@ -4,8 +4,9 @@ Reads the two `metareason evaluate --json` files `scripts/budget_models.sh` writ
 per (planner, w) cell and on the mean over cells, each set's mean utility of a method and its G
 against the 5 s set's fixed time (the same oracle, the same test profiles), as markdown and JSON.
 
-    .venv/bin/python scripts/compare_budget_sets.py reports/budget5_models_5s.json \\
-        reports/budget5_models_1s.json --methods dos model_based --json reports/budget5_models.json
+    .venv/bin/python -m metareason_ros.offline.studies.compare_budget_sets \\
+        reports/budget5_models_5s.json reports/budget5_models_1s.json --methods dos model_based \\
+        --json reports/budget5_models.json
 """
 import argparse
 import json

@@ -45,12 +45,13 @@ valid if its inputs are, and never costs more than the best input (up to roundin
 The comparison (does it pay?): the hybrid's gain next to what 0.1 s more planning gains late
 in the run: the relative improvement of the pool's best path from the 50% to the 100%
 checkpoint of these same runs, per 0.1 s, and the datasets' best-of-k profiles
-(``evaluation.parallel.at_instances``) in their last 0.1 s (the datasets' work clock).
+(``offline.studies.instances.at_instances``) in their last 0.1 s (the datasets' work clock).
 ``worth_s``: how many seconds of that late planning the hybrid's mean gain equals; it pays
 when that is well above its CPU seconds. ``dU``: U = w q - (1 - w) t gained, q with the
 pool's first cost as worst and the stored optimum, t the hybridization's CPU s / running time.
 
-    PYTHONPATH=. .venv/bin/python scripts/hybridization_study.py --out reports/hybridization.json
+    .venv/bin/python -m metareason_ros.offline.studies.hybridization \\
+        --out reports/hybridization.json
 """
 from __future__ import annotations
 
@@ -65,19 +66,21 @@ import shlex
 import subprocess
 import sys
 import time
+from importlib.metadata import PackageNotFoundError, version
 
 import numpy as np
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-if ROOT not in sys.path:
-    sys.path.insert(0, ROOT)
-
-from metareason_ros.offline.generation.datasets import (GenerateSpec, dataset_robot,  # noqa: E402
-                                               derive_seed, load_dataset)
-from metareason_ros.core.planning import planner as planning  # noqa: E402
-from metareason_ros.core.planning.planner import (ANYTIME_PLANNERS, PlannerSpec,  # noqa: E402
+from metareason_ros.core.planning import planner as planning
+from metareason_ros.core.planning.planner import (ANYTIME_PLANNERS, PlannerSpec,
                                                   PlanningContext, RunConfig, default_params)
-from metareason_ros.core.planning.profile import quality  # noqa: E402
+from metareason_ros.core.planning.profile import quality
+from metareason_ros.offline.generation.datasets import (GenerateSpec, dataset_robot,
+                                                        derive_seed, load_dataset)
+from metareason_ros.offline.studies.instances import at_instances
+
+MODULE = "metareason_ros.offline.studies.hybridization"  # run as python -m MODULE
+# the repository root (git commit, default data and report paths): three folders above this file
+ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "..", ".."))
 
 VARIANTS = {"parallelplan": (False, False), "dense": (True, False),
             "dense_gaps": (True, True)}  # name: (interpolate, matchAcrossGaps)
@@ -102,7 +105,7 @@ def select_workspaces(ds, n: int, seed: int) -> list:
 def make_planner(ctx: PlanningContext, spec: PlannerSpec, pdef):
     """The OMPL planner of ``spec`` on ``pdef`` with the product's parameters (default_params
     for the map, then the spec's), set up; as PlanningContext.plan makes it."""
-    from metareason_ros.core.planning._ompl import og
+    from metareason_ros.core.planning._ompl import og  # lazy: pulls ompl
 
     pl = getattr(og, spec.name)(ctx.si)
     params = pl.params()
@@ -116,7 +119,7 @@ def make_planner(ctx: PlanningContext, spec: PlannerSpec, pdef):
 
 
 def _seed_ompl(seed: int) -> None:
-    from metareason_ros.core.planning._ompl import ou
+    from metareason_ros.core.planning._ompl import ou  # lazy: pulls ompl
 
     ou.setLogLevel(ou.LOG_NONE)  # "re-seeding will not lead to deterministic sampling"
     ou.RNG.setSeed(int(seed) & 0x7FFFFFFF or 1)
@@ -131,7 +134,7 @@ def run_instance(ctx: PlanningContext, start, goal, spec: PlannerSpec, seed: int
     CPU seconds in slices ending at ``checkpoints`` (fractions). Returns the best path (an
     ``og.PathGeometric`` copy, or None) and its cost at each checkpoint, the first solution's
     cost and CPU seconds, and the instance's CPU seconds in all."""
-    from metareason_ros.core.planning._ompl import ob, og
+    from metareason_ros.core.planning._ompl import ob, og  # lazy: pulls ompl
 
     tol = RunConfig().goal_tolerance if goal_tolerance is None else goal_tolerance
     ctx.check_pose(start, "start")
@@ -193,7 +196,7 @@ def _dense(si, path, step: float) -> tuple:
     product's motion check samples a footprint grown by a margin at fixed fractions of a
     motion, so a sub-motion of a checked motion may fail it (its samples fall elsewhere; the
     exact check still passes), and an unchecked edge would void the hybrid's validity."""
-    from metareason_ros.core.planning._ompl import ob, og
+    from metareason_ros.core.planning._ompl import ob, og  # lazy: pulls ompl
 
     space = si.getStateSpace()
     out = og.PathGeometric(si)
@@ -220,7 +223,7 @@ def hybridize(si, paths, dense_step: float = 0.0, match_across_gaps: bool = Fals
     """The hybrid of ``paths`` (og.PathGeometric of ``si``): its path (a copy), cost (length),
     the CPU seconds of preparing and recording the inputs and computing it, the connection
     attempts OMPL reports, and (dense) how many segments had to stay whole (``_dense``)."""
-    from metareason_ros.core.planning._ompl import og, ou
+    from metareason_ros.core.planning._ompl import og, ou  # lazy: pulls ompl
 
     clock = time.process_time
     t0 = clock()
@@ -255,7 +258,7 @@ def simplify(si, path, budget: float) -> dict:
     ``PathSimplifier.simplify``), on a copy, for at most ``budget`` CPU seconds: the baseline
     that needs no second path. Its steps (vertex removal, shortcuts, B-spline averaging of
     corners, each kept only where the motions check) do not lengthen a path."""
-    from metareason_ros.core.planning._ompl import ob, og
+    from metareason_ros.core.planning._ompl import ob, og  # lazy: pulls ompl
 
     clock = time.process_time
     t0 = clock()
@@ -453,8 +456,6 @@ def summarise(cases, running_time: float, ws=WS, dataset_gain: dict | None = Non
 def dataset_gains(ds, planners, ks, windows=((0.15, 0.25), (0.4, 0.5), (0.9, 1.0))) -> dict:
     """{planner: {k: {"a-b": mean relative improvement of the best-of-k profile from a to b
     seconds}}} from a dataset's profiles (every workspace; k = 1: the runs themselves)."""
-    from metareason_ros.offline.studies.instances import at_instances
-
     out: dict = {}
     dt = ds.running_time / ds.steps
     for p in planners:
@@ -501,8 +502,6 @@ def _clean(o):
 
 
 def machine() -> dict:
-    from importlib.metadata import PackageNotFoundError, version
-
     try:
         ompl_version = version("ompl")
     except PackageNotFoundError:
@@ -617,7 +616,7 @@ def parse_args(argv=None):
     if not all(0 < f <= 1 for f in args.checkpoints):
         ap.error("--checkpoints are fractions of the running time in (0, 1]")
     args.k = sorted(set(args.k))
-    args.argv = [sys.argv[0], *(sys.argv[1:] if argv is None else argv)]
+    args.argv = ["python", "-m", MODULE, *(sys.argv[1:] if argv is None else argv)]
     return args
 
 

@@ -25,7 +25,7 @@ shipped fixed time, best fixed time and DOS scored with q through the floored CN
 4. A rule that knows the map perfectly and nothing of the run: per test workspace, the best
    fixed time of the other seeds on that same workspace (``workspace_fixed_time@loo``).
 
-    .venv/bin/python scripts/stopping_analysis.py --out reports/stopping_analysis
+    .venv/bin/python -m metareason_ros.offline.studies.stopping --out reports/stopping_analysis
 
 Writes OUT.json and OUT.md.
 """
@@ -41,15 +41,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-
-from metareason_ros.offline.reports import finite  # noqa: E402
-from metareason_ros.offline.evaluation.scoring import evaluate, summarise  # noqa: E402
-from metareason_ros.offline.evaluation.variance import (variance_components,  # noqa: E402
-                                                     within_share_ci)
-from metareason_ros.core.planning.profile import features as profile_features  # noqa: E402
-from metareason_ros.core.policies.base import gain_ratio, levels_of  # noqa: E402
+from metareason_ros.core.normalise.named import load_normaliser
+from metareason_ros.core.normalise.normalisers import fill_routes
+from metareason_ros.core.planning.profile import features as profile_features
+from metareason_ros.core.policies.base import gain_ratio, levels_of
+from metareason_ros.core.policies.registry import load_policy_for
+from metareason_ros.offline.evaluation.scoring import evaluate, summarise
+from metareason_ros.offline.evaluation.variance import variance_components, within_share_ci
+from metareason_ros.offline.generation.datasets import (ProfileDataset, dataset_robot,
+                                                        load_dataset)
+from metareason_ros.offline.reports import finite
+from metareason_ros.offline.training.profilesets import held_out_rows, load_many, profile_set
 
 WS = (0.8, 0.6, 0.4, 0.2)
 ENVS = ("two_passages", "forest", "maze", "bugtrap", "rooms")
@@ -144,6 +146,7 @@ THREADS = [1]  # LightGBM's threads, set from --threads
 
 
 def _fit(cfg: TreeConfig, X, y, sw, seed: int):
+    # lightgbm: an optional dependency (requirements-analysis.txt), imported only to fit
     import lightgbm as lgb
 
     params = {"objective": "regression", "num_leaves": cfg.max_leaf_nodes,
@@ -263,12 +266,6 @@ def seen_through(args, test):
     """The test profiles as the shipped policies see them in Table III: q through the named
     normaliser (the floored CNN), predicted for the held-out workspaces only (their footprint
     routes: about 3 s of one core each, kept in the route store)."""
-    from metareason_ros.offline.generation.datasets import (ProfileDataset, dataset_robot,
-                                                            load_dataset)
-    from metareason_ros.core.normalise.named import load_normaliser
-    from metareason_ros.core.normalise.normalisers import fill_routes
-    from metareason_ros.offline.training.profilesets import held_out_rows, profile_set
-
     ds = ProfileDataset.concat([load_dataset(p) for p in args.data])
     held = held_out_rows(ds)
     wids = set(np.asarray(ds.workspace_id)[held].tolist()) & set(test.workspace_id.tolist())
@@ -289,9 +286,6 @@ def seen_through(args, test):
 def study(args, planner: str) -> dict:
     """Every figure of one planner: the ground-truth set trains the learner; the shipped
     policies are scored on the test profiles seen through the normaliser, as in Table III."""
-    from metareason_ros.offline.training.profilesets import load_many
-    from metareason_ros.core.policies.registry import load_policy_for
-
     t0 = time.monotonic()
     data = load_many(args.data, planner=planner, normaliser="ground_truth")
     train, test = data.subset(~data.held_out), data.subset(data.held_out)
@@ -444,7 +438,7 @@ def main(argv=None) -> int:
     for f in args.fractions:
         if not 0 < f < 1:
             raise ValueError(f"--fractions: each share must lie strictly between 0 and 1, got {f}")
-    try:
+    try:  # lightgbm: an optional dependency (requirements-analysis.txt), checked up front
         import lightgbm
     except ImportError as exc:
         raise SystemExit(f"stopping_analysis: {exc}; install the analysis dependencies: "
@@ -469,7 +463,7 @@ def main(argv=None) -> int:
     mean_u = {c: float(np.mean([rows[c]["mean"] for per_w in cells.values()
                                 for rows in per_w.values()])) for c in cols + ["fixed_time",
                                                                                "oracle"]}
-    res = {"command": " ".join([".venv/bin/python scripts/stopping_analysis.py"]
+    res = {"command": " ".join([".venv/bin/python -m metareason_ros.offline.studies.stopping"]
                                + (sys.argv[1:] if argv is None else list(argv))),
            "machine": f"{os.cpu_count()}-core {platform.machine()} VM",
            "date": time.strftime("%Y-%m-%d"), "seconds": round(time.monotonic() - t0, 1),

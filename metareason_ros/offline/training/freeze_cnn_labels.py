@@ -1,6 +1,6 @@
 """Freeze the labels the shipped CNN was trained and scored on (test/data/cnn_held_out_labels.json).
 
-    .venv/bin/python scripts/freeze_cnn_labels.py [MODELS_DIR]
+    .venv/bin/python -m metareason_ros.offline.training.freeze_cnn_labels [MODELS_DIR]
 
 Run after `metareason reproduce --models-out models` retrains the CNN: for every distribution of
 the CNN's training data, the held-out problems (datasets.is_held_out) with the label the CNN
@@ -8,17 +8,22 @@ learned (best_known_optimum: the lattice optimum, the reference runs and every r
 cost). test_shipped_models.py checks the shipped CNN's stated held-out accuracy against them, so
 a later relabelling of the datasets does not silently change what that test measures.
 """
+import argparse
 import json
 import os
-import sys
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+from metareason_ros.offline.generation.datasets import is_held_out, load_dataset
+
+# the repository root (models/, the datasets, test/data/): three folders above this file
+ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", "..", ".."))
 
 
-def main() -> None:
-    from metareason_ros.offline.generation.datasets import is_held_out, load_dataset
-
-    models = sys.argv[1] if len(sys.argv) > 1 else os.path.join(ROOT, "models")
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("models", nargs="?", default=os.path.join(ROOT, "models"),
+                    help="the models folder whose normaliser/cnn.json names the CNN's data "
+                         "(default: the repository's models/)")
+    models = ap.parse_args(argv).models
     with open(os.path.join(models, "normaliser", "cnn.json"), encoding="utf-8") as f:
         manifest = json.load(f)
     out = {}
