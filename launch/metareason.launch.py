@@ -14,12 +14,14 @@ Parameters come from config/metareason.yaml (installed under share/metareason_ro
 override it. With ``map:=FILE`` a
 nav2_map_server map_server (and its lifecycle manager) publishes FILE on ``map``; without it the
 nodes wait for the robot's own map on ``map`` (or an image on ``map_image``). With
-``managed:=true`` both nodes start unconfigured (autostart false) and one nav2_lifecycle_manager
+``managed:=true`` both nodes start unconfigured (autostart_node false) and one nav2_lifecycle_manager
 brings up map_server (with map:=), planner_node and metareasoner_node in that order: a manager
 of their own, not Nav2's lifecycle_manager_navigation, with bond_timeout 0.0 where the bond
 interface is not built (then these nodes send no heartbeats; see docs/ros.md). With
 ``costmap:=true`` both nodes read Nav2's global costmap: ``map`` remapped onto
-``global_costmap/costmap`` and ``map_kind: costmap``.
+``global_costmap/costmap`` (``map_updates`` onto its ``costmap_updates``) and ``map_kind:
+costmap``. With ``planner_server:=true`` the planner runs as Nav2's planner_server
+(planner_server_mode: Nav2's names and nav2_msgs' types; docs/ros.md).
 """
 import os
 

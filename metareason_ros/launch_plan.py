@@ -21,8 +21,11 @@ LAUNCH_ARGUMENTS = (
                       "the params file's)"),
     ("log_level", "info", "log level of both nodes"),
     ("managed", "false", "true: a nav2_lifecycle_manager of their own brings the nodes up "
-                         "(autostart false)"),
-    ("costmap", "false", "true: plan on Nav2's global_costmap/costmap (map_kind costmap)"),
+                         "(autostart_node false)"),
+    ("costmap", "false", "true: plan on Nav2's global_costmap/costmap and its "
+                         "costmap_updates (map_kind costmap)"),
+    ("planner_server", "false", "true: run planner_node as Nav2's planner_server "
+                                "(planner_server_mode: Nav2's names and nav2_msgs types)"),
 )
 
 
@@ -72,8 +75,11 @@ def node_specs(args: dict, *, bond_available: bool) -> list:
                       ("map_updates", "global_costmap/costmap_updates")]
     common = {"namespace": a["namespace"], "remappings": remappings,
               "arguments": ["--ros-args", "--log-level", a["log_level"]]}
+    planner_name = "planner_node"
+    if _true(a["planner_server"]):
+        planner_name, planner["planner_server_mode"] = "planner_server", True
     specs = [
-        {"package": "metareason_ros", "executable": "planner_node", "name": "planner_node",
+        {"package": "metareason_ros", "executable": "planner_node", "name": planner_name,
          "parameters": [a["params_file"], planner], **common},
         {"package": "metareason_ros", "executable": "metareasoner_node",
          "name": "metareasoner_node", "parameters": [a["params_file"], mr], **common},
@@ -85,7 +91,7 @@ def node_specs(args: dict, *, bond_available: bool) -> list:
                       "arguments": []})
     if managed or with_map:
         names = (["map_server"] if with_map else []) + \
-            (["planner_node", "metareasoner_node"] if managed else [])
+            ([planner_name, "metareasoner_node"] if managed else [])
         specs.append({"package": "nav2_lifecycle_manager", "executable": "lifecycle_manager",
                       "name": "lifecycle_manager_metareason", "namespace": a["namespace"],
                       "parameters": [{"autostart": True, "node_names": names,

@@ -13,7 +13,7 @@ outcome under `gate` (the entries of other sets stay).
 import argparse
 import sys
 
-from metareason_ros.cli.shipping import gate_in_place, record, ship
+from metareason_ros.offline.evaluation.shipping import gate_in_place, record, ship
 
 
 def main(argv=None) -> int:

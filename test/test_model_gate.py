@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from metareason_ros.offline.reports import dump_json, finite
-from metareason_ros.cli.shipping import gate_in_place, record, ship
+from metareason_ros.offline.evaluation.shipping import gate_in_place, record, ship
 from metareason_ros.offline.evaluation.gate import CellDiff, cell_diff, judge, judge_table3
 from metareason_ros.offline.evaluation.scoring import evaluate
 from metareason_ros.core.modelfiles import read_manifest
@@ -199,7 +199,8 @@ def test_only_gate_removes_the_refused_files_and_their_rows(profiles, tmp_path):
     """`metareason reproduce --only gate` on a shipped set and its evaluation: the refused file
     goes, Table III (JSON and report) loses its rows, which move apart (``not_shipped``), and
     every other method's figures and summary stay exactly those of the evaluation."""
-    from metareason_ros.cli.reproduce import gate_shipped, table3_markdown
+    from metareason_ros.offline.reports import table3_markdown
+    from metareason_ros.offline.reproduction import gate_shipped
     from metareason_ros.offline.evaluation.scoring import summarise
 
     train, test = profiles

@@ -4,7 +4,7 @@ below fixed time at its w: it runs it, says so once in its log and on its config
 import os
 import signal
 
-from metareason_ros.cli.shipping import gate_in_place
+from metareason_ros.offline.evaluation.shipping import gate_in_place
 from metareason_ros.core.policies.simple import FixedTimePolicy
 from metareason_ros.offline.training.synthetic_profiles import synthetic_profiles
 from metareason_ros.testing import harness

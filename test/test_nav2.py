@@ -109,17 +109,24 @@ class Nav2Stack:
                          for kind, p in (("planner", self.planner), ("mr", self.mr)))
 
     def publish_map_until_ready(self, node="planner_node"):
+        """Publish the map (volatile) until the planner has built it and the meta-reasoner has
+        it too (a volatile message reaches only the subscriptions matched when it is sent)."""
         t0 = time.monotonic()
         msg = conv.workspace_to_occupancy_grid(self.ws)
         deadline = t0 + STARTUP
+
+        def both():
+            return any(st.message.startswith("ready:")
+                       for _, st in self.mon.statuses(f"{node}: map", t0)) and \
+                any(st.message.startswith("received")
+                    for _, st in self.mon.statuses("metareasoner_node: map", t0))
+
         while time.monotonic() < deadline:
             msg.header.stamp = self.mon.node.get_clock().now().to_msg()
             self.volatile.publish(msg)
-            if self.mon.wait_for(lambda: any(
-                    st.message.startswith("ready:") for _, st in
-                    self.mon.statuses(f"{node}: map", t0)), 1.0):
+            if self.mon.wait_for(both, 1.0):
                 return
-        raise AssertionError("the planner never built the volatile map\n" + self.logs())
+        raise AssertionError("the nodes never took the volatile map\n" + self.logs())
 
     def close(self):
         codes = [harness.stop_node(p, signal.SIGINT) for p in (self.planner, self.mr)]

@@ -190,7 +190,7 @@ def test_launch_file_compiles_and_declares_every_argument_of_the_launch_plan():
     assert {"LAUNCH_ARGUMENTS", "node_specs", "DeclareLaunchArgument", "OpaqueFunction"} <= names
     funcs = {n.name for n in tree.body if isinstance(n, ast.FunctionDef)}
     assert "generate_launch_description" in funcs
-    assert len({a[0] for a in LAUNCH_ARGUMENTS}) == len(LAUNCH_ARGUMENTS) == 10
+    assert len({a[0] for a in LAUNCH_ARGUMENTS}) == len(LAUNCH_ARGUMENTS) == 11
 
 
 def _spec(specs, name):
@@ -235,6 +235,12 @@ def test_launch_plan_per_argument():
     lm = _spec(only_map, "lifecycle_manager_metareason")["parameters"][0]
     assert lm["node_names"] == ["map_server"] and lm["bond_timeout"] == 4.0
     assert _spec(only_map, "planner_node")["parameters"][1] == {"autostart_node": True}
+    nav2 = node_specs({"planner_server": "true", "managed": "true"}, bond_available=True)
+    assert [s["name"] for s in nav2] == ["planner_server", "metareasoner_node",
+                                         "lifecycle_manager_metareason"]
+    assert nav2[0]["parameters"][1] == {"autostart_node": False, "planner_server_mode": True}
+    assert _spec(nav2, "lifecycle_manager_metareason")["parameters"][0]["node_names"] == [
+        "planner_server", "metareasoner_node"]
     with pytest.raises(ValueError, match="unknown launch arguments"):
         node_specs({"nope": "1"}, bond_available=True)
     with pytest.raises(ValueError, match="footprint"):

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from metareason_ros.offline.generation.datasets import ProfileDataset, scoring_optimum
-from metareason_ros.core.models import instances_model_dir
 from metareason_ros.offline.studies.instances import (at_instances, best_of_k, draw_groups,
                                                      group_optimum, instance_groups, targets)
 
@@ -174,16 +173,6 @@ def test_at_instances_k1_is_the_dataset_and_k2_its_pairs():
         at_instances(bad, 2)
 
 
-def test_instances_model_dir(tmp_path):
-    (tmp_path / "instances" / "2" / "policies").mkdir(parents=True)
-    (tmp_path / "instances" / "4").mkdir(parents=True)  # no policies/: not a model set
-    assert instances_model_dir(str(tmp_path), 2) == str(tmp_path / "instances" / "2")
-    assert instances_model_dir(str(tmp_path), np.int64(2)) == str(tmp_path / "instances" / "2")
-    for k in (1, 3, 4, 0, -2, True, 2.0, "2"):
-        assert instances_model_dir(str(tmp_path), k) is None, k
-    assert instances_model_dir("", 2) is None
-
-
 def test_targets():
     s = {"mean_U": {"1": {"dos_shipped": 0.19, "fixed_time": 0.17},
                     "2": {"dos_shipped": 0.23, "fixed_time": 0.19}},
@@ -229,22 +218,17 @@ def test_train_opts_for_every_k_and_for_one_k():
         split_method_opts({2.0: {}})
 
 
-def test_instances_model_choice_falls_back_to_the_nearest_smaller_k(tmp_path):
-    from metareason_ros.core.models import instances_model_choice, instances_model_dirs
+def test_instances_model_dirs_lists_the_sets_by_k(tmp_path):
+    from metareason_ros.core.models import instances_model_dirs
 
     base = str(tmp_path)
-    assert instances_model_choice(base, 2) == (1, base)  # no sets: the single-run models
+    assert instances_model_dirs(base) == {}
     for k in ("2", "4"):
         (tmp_path / "instances" / k / "policies").mkdir(parents=True)
-    (tmp_path / "instances" / "x").mkdir()
-    assert sorted(instances_model_dirs(base)) == [2, 4]
-    assert instances_model_choice(base, 1) == (1, base)
-    assert instances_model_choice(base, 2) == (2, str(tmp_path / "instances" / "2"))
-    assert instances_model_choice(base, 3) == (2, str(tmp_path / "instances" / "2"))
-    assert instances_model_choice(base, 8) == (4, str(tmp_path / "instances" / "4"))
-    for bad in (0, -1, True, 2.5, "2"):
-        with pytest.raises(ValueError, match="number of planner instances"):
-            instances_model_choice(base, bad)
+    (tmp_path / "instances" / "x").mkdir()  # not a k
+    (tmp_path / "instances" / "3").mkdir()  # no policies/: not a set
+    assert instances_model_dirs(base) == {2: str(tmp_path / "instances" / "2"),
+                                          4: str(tmp_path / "instances" / "4")}
 
 
 def test_on_a_published_dataset_k1_is_its_runs_and_k2_never_worse():
@@ -285,7 +269,7 @@ def test_ship_writes_through_the_gate_and_only_what_beats_the_single_run_model(t
     import os
     import shutil
 
-    from metareason_ros.cli.parallel_study import ship
+    from metareason_ros.offline.studies.instances import ship_model_sets as ship
     from metareason_ros.core.modelfiles import read_manifest
 
     root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -242,7 +242,7 @@ def test_reproduce_reuses_the_committed_datasets():
 
     from metareason_ros.cli.generate import spec_from_args
     from metareason_ros.cli.main import build_parser
-    from metareason_ros.cli.reproduce import SIZES, generate_argv
+    from metareason_ros.offline.reproduction import SIZES, generate_argv
     from metareason_ros.offline.generation.datasets import read_manifest
 
     root = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data",

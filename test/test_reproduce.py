@@ -5,8 +5,8 @@ import os
 import subprocess
 import sys
 
-from metareason_ros.cli.reproduce import (EXPECTED_FILES, PREDICTOR_ENVS, SIZES, TRAINING_ENVS,
-                                          checks)
+from metareason_ros.offline.reproduction import (EXPECTED_FILES, PREDICTOR_ENVS, SIZES,
+                                                 TRAINING_ENVS, checks)
 from metareason_ros.offline.generation.datasets import read_manifest
 from metareason_ros.core.modelfiles import read_manifest as read_policy_manifest
 
@@ -121,7 +121,7 @@ def test_reproduce_quick_end_to_end(tmp_path):
         assert (models / "policies" / planner / "fixed_time.npz").is_file()
 
     # the Table III report reproduce writes from a JSON (--only gate) is evaluate's own
-    from metareason_ros.cli.reproduce import table3_markdown
+    from metareason_ros.offline.reports import table3_markdown
 
     ev = json.load(open(out / "table3.json"))
     assert table3_markdown(ev)[0] == (out / "table3.md").read_text()

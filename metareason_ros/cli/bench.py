@@ -28,7 +28,7 @@ def add_parser(sub) -> None:
     bp.set_defaults(func=run_planner_bench)
     # Other targets live beside their subsystem: module bench_<target> with add_parser(bsub).
     for target in ("generate", "policies", "normaliser", "ros", "clock", "map", "costmap",
-                   "instances"):
+                   "instances", "routes"):
         try:
             module = importlib.import_module(f"{__package__}.bench_{target}")
         except ModuleNotFoundError as exc:

@@ -21,6 +21,8 @@ Target: ``answer_s_p95 <= running_time + 0.5``.
 """
 from __future__ import annotations
 
+from metareason_ros.core import defaults
+
 import sys
 
 from metareason_ros.cli.common import emit_json
@@ -37,11 +39,11 @@ def add_parser(bsub) -> None:
                    help="goals sent while the costmap updates (default 20)")
     p.add_argument("--static-episodes", type=int, default=10,
                    help="goals sent first, on the first costmap alone: the baseline (default 10)")
-    p.add_argument("--running-time", type=float, default=1.0,
+    p.add_argument("--running-time", type=float, default=defaults.RUNNING_TIME,
                    help="seconds (default 1, the shipped models' budget)")
     p.add_argument("--steps", type=int, default=50, help="decision steps T (default 50)")
     p.add_argument("--rate", type=float, default=1.0, help="costmap messages per second")
-    p.add_argument("--planner", default="RRTstar")
+    p.add_argument("--planner", default=defaults.PLANNER)
     p.add_argument("--domain-id", type=int, default=None)
     p.add_argument("--out", default=None, help="also write the JSON to this file "
                    "(e.g. reports/bench_costmap.json)")

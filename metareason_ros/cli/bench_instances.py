@@ -11,6 +11,8 @@ so the CPU an instance needs per second of planning is measured, not guessed.
 """
 from __future__ import annotations
 
+from metareason_ros.core import defaults
+
 
 def add_parser(bsub) -> None:
     p = bsub.add_parser(
@@ -22,10 +24,10 @@ def add_parser(bsub) -> None:
                    "1 2)")
     p.add_argument("--requests", type=int, default=12, help="requests per k (default 12)")
     p.add_argument("--blocks", type=int, default=2, help="alternating blocks per k (default 2)")
-    p.add_argument("--planner", default="RRTstar")
+    p.add_argument("--planner", default=defaults.PLANNER)
     p.add_argument("--policy", default="dos")
-    p.add_argument("--w", type=float, default=0.8)
-    p.add_argument("--running-time", type=float, default=1.0)
+    p.add_argument("--w", type=float, default=defaults.W)
+    p.add_argument("--running-time", type=float, default=defaults.RUNNING_TIME)
     p.add_argument("--json", action="store_true", help="print JSON only (the default output)")
     p.add_argument("--out", default=None, help="also write the JSON to this file")
     p.set_defaults(func=run)

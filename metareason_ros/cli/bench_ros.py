@@ -18,6 +18,12 @@ time), so every episode has both continue decisions and one stop.
 """
 from __future__ import annotations
 
+from metareason_ros.core import defaults
+
+# a scenario setting of this command's own (its reports were made with it), not the planner's
+# default running time (core/defaults.py)
+SCENARIO_RUNNING_TIME = 2.0
+
 import sys
 
 from metareason_ros.cli.common import emit_json
@@ -31,9 +37,11 @@ def add_parser(bsub) -> None:
         formatter_class=__import__("argparse").RawDescriptionHelpFormatter)
     p.add_argument("--json", action="store_true", help="print JSON only (the default output)")
     p.add_argument("--episodes", type=int, default=10, help="planning requests (default 10)")
-    p.add_argument("--running-time", type=float, default=2.0, help="seconds (default 2)")
-    p.add_argument("--steps", type=int, default=200, help="decision steps T (default 200)")
-    p.add_argument("--planner", default="RRTstar")
+    p.add_argument("--running-time", type=float, default=SCENARIO_RUNNING_TIME,
+                   help="seconds (default 2: the benchmark's scenario)")
+    p.add_argument("--steps", type=int, default=defaults.STEPS,
+                   help="decision steps T (default %(default)s)")
+    p.add_argument("--planner", default=defaults.PLANNER)
     p.add_argument("--stop-fraction", type=float, default=0.8,
                    help="the meta-reasoner stops at this share of the running time")
     p.add_argument("--core-episodes", type=int, default=3,

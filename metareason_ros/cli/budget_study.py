@@ -68,7 +68,8 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from metareason_ros.offline.studies.budget import budget_study, markdown, plot
+    # library imports when the command runs: metareason --help builds every parser
+    from metareason_ros.offline.studies.budget import budget_study, read_study, write_study
     from metareason_ros.offline.reports import dump_json, finite
 
     if args.from_json is None:
@@ -83,7 +84,7 @@ def run(args) -> int:
         if parent and not os.path.isdir(parent):
             raise ValueError(f"{opt}: the folder of {path} does not exist")
     if args.from_json is not None:
-        study = _read_study(args.from_json)
+        study = read_study(args.from_json)
     else:
         study = budget_study(args.data, budgets=args.budgets, ws=args.w, planners=args.planner,
                              normaliser=args.normaliser, seed=args.seed, methods=args.methods,
@@ -92,16 +93,7 @@ def run(args) -> int:
                              argv=list(sys.argv), workers=_workers(args.workers),
                              instances=args.instances, max_groups=args.max_groups)
         study = json.loads(dump_json(finite(study)))
-    if args.json:
-        with open(args.json, "w", encoding="utf-8") as f:
-            f.write(json.dumps(study, indent=1) + "\n")
-    report = markdown(study)
-    if args.out:
-        with open(args.out, "w", encoding="utf-8") as f:
-            f.write(report + "\n")
-    if args.plot:
-        plot(study, args.plot)
-    print(report)
+    print(write_study(study, json_path=args.json, out=args.out, plot_path=args.plot))
     return 0
 
 
@@ -111,22 +103,6 @@ def _workers(n) -> int:
     if n < 1:
         raise ValueError(f"--workers: {n} is not a number of processes; give 1 or more")
     return n
-
-
-def _read_study(path: str) -> dict:
-    try:
-        with open(path, encoding="utf-8") as f:
-            study = json.load(f)
-    except OSError as exc:
-        raise ValueError(f"--from-json: cannot read {path} ({exc.strerror})") from None
-    except ValueError as exc:
-        raise ValueError(f"--from-json: {path} is not JSON ({exc})") from None
-    missing = [k for k in ("budgets", "mean_G", "mean_G_best_fixed_time", "time_saved", "meta")
-               if not isinstance(study, dict) or k not in study]
-    if missing:
-        raise ValueError(f"--from-json: {path} is not a budget-study JSON (no "
-                         f"{', '.join(missing)}); give the --json file of a budget-study run")
-    return study
 
 
 __all__ = ["add_parser", "run"]

@@ -6,7 +6,8 @@ import math
 
 from metareason_ros.offline.reports import dump_json, emit_json, finite  # noqa: F401 (the commands' output)
 from metareason_ros.core import defaults
-from metareason_ros.core.planning.planner import ANYTIME_PLANNERS, PlannerSpec, RunConfig
+from metareason_ros.core.planning.planner import (ANYTIME_PLANNERS, PlannerSpec, RunConfig,
+                                                  guide_for)
 
 
 def add_planner_args(p: argparse.ArgumentParser) -> None:
@@ -22,6 +23,9 @@ def add_planner_args(p: argparse.ArgumentParser) -> None:
     g.add_argument("--phase1-time", type=float, default=defaults.PHASE1_TIME,
                    help="seconds allowed to find a first solution (default: %(default)s)")
     g.add_argument("--seed", type=int, default=None, help="OMPL random seed")
+    g.add_argument("--guide", choices=("auto", "on", "off"), default=defaults.GUIDE,
+                   help="guided sampling near the relaxed 2D route (RRT*, PRM*, Lazy PRM*); "
+                        "auto: on for maps of more than 512 x 512 cells (default: %(default)s)")
     g.add_argument("--clock", choices=("wall", "work", "cpu"), default=defaults.CLOCK,
                    help="wall: steady clock; work: planner work, reproducible with --seed; "
                         "cpu: this process's CPU time")
@@ -39,7 +43,9 @@ def add_quality_normaliser_args(p: argparse.ArgumentParser, models_help: str) ->
     p.add_argument("--normaliser-models", default=None, help=models_help)
 
 
-def planner_from_args(args) -> tuple[PlannerSpec, RunConfig]:
+def planner_from_args(args, workspace=None) -> tuple[PlannerSpec, RunConfig]:
+    """The planner and run of the shared options; ``--guide auto`` is resolved on
+    ``workspace`` (planner.guide_for)."""
     params = {}
     for item in args.param:
         if "=" not in item:
@@ -48,7 +54,9 @@ def planner_from_args(args) -> tuple[PlannerSpec, RunConfig]:
         params[k.strip()] = v.strip()
     return (PlannerSpec(args.planner, params),
             RunConfig(running_time=args.running_time, steps=args.steps,
-                      phase1_time=args.phase1_time, seed=args.seed, clock=args.clock))
+                      phase1_time=args.phase1_time, seed=args.seed, clock=args.clock,
+                      guide=workspace is not None and guide_for(
+                          getattr(args, "guide", defaults.GUIDE), workspace)))
 
 
 FOOTPRINT_HELP = ("robot footprint polygon in metres, robot frame: x0 y0 x1 y1 ... (at least 3 "

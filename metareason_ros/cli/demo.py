@@ -96,7 +96,7 @@ def run(args) -> int:
                       "running_time": float(args.running_time), "steps": int(args.steps),
                       "phase1_time": float(args.phase1_time), "clock": args.clock,
                       "seed": -1 if args.seed is None else int(args.seed),
-                      "instances": int(args.instances)}
+                      "instances": int(args.instances), "guide": args.guide}
     mr_params = {"policy": args.policy, "w": float(args.w), "normaliser": args.normaliser,
                  "stop_fraction": float(args.stop_fraction), "planner": args.planner}
     if args.model_dir:

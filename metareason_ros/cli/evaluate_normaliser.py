@@ -7,8 +7,9 @@ when it is told each normaliser's prediction (scored, as always, with the refere
 """
 from __future__ import annotations
 
-DEFAULT_NORMALISERS = ("straight_line", "geodesic", "footprint_geodesic", "cnn_net", "cnn",
-                       "ground_truth")
+from metareason_ros.core import defaults
+
+DEFAULT_NORMALISERS = defaults.TABLE_NORMALISERS
 
 
 def add_parser(sub) -> None:
@@ -24,7 +25,8 @@ def add_parser(sub) -> None:
                         "cnn:PATH_STEM")
     p.add_argument("--w", nargs="+", type=float, default=[0.8, 0.6, 0.4, 0.2],
                    help="trade-offs of Table II (default: %(default)s)")
-    p.add_argument("--planner", default="RRTstar", help="planner of Table II (default: RRTstar)")
+    p.add_argument("--planner", default=defaults.PLANNER,
+                   help="planner of Table II (default: %(default)s)")
     p.add_argument("--policy", default="model_based",
                    help="policy of Table II (default: %(default)s)")
     p.add_argument("--all", action="store_true",

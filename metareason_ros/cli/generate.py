@@ -27,7 +27,8 @@ def add_parser(sub) -> None:
                    help="profile runs per workspace (default: %(default)s)")
     p.add_argument("--running-time", type=float, required=True,
                    help="seconds of phase 2 per run")
-    p.add_argument("--steps", type=int, default=200, help="decision steps T (default: 200)")
+    p.add_argument("--steps", type=int, default=defaults.STEPS,
+                   help="decision steps T (default: %(default)s)")
     p.add_argument("--phase1-time", type=float, default=5.0,
                    help="seconds allowed for the first solution (default: 5)")
     p.add_argument("--seed", type=int, default=0, help="dataset seed (default: 0)")

@@ -58,9 +58,6 @@ def _raise_terminated(signum, frame):
     raise Terminated()
 
 
-_depth = 0  # main() calls in progress: `reproduce` runs its steps through main() in-process
-
-
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -72,20 +69,15 @@ def main(argv=None) -> int:
                 and signal.getsignal(signal.SIGTERM) is signal.SIG_DFL)
     if own_term:
         signal.signal(signal.SIGTERM, _raise_terminated)
-    global _depth
-    _depth += 1
     try:
         return int(args.func(args) or 0)
-    except KeyboardInterrupt as exc:  # Terminated included; the outermost command says it once
-        if _depth == 1:
-            print("terminated" if isinstance(exc, Terminated) else "interrupted",
-                  file=sys.stderr)
+    except KeyboardInterrupt as exc:  # Terminated included
+        print("terminated" if isinstance(exc, Terminated) else "interrupted", file=sys.stderr)
         return 143 if isinstance(exc, Terminated) else 130
     except (ValueError, OSError) as exc:  # our input errors name the field; no traceback
         print(f"metareason {args.command}: error: {exc}", file=sys.stderr)
         return 2
     finally:
-        _depth -= 1
         if own_term:
             signal.signal(signal.SIGTERM, signal.SIG_DFL)
 

@@ -8,7 +8,6 @@ import sys
 
 from metareason_ros.cli.common import add_quality_normaliser_args
 
-CHECKS = "reports/checks.json"  # the shipping gate's record of every shipped file
 TABLE3_DATA = ["data/published/two_passages", "data/published/forest", "data/published/maze",
                "data/published/bugtrap", "data/published/rooms"]
 
@@ -92,7 +91,9 @@ def add_parser(sub) -> None:
 
 
 def run(args) -> int:
-    from metareason_ros.offline.studies.instances import markdown, parallel_study
+    # library imports when the command runs: metareason --help builds every parser
+    from metareason_ros.offline.studies.instances import (parallel_study, read_study,
+                                                          ship_model_sets, write_study)
     from metareason_ros.offline.reports import dump_json, finite
 
     for opt, path in (("--json", args.json), ("--out", args.out)):
@@ -100,7 +101,7 @@ def run(args) -> int:
         if parent and not os.path.isdir(parent):
             raise ValueError(f"{opt}: the folder of {path} does not exist")
     if args.from_json is not None:
-        study = _read_study(args.from_json)
+        study = read_study(args.from_json)
     else:
         for d in args.data:
             if not os.path.isdir(d):
@@ -124,62 +125,10 @@ def run(args) -> int:
                                progress=not args.no_progress, argv=list(sys.argv),
                                workers=args.workers)
         if args.ship_models:
-            study["shipped_model_sets"] = ship(study, args.ship_models, args.json)
+            study["shipped_model_sets"] = ship_model_sets(study, args.ship_models, args.json)
         study = json.loads(dump_json(finite(study)))
-    if args.json:
-        with open(args.json, "w", encoding="utf-8") as f:
-            f.write(json.dumps(study, indent=1) + "\n")
-    report = markdown(study)
-    if args.out:
-        with open(args.out, "w", encoding="utf-8") as f:
-            f.write(report + "\n")
-    print(report)
+    print(write_study(study, json_path=args.json, out=args.out))
     return 0
-
-
-def ship(study: dict, dest: str, evaluation: str, checks: str = CHECKS, log=print) -> list:
-    """Write the per-k model sets, ``dest/<k>/policies/<planner>/<method>.npz``, through the
-    shipping gate (cli/shipping.py: the manifest's ``held_out`` record; ``reports/checks.json``
-    each file's outcome); a retrained method only where it beats the single-run model (else a
-    file left from an earlier run is removed). The manifest gains ``instances``: k, the groups
-    and the held-out mean U beside the single-run model's."""
-    from metareason_ros.offline.evaluation.gate import judge
-    from metareason_ros.offline.studies.instances import ship_candidates
-    from metareason_ros.core.modelfiles import load_model, manifest_path, save_model
-    from metareason_ros.cli.shipping import held_out_block, record
-
-    rows, outcomes = [], {}
-    for c in ship_candidates(study):
-        k, planner, m = c["k"], c["planner"], c["method"]
-        k_dest = os.path.join(dest, str(k))
-        dst = os.path.join(k_dest, "policies", planner, f"{m}.npz")
-        r = judge(manifest_path(dst), m, planner, c["cells"])
-        row = {"k": k, "planner": planner, "method": m, "U": c["U"],
-               "U_shipped": c["U_shipped"], "written": None}
-        if not c["better"]:
-            row["why"] = "not better than the single-run model on the held-out cells"
-        elif not r.ships:
-            row["why"] = f"refused by the gate: {r.message()}"
-            log(f"gate: {r.message()}")
-        elif not os.path.exists(c["src"]):
-            row["why"] = f"no model file at {c['src']}"
-        else:
-            man, arrays = load_model(c["src"], method=m)
-            man = {key: v for key, v in man.items() if key not in (
-                "arrays", "arrays_sha256", "format", "format_version")}
-            man["held_out"] = held_out_block(r, evaluation)
-            man["instances"] = c["instances"]
-            os.makedirs(os.path.dirname(dst), exist_ok=True)
-            save_model(dst, man, arrays)
-            row["written"] = manifest_path(dst)
-            outcomes.setdefault(k_dest, []).append({**r.to_dict(), "shipped": True,
-                                                    "candidate": manifest_path(c["src"])})
-        if row["written"] is None and os.path.exists(dst):
-            os.remove(dst)  # an earlier run's file: this study does not offer it
-        rows.append(row)
-    for k_dest, outs in outcomes.items():
-        record(checks, outs, k_dest)
-    return rows
 
 
 def _train_opts(items, methods) -> dict:
@@ -208,20 +157,4 @@ def _train_opts(items, methods) -> dict:
     return out
 
 
-def _read_study(path: str) -> dict:
-    try:
-        with open(path, encoding="utf-8") as f:
-            study = json.load(f)
-    except OSError as exc:
-        raise ValueError(f"--from-json: cannot read {path} ({exc.strerror})") from None
-    except ValueError as exc:
-        raise ValueError(f"--from-json: {path} is not JSON ({exc})") from None
-    missing = [k for k in ("mean_U", "mean_G", "instances", "meta")
-               if not isinstance(study, dict) or k not in study]
-    if missing:
-        raise ValueError(f"--from-json: {path} is not a parallel-study JSON (no "
-                         f"{', '.join(missing)}); give the --json file of a parallel-study run")
-    return study
-
-
-__all__ = ["add_parser", "run", "ship"]
+__all__ = ["add_parser", "run"]

@@ -50,7 +50,7 @@ def run(args) -> int:
     from metareason_ros.offline.plotting import plan_figure
 
     ws, start, goal, path = load_map_and_poses(args.map, args.start, args.goal)
-    spec, cfg = planner_from_args(args)
+    spec, cfg = planner_from_args(args, ws)
     robot = robot_from_args(args)
     if args.instances < 1:
         raise ValueError(f"--instances: must be 1 or more, got {args.instances}")

@@ -1,6 +1,12 @@
 """`metareason plot ...`: pictures like the paper's figures (workspaces with paths, profiles)."""
 from __future__ import annotations
 
+from metareason_ros.core import defaults
+
+# a scenario setting of this command's own (its reports were made with it), not the planner's
+# default running time (core/defaults.py)
+SCENARIO_RUNNING_TIME = 2.0
+
 
 def add_parser(sub) -> None:
     p = sub.add_parser("plot", help="pictures: sample workspaces with paths, dataset profiles",
@@ -11,8 +17,9 @@ def add_parser(sub) -> None:
     w.add_argument("--envs", nargs="+", default=None,
                    help="distributions (default: the five of the meta-reasoning study)")
     w.add_argument("--per-env", type=int, default=3, help="samples per distribution")
-    w.add_argument("--planner", default="RRTstar")
-    w.add_argument("--running-time", type=float, default=2.0)
+    w.add_argument("--planner", default=defaults.PLANNER)
+    w.add_argument("--running-time", type=float, default=SCENARIO_RUNNING_TIME,
+                   help="seconds of each drawn run (default 2: the figure's scenario)")
     w.add_argument("--seed", type=int, default=0)
     w.add_argument("--out", default="workspaces.png")
     w.set_defaults(func=plot_workspaces)

@@ -11,3 +11,7 @@ PHASE1_TIME = 5.0  # s allowed to find a first solution
 W = 0.8  # U = w q - (1 - w) t
 CLOCK = "wall"  # live planning: the steady clock
 DATASET_CLOCK = "work"  # recorded datasets: planner work, repeatable with a seed
+# the normalisers of Tables I and II (`metareason evaluate-normaliser` and `reproduce`)
+TABLE_NORMALISERS = ("straight_line", "geodesic", "footprint_geodesic", "cnn_net", "cnn",
+                     "ground_truth")
+GUIDE = "auto"  # guided sampling: on beyond the paper's map size (planner.guide_for), off there

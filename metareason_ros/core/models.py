@@ -322,16 +322,6 @@ def policy_method(policy) -> str:
 INSTANCES_DIR = "instances"  # <model_dir>/instances/<k>/policies/<planner>/: models for k
 
 
-def instances_model_dir(model_dir: str, k: int) -> str | None:
-    """The model set trained on k-instance profiles, ``<model_dir>/instances/<k>`` (laid out
-    like ``model_dir``: ``policies/<planner>/``), or None where there is none (k = 1 and any k
-    without a set: the caller uses ``model_dir``'s own)."""
-    if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1 or not model_dir:
-        return None
-    d = os.path.join(model_dir, INSTANCES_DIR, str(int(k)))
-    return d if os.path.isdir(os.path.join(d, "policies")) else None
-
-
 def instances_model_dirs(model_dir: str) -> dict:
     """{k: directory} of the model sets for k instances under ``<model_dir>/instances/<k>``."""
     root = os.path.join(model_dir or "", INSTANCES_DIR)
@@ -343,14 +333,40 @@ def instances_model_dirs(model_dir: str) -> dict:
             if n.isdigit() and int(n) >= 1 and os.path.isdir(os.path.join(root, n, "policies"))}
 
 
-def instances_model_choice(model_dir: str, k: int) -> tuple:
-    """(k', directory) of the model set an episode with k instances should use: the set for
-    k itself, else the one for the largest k' below k (its profiles are the nearest), else
-    (1, ``model_dir``): the single-run models. k' != k is the fallback to name in the log."""
+def instances_model_chain(model_dir: str, k: int) -> list:
+    """[(k', directory)] of the model sets an episode of k instances may use, nearest first:
+    the set for k itself, then each set for a smaller k', down to (1, ``model_dir``), the
+    single-run models."""
     if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or k < 1:
         raise ValueError(f"instances: {k!r} is not a number of planner instances (1 or more)")
-    below = [j for j in instances_model_dirs(model_dir) if j <= k]
-    if not below or max(below) == 1:
-        return 1, model_dir
-    j = max(below)
-    return j, instances_model_dirs(model_dir)[j]
+    sets = instances_model_dirs(model_dir)
+    return [(j, sets[j]) for j in sorted(sets, reverse=True) if 1 < j <= k] + [(1, model_dir)]
+
+
+def load_policy_from_sets(method: str, *, planner: str, w: float, sets: list,
+                          fraction: float = 0.3) -> Loaded:
+    """The policy from a chain of model sets ([(label, directory)], nearest first), per
+    (planner, method): the nearest set that holds ``method``'s file for ``planner``. With
+    ``auto`` the methods go in AUTO_POLICIES order, each looked for along the whole chain
+    before the next, so a learned method's file anywhere in the chain wins over a baseline's
+    in a nearer set; a file whose manifest records a held-out cell below fixed time at w is
+    passed over, as ``load_policy`` does. The note names the set and the file used."""
+    if method in builtin.BUILTIN_POLICIES or (method != "auto" and method not in METHODS):
+        return load_policy(method, planner=planner, w=w, model_dir=sets[-1][1],
+                           fraction=fraction)
+    passed_over = []
+    for m in AUTO_POLICIES if method == "auto" else (method,):
+        for label, directory in sets:
+            path = policy_path(directory, m, planner)
+            if not os.path.isfile(path):
+                continue
+            loaded = load_policy(m, planner=planner, w=w, model_dir=directory,
+                                 fraction=fraction)
+            if method == "auto" and loaded.warning:
+                passed_over.append(path)
+                continue
+            over = (f"; passed over {', '.join(passed_over)}: below fixed time at w {w:g}"
+                    if passed_over else "")
+            return Loaded(loaded.obj, m, f"{label}: {m!r} from {path}{over}",
+                          warning=loaded.warning)
+    return load_policy(method, planner=planner, w=w, model_dir=sets[-1][1], fraction=fraction)

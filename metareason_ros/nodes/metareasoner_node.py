@@ -39,10 +39,10 @@ from metareason_ros.core.policies.builtin import BUILTIN_POLICIES, FractionPolic
 from metareason_ros.core.normalise.named import names as normaliser_names
 from metareason_ros.nodes.map_input import (MAP_PARAMETERS, map_qos, robot_from_values,
                                             validate_map_values)
-from metareason_ros.core.models import (instances_model_choice, AUTO_POLICIES, Loaded,
-                                        ModelLoadError, budget_model_dir, budget_note,
-                                        default_model_dir, load_normaliser, load_policy,
-                                        prepare_normaliser)
+from metareason_ros.core.models import (AUTO_POLICIES, Loaded, ModelLoadError,
+                                        budget_model_dir, budget_note, default_model_dir,
+                                        instances_model_chain, load_normaliser, load_policy,
+                                        load_policy_from_sets, prepare_normaliser)
 
 NODE_NAME = "metareasoner_node"
 # Parameters whose change reloads the policy / normaliser (checked at once, used next episode).
@@ -268,11 +268,7 @@ class MetareasonerNode(ManagedNode):
         budget_dir = None if pinned else budget_model_dir(v["model_dir"], running_time)
         note_of = f"the {running_time:g} s models ({budget_dir})"
         if budget_dir is None and not pinned and instances > 1:
-            k_used, budget_dir = instances_model_choice(v["model_dir"], instances)
-            if k_used == 1:
-                budget_dir = None
-            note_of = f"the models for {k_used} instances ({budget_dir})" + (
-                "" if k_used == instances else f", the nearest set below {instances}")
+            return self._instances_policy(planner, instances, base)
         if budget_dir is None:
             return base
         key = self._policy_key(v, planner) + (budget_dir,)
@@ -290,6 +286,30 @@ class MetareasonerNode(ManagedNode):
                 loaded = Loaded(loaded.obj, loaded.name,
                                 f"{note}; {loaded.note}" if loaded.note else note,
                                 warning=loaded.warning)
+            self._policy_cache[key] = loaded
+        return self._policy_cache[key]
+
+    def _instances_policy(self, planner: str, k: int, base):
+        """The policy of an episode of k planner instances: per (planner, method) the nearest
+        model set of ``<model_dir>/instances/<k'>`` (k' <= k) down to the single-run set
+        (models.load_policy_from_sets); logged once per (planner, k), naming the file."""
+        v = self._config
+        key = self._policy_key(v, planner or v["planner"]) + ("instances", int(k))
+        if key not in self._policy_cache:
+            sets = [(f"the models for {j} instances" + (
+                "" if j == k else f" (the nearest set below {k} with this file)") if j > 1
+                else "the single-run models", d)
+                    for j, d in instances_model_chain(v["model_dir"], int(k))]
+            try:
+                loaded = load_policy_from_sets(v["policy"], planner=planner or v["planner"],
+                                               w=float(v["w"]), sets=sets,
+                                               fraction=float(v["stop_fraction"]))
+            except (ModelLoadError, ValueError) as exc:
+                self.get_logger().warning(f"models for {k} instances: {exc}; using "
+                                          f"{base.name} from {v['model_dir']}")
+                loaded = base
+            self.get_logger().info(f"{k} instances, planner {planner or v['planner']}: policy "
+                                   f"{loaded.name} ({loaded.note or 'as configured'})")
             self._policy_cache[key] = loaded
         return self._policy_cache[key]
 

@@ -14,8 +14,8 @@ from dataclasses import dataclass
 from rclpy.parameter import Parameter
 
 from metareason_ros.core import defaults
-from metareason_ros.core.planning.planner import (ANYTIME_PLANNERS, PlannerSpec, PlanningError,
-                                                  RunConfig)
+from metareason_ros.core.planning.planner import (ANYTIME_PLANNERS, GUIDE_MODES, PlannerSpec,
+                                                  PlanningError, RunConfig, guide_for)
 from metareason_ros.nodes.map_input import (MAP_PARAMETERS, float_range, int_range,
                                             validate_map_values)
 
@@ -32,6 +32,10 @@ PLANNER_OPTIONS = {
                      {"floating_point_range": float_range(0.01, 3600.0)}),
     "steps": (defaults.STEPS, "decision steps T; the profile has T + 1 samples",
               {"integer_range": int_range(1, 100000)}),
+    "guide": (defaults.GUIDE, "guided sampling near the relaxed 2D route from start to goal "
+              "(RRT*, PRM*, Lazy PRM*): on, off, or auto (on for maps of more than 512 x 512 "
+              "cells; the paper's maps and the shipped models' profiles plan unguided)",
+              {"additional_constraints": "auto, on or off"}),
     "phase1_time": (defaults.PHASE1_TIME, "seconds allowed to find a first solution (then TIMEOUT)",
                     {"floating_point_range": float_range(0.01, 3600.0)}),
     "instances": (1, "planner instances per request, each a worker process of its own (one "
@@ -194,6 +198,8 @@ def validate(values: dict) -> str | None:
                               field)
     except (ValueError, PlanningError) as exc:
         return getattr(exc, "message", None) or str(exc)
+    if values.get("guide", defaults.GUIDE) not in GUIDE_MODES:
+        return f"guide: must be auto, on or off, got {values['guide']!r}"
     if values["clock"] not in CLOCKS:
         return f"clock: must be wall or work, got {values['clock']!r}"
     if values.get("instances", 1) > 1 and values["clock"] != "wall":
@@ -262,7 +268,7 @@ def run_config(values: dict, workspace, planner_id: str = "") -> RequestPlan:
         running_time=values["running_time"], steps=values["steps"],
         phase1_time=values["phase1_time"], goal_tolerance=tolerance, seed=seed,
         clock=values["clock"], path_resolution=values["path_resolution"] or workspace.resolution,
-        exact_goal=True))
+        exact_goal=True, guide=guide_for(values.get("guide", defaults.GUIDE), workspace)))
 
 
 def footprint_fit_warning(robot, workspace, values: dict) -> str:

@@ -177,3 +177,35 @@ def profiles_figure(data: str, out: str, workspace: int | None = None,
     fig.savefig(out, dpi=100)
     plt.close(fig)
     return out
+
+
+def routes_figure(bench: dict, path: str) -> str:
+    """`metareason bench routes`: per map size, first solutions found (bars, plain against
+    guided) and the median final cost over the best any run reached (dots), per planner."""
+    plt = _pyplot()
+    maps = list(bench["maps"].items())
+    fig, axes = plt.subplots(2, len(maps), figsize=(4.5 * len(maps), 6.5), squeeze=False)
+    for j, (name, entry) in enumerate(maps):
+        summary = entry["summary"]
+        planners = list(dict.fromkeys(k.split("/")[0] for k in summary))
+        guides = list(dict.fromkeys(k.split("/")[1] for k in summary))
+        x = np.arange(len(planners))
+        width = 0.8 / max(len(guides), 1)
+        for i, g in enumerate(guides):
+            found = [summary.get(f"{p}/{g}", {}).get("first_solutions", 0) for p in planners]
+            axes[0, j].bar(x + i * width, found, width, label=f"guide {g}")
+            ratio = [summary.get(f"{p}/{g}", {}).get("final_over_best_known_median")
+                     for p in planners]
+            axes[1, j].plot(x + i * width, [np.nan if r is None else r for r in ratio], "o",
+                            label=f"guide {g}")
+        routes = next(iter(summary.values()))["routes"] if summary else 0
+        axes[0, j].set_title(f"{name} cells: first solutions of {routes}")
+        axes[1, j].set_title("final cost / best known (median)")
+        for ax in axes[:, j]:
+            ax.set_xticks(x + width * (len(guides) - 1) / 2)
+            ax.set_xticklabels(planners, rotation=30, fontsize=8)
+            ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path

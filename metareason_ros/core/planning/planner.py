@@ -37,18 +37,41 @@ from metareason_ros.core.planning.paths import densify, with_goal
 
 ANYTIME_PLANNERS = ("RRTstar", "InformedRRTstar", "SORRTstar", "PRMstar", "LazyPRMstar",
                     "BITstar", "ABITstar", "AITstar", "EITstar")
-# The RRT* family's default range: this fraction of the map's larger side. On the paper's 500 m
-# maps that is its range of 100 (a fast, poor first solution); on a 16 m building 3.2 m, so that
-# generate, plan and the node run the same planner on any map.
+# The RRT* family's default range: this fraction of the map's larger side, at most RANGE_CELLS
+# map cells. On the paper's 500 m maps (500 cells) that is its range of 100 (a fast, poor first
+# solution); on a 16 m building at 5 cm 3.2 m. On a 200 m floor the fraction alone would give
+# 40 m, and OMPL's RRT* drops an extension whose motion collides (no partial extension), so in
+# 8 m rooms almost every one failed; the cap (5 m there) keeps the range at the scale of the
+# local free space while leaving every map of up to 500 cells a side as it was.
 RANGE_FRACTION = 0.2
+RANGE_CELLS = 100
 _RANGED = ("RRTstar", "InformedRRTstar", "SORRTstar")
+GUIDE_SHARE = 0.5  # guided sampling: this share of the samples near the relaxed route
+GUIDE_AUTO_CELLS = 512 * 512  # guide "auto": on for maps of more cells (the paper's: 500 x 500)
+GUIDE_MODES = ("auto", "on", "off")
 
 
-def default_params(name: str, larger_side_m: float) -> dict:
+def guide_for(mode: str, workspace) -> bool:
+    """Whether a run on ``workspace`` samples near the relaxed route: ``on``, ``off``, or
+    ``auto``: on for maps of more than GUIDE_AUTO_CELLS cells, so that the paper's maps (and
+    the shipped models' profiles) plan as they were recorded, and large buildings get first
+    solutions (`metareason bench routes`)."""
+    if mode not in GUIDE_MODES:
+        raise PlanningError("INVALID_CONFIG", f"guide: must be one of {', '.join(GUIDE_MODES)}, "
+                            f"got {mode!r}")
+    if mode == "auto":
+        return workspace.width * workspace.height > GUIDE_AUTO_CELLS
+    return mode == "on"
+
+
+def default_params(name: str, larger_side_m: float, resolution: float | None = None) -> dict:
     """The OMPL parameters ``name`` gets on a map whose larger side is ``larger_side_m`` metres
-    unless the caller gives them."""
+    (of cells of ``resolution`` m) unless the caller gives them."""
     if name in _RANGED:
-        return {"range": RANGE_FRACTION * float(larger_side_m)}
+        r = RANGE_FRACTION * float(larger_side_m)
+        if resolution:
+            r = min(r, RANGE_CELLS * float(resolution))
+        return {"range": r}
     return {}
 
 
@@ -191,6 +214,11 @@ class RunConfig:
     # waypoints), and with exact_goal the goal pose itself as the last one, both re-verified.
     path_resolution: float = 0.0
     exact_goal: bool = False
+    # Guided sampling (GUIDE_SHARE of the samples near the relaxed 2D route from start to goal):
+    # first solutions on long routes through doors. Off by default, so that datasets and the
+    # shipped models' profiles (the paper's maps) are unchanged; the node's ``guide: auto``
+    # turns it on beyond the paper's map size.
+    guide: bool = False
 
     def __post_init__(self):
         for name in ("running_time", "phase1_time", "goal_tolerance", "work_rate"):
@@ -418,7 +446,8 @@ class PlanningContext:
         pdef.setStartAndGoalStates(self._state(start), self._state(goal), config.goal_tolerance)
         pl = getattr(og, planner.name)(self.si)
         params = pl.params()
-        for key, value in {**default_params(planner.name, max(self.workspace.size_m)),
+        for key, value in {**default_params(planner.name, max(self.workspace.size_m),
+                                            self.workspace.resolution),
                            **planner.params}.items():
             if not params.hasParam(key):
                 raise PlanningError("INVALID_PLANNER_PARAM", f"{planner.name} has no parameter "
@@ -426,12 +455,21 @@ class PlanningContext:
             if not params.setParam(key, str(value)):
                 raise PlanningError("INVALID_PLANNER_PARAM", f"{planner.name}: value {value!r} "
                                     f"rejected for {key!r}")
+        t_guide = time.monotonic()
+        guide = self.route(start, goal, config.goal_tolerance) if config.guide else None
+        if config.guide and guide is None:  # the relaxed search proves no path exists
+            return PlanResult("no_solution", "no_route", np.zeros((0, 3)), math.inf, None, 0,
+                              False, time.monotonic() - t_request)
+        self._use_sampler(guide)
         pl.setProblemDefinition(pdef)
         pl.setup()
         self.work = 0
         run = _Run(self, pl, pdef, planner.name, config, stop or StopHandle(), on_sample,
                    on_first_solution, math.hypot(goal[0] - start[0], goal[1] - start[1]))
         run.goal = tuple(float(v) for v in goal)
+        run.guide = guide
+        if config.guide and config.clock == "wall":
+            run.t0 = t_guide  # the route search is part of phase 1's budget
         # solve() holds the GIL; a short switch interval lets other threads (a stop request,
         # a ROS executor) in between the termination condition's calls within ~1 ms.
         old_interval = sys.getswitchinterval()
@@ -452,15 +490,39 @@ class PlanningContext:
         """False only when no path can exist: the goal region is not connected to the start
         through cells that the robot fits at some yaw (a relaxation of the C-space, so True
         does not promise a path). Tells "no path" (NO_VALID_PATH) from "none found in time"."""
-        from metareason_ros.core.world.relaxed import relaxed_distance  # lazy: pulls numba (~0.25 s)
+        return self.route(start, goal, tolerance) is not None
+
+    def route(self, start, goal, tolerance: float):
+        """The relaxed 2D route from start to goal (world/relaxed.py: A* over the cells the
+        robot fits at some yaw, coarsened to about 1 M cells), (n, 2) points, or None when no
+        path can exist. About 0.1-0.3 s on a 16 M-cell map once its passable cells are known
+        (computed once per map)."""
+        from metareason_ros.core.world.relaxed import relaxed_route  # lazy: pulls numba (~0.25 s)
 
         cs = self.cspace
-        passable = cs.passable().astype(np.uint8)
-        h2d = relaxed_distance(passable, cs.resolution, float(goal[0]), float(goal[1]),
-                               float(tolerance), cs.origin_x, cs.origin_y)
-        inv = 1.0 / cs.resolution
-        col, row = int((start[0] - cs.origin_x) * inv), int((start[1] - cs.origin_y) * inv)
-        return bool(np.isfinite(h2d[row * cs.occupied.shape[1] + col]))
+        return relaxed_route(cs.passable(), cs.resolution, np.asarray(start, float),
+                             np.asarray(goal, float), float(tolerance), cs.origin_x,
+                             cs.origin_y)
+
+    def _use_sampler(self, route) -> None:
+        """The space's state sampler for the next run: near ``route`` (GUIDE_SHARE of the
+        samples, the rest uniform), or OMPL's own when ``route`` is None."""
+        from metareason_ros.core.planning._ompl import ob  # lazy: pulls ompl
+
+        if route is None:
+            self.space.clearStateSamplerAllocator()
+            self._guided = []
+            return
+        sigma = max(2.0 * self.robot.circumscribed_radius,
+                    4.0 * self.cspace.resolution * _route_coarsening(self.cspace))
+        keep = self._guided = []  # the bindings hold no reference to a Python sampler
+
+        def allocate(space):
+            sampler = _guided_sampler_class()(space, route, sigma, self.workspace.bounds)
+            keep.append(sampler)
+            return sampler
+
+        self.space.setStateSamplerAllocator(ob.StateSamplerAllocator(allocate))
 
     def _state(self, pose):
         from metareason_ros.core.planning._ompl import ob  # lazy: pulls ompl
@@ -470,6 +532,67 @@ class PlanningContext:
         s().setY(float(pose[1]))
         s().setYaw(float(_wrap(pose[2])))
         return s
+
+
+def _route_coarsening(cs) -> int:
+    from metareason_ros.core.world.relaxed import coarsening  # lazy: pulls numba (~0.25 s)
+
+    return coarsening(cs.occupied.shape)
+
+
+_SAMPLER_CLASS = []
+
+
+def _guided_sampler_class():
+    """An OMPL StateSampler that draws GUIDE_SHARE of its uniform samples near a 2D route (a
+    point uniform along the route by length, Gaussian noise of ``sigma`` m, any yaw) and the
+    rest, and every near / Gaussian sample, from OMPL's default sampler. Made once, as the
+    motion validator class."""
+    if not _SAMPLER_CLASS:
+        import random
+
+        from metareason_ros.core.planning._ompl import ob
+
+        class GuidedSampler(ob.StateSampler):
+            def __init__(self, space, route, sigma, bounds):
+                super().__init__(space)
+                self.base = space.allocDefaultStateSampler()
+                seg = np.hypot(*np.diff(route, axis=0).T)
+                self.route, self.cum = route, np.concatenate(([0.0], np.cumsum(seg)))
+                self.total = float(self.cum[-1])
+                self.sigma, self.bounds = float(sigma), bounds
+                self.rng = random.Random(int(ou_seed()))
+
+            def sampleUniform(self, state):
+                rng = self.rng
+                if self.total <= 0.0 or rng.random() >= GUIDE_SHARE:
+                    self.base.sampleUniform(state)
+                    return
+                s = rng.random() * self.total
+                i = min(int(np.searchsorted(self.cum, s, side="right")) - 1, len(self.route) - 2)
+                t = (s - self.cum[i]) / max(self.cum[i + 1] - self.cum[i], 1e-12)
+                p = self.route[i] + t * (self.route[i + 1] - self.route[i])
+                xmin, ymin, xmax, ymax = self.bounds
+                state.setX(min(max(p[0] + rng.gauss(0.0, self.sigma), xmin), xmax))
+                state.setY(min(max(p[1] + rng.gauss(0.0, self.sigma), ymin), ymax))
+                state.setYaw(rng.uniform(-math.pi, math.pi))
+
+            def sampleUniformNear(self, state, near, distance):
+                self.base.sampleUniformNear(state, near, distance)
+
+            def sampleGaussian(self, state, mean, stddev):
+                self.base.sampleGaussian(state, mean, stddev)
+
+        _SAMPLER_CLASS.append(GuidedSampler)
+    return _SAMPLER_CLASS[0]
+
+
+def ou_seed() -> int:
+    """A seed for the guided sampler's own draws from OMPL's generator (so a seeded run
+    repeats)."""
+    from metareason_ros.core.planning._ompl import ou  # lazy: pulls ompl
+
+    return ou.RNG().uniformInt(0, 2**31 - 2)
 
 
 _VALIDATOR_CLASS = []

@@ -184,6 +184,7 @@ class _Builder:
         if share_dir and not load:  # the others load it; this process maps it too
             cs.save_shared(share_dir)
             cs = CSpaceMap.load_shared(share_dir)
+        cs.passable()  # the guide's and NO_VALID_PATH's cells: with the build, not a request
         return PlanningContext(ws, self.robot, n_yaw=self.n_yaw, margin=self.margin,
                                cspace=cs), False
 

@@ -136,8 +136,13 @@ def passable_cells(cmap, h, w):
     """Cells where some yaw bin is not BLOCKED (see CSpaceMap.passable)."""
     out = np.zeros((h, w), dtype=np.bool_)
     n = cmap[3].shape[0] - 1
+    cells = cmap[1]
     for r in numba.prange(h):
         for c in range(w):
+            k = cells[r, c]
+            if k != BAND:  # FREE or BLOCKED at every yaw: the cell byte says it
+                out[r, c] = k != 2
+                continue
             for b in range(n):
                 if state_class(cmap, b, r, c) != 2:
                     out[r, c] = True

@@ -187,13 +187,21 @@ class CSpaceMap:
     def passable(self) -> np.ndarray:
         """Cells where some pose of some yaw bin is not BLOCKED: the projection of the free
         C-space onto the plane. Every pose of a collision-free path lies in one, so a shortest
-        route over them is a relaxation of the planning problem (a lower bound of its length)."""
+        route over them is a relaxation of the planning problem (a lower bound of its length).
+        Computed once per map (read-only; the planning worker warms it with the map's build)."""
+        cached = self.__dict__.get("_passable")
+        if cached is not None:
+            return cached
         if self.mode == "cube":
-            return self.cmap[0].min(axis=0) < BLOCKED
-        from metareason_ros.core.world import _band_kernels as bk  # lazy: pulls numba (~0.25 s)
+            out = self.cmap[0].min(axis=0) < BLOCKED
+        else:
+            from metareason_ros.core.world import _band_kernels as bk  # lazy: pulls numba
 
-        with _PARALLEL:
-            return bk.passable_cells(self.cmap, *self.occupied.shape)
+            with _PARALLEL:
+                out = bk.passable_cells(self.cmap, *self.occupied.shape)
+        out.setflags(write=False)
+        self.__dict__["_passable"] = out
+        return out
 
     @property
     def radius(self) -> float:

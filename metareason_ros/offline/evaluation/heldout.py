@@ -17,7 +17,7 @@ from metareason_ros.core.policies.registry import METHODS, load_policy_for
 from metareason_ros.core.policies.simple import RandomStopPolicy
 from metareason_ros.offline.evaluation.scoring import (evaluate, feature_set_table,
                                                        plot_utilities, summarise)
-from metareason_ros.offline.reports import dump_json, finite, table3_markdown
+from metareason_ros.offline.reports import dump_json, finite, nulls_to_nan, table3_markdown
 from metareason_ros.offline.training.profilesets import load_many
 
 DEFAULT_WS = (0.8, 0.6, 0.4, 0.2)
@@ -105,7 +105,7 @@ def write_evaluation(ev: dict, json_path: str | None = None, md_path: str | None
     evaluation's own)."""
     report, cols = table3_markdown(ev, ours, data=data, models=models)
     if plot_path:
-        plot_utilities(ev["table3"], plot_path, cols)
+        plot_utilities(nulls_to_nan(ev["table3"]), plot_path, cols)
     if json_path:
         with open(json_path, "w", encoding="utf-8") as f:
             f.write(json.dumps(json.loads(dump_json(finite(ev))), indent=1) + "\n")

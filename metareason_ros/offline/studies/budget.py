@@ -408,3 +408,44 @@ def plot(study: dict, path: str) -> str:
 
 __all__ = ["budget_study", "budget_key", "check_budgets", "markdown", "plot", "profile_shape",
            "DEFAULT_BUDGETS", "FULL_BUDGET"]
+
+
+def read_study(path: str) -> dict:
+    """The JSON of an earlier budget study (`metareason budget-study --from-json`); a file that
+    cannot be read or is not one is a ValueError naming it."""
+    import json
+
+    try:
+        with open(path, encoding="utf-8") as f:
+            study = json.load(f)
+    except OSError as exc:
+        raise ValueError(f"--from-json: cannot read {path} ({exc.strerror})") from None
+    except ValueError as exc:
+        raise ValueError(f"--from-json: {path} is not JSON ({exc})") from None
+    missing = [k for k in ("budgets", "mean_G", "mean_G_best_fixed_time", "time_saved", "meta")
+               if not isinstance(study, dict) or k not in study]
+    if missing:
+        raise ValueError(f"--from-json: {path} is not a budget-study JSON (no "
+                         f"{', '.join(missing)}); give the --json file of a budget-study run")
+    return study
+
+
+def write_study(study: dict, json_path: str | None = None, out: str | None = None,
+                plot_path: str | None = None) -> str:
+    """The study's JSON, report (:func:`markdown`) and picture (:func:`plot`), each where a path
+    is given; returns the report."""
+    import json
+
+    if json_path:
+        with open(json_path, "w", encoding="utf-8") as f:
+            f.write(json.dumps(study, indent=1) + "\n")
+    report = markdown(study)
+    if out:
+        with open(out, "w", encoding="utf-8") as f:
+            f.write(report + "\n")
+    if plot_path:
+        plot(study, plot_path)
+    return report
+
+
+__all__ += ["read_study", "write_study"]

@@ -760,3 +760,85 @@ def markdown(study: dict) -> str:
 __all__ = ["best_of_k", "draw_groups", "group_optimum", "instance_groups", "at_instances",
            "parallel_study", "run_stage", "targets", "DEFAULT_KS", "markdown",
            "ship_candidates"]
+
+
+CHECKS = "reports/checks.json"  # the shipping gate's record of every shipped file
+
+
+def ship_model_sets(study: dict, dest: str, evaluation: str, checks: str = CHECKS,
+                    log=print) -> list:
+    """Write the per-k model sets, ``dest/<k>/policies/<planner>/<method>.npz``, through the
+    shipping gate (offline/evaluation/shipping.py: the manifest's ``held_out`` record;
+    ``reports/checks.json`` each file's outcome); a retrained method only where it beats the
+    single-run model (else a file left from an earlier run is removed). The manifest gains
+    ``instances``: k, the groups and the held-out mean U beside the single-run model's."""
+    from metareason_ros.core.modelfiles import load_model, save_model
+    from metareason_ros.offline.evaluation.gate import judge
+    from metareason_ros.offline.evaluation.shipping import held_out_block, record
+
+    rows, outcomes = [], {}
+    for c in ship_candidates(study):
+        k, planner, m = c["k"], c["planner"], c["method"]
+        k_dest = os.path.join(dest, str(k))
+        dst = os.path.join(k_dest, "policies", planner, f"{m}.npz")
+        r = judge(manifest_path(dst), m, planner, c["cells"])
+        row = {"k": k, "planner": planner, "method": m, "U": c["U"],
+               "U_shipped": c["U_shipped"], "written": None}
+        if not c["better"]:
+            row["why"] = "not better than the single-run model on the held-out cells"
+        elif not r.ships:
+            row["why"] = f"refused by the gate: {r.message()}"
+            log(f"gate: {r.message()}")
+        elif not os.path.exists(c["src"]):
+            row["why"] = f"no model file at {c['src']}"
+        else:
+            man, arrays = load_model(c["src"], method=m)
+            man = {key: v for key, v in man.items() if key not in (
+                "arrays", "arrays_sha256", "format", "format_version")}
+            man["held_out"] = held_out_block(r, evaluation)
+            man["instances"] = c["instances"]
+            os.makedirs(os.path.dirname(dst), exist_ok=True)
+            save_model(dst, man, arrays)
+            row["written"] = manifest_path(dst)
+            outcomes.setdefault(k_dest, []).append({**r.to_dict(), "shipped": True,
+                                                    "candidate": manifest_path(c["src"])})
+        if row["written"] is None and os.path.exists(dst):
+            os.remove(dst)  # an earlier run's file: this study does not offer it
+        rows.append(row)
+    for k_dest, outs in outcomes.items():
+        record(checks, outs, k_dest)
+    return rows
+
+
+def read_study(path: str) -> dict:
+    """The JSON of an earlier parallel study (`metareason parallel-study --from-json`); a file
+    that cannot be read or is not one is a ValueError naming it."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            study = json.load(f)
+    except OSError as exc:
+        raise ValueError(f"--from-json: cannot read {path} ({exc.strerror})") from None
+    except ValueError as exc:
+        raise ValueError(f"--from-json: {path} is not JSON ({exc})") from None
+    missing = [k for k in ("mean_U", "mean_G", "instances", "meta")
+               if not isinstance(study, dict) or k not in study]
+    if missing:
+        raise ValueError(f"--from-json: {path} is not a parallel-study JSON (no "
+                         f"{', '.join(missing)}); give the --json file of a parallel-study run")
+    return study
+
+
+def write_study(study: dict, json_path: str | None = None, out: str | None = None) -> str:
+    """The study's JSON and report (:func:`markdown`), each where a path is given; returns the
+    report."""
+    if json_path:
+        with open(json_path, "w", encoding="utf-8") as f:
+            f.write(json.dumps(study, indent=1) + "\n")
+    report = markdown(study)
+    if out:
+        with open(out, "w", encoding="utf-8") as f:
+            f.write(report + "\n")
+    return report
+
+
+__all__ += ["ship_model_sets", "read_study", "write_study", "CHECKS"]
