@@ -16,8 +16,6 @@
     #   planner_params: "range=5"
     goal_tolerance: 0.0           # OMPL SE(2) distance (m + 0.5 rad) before the last stretch to the exact goal; 0 = min(1, 2 map cells)
     path_resolution: 0.0          # m between consecutive path poses; 0 = the map's resolution
-    autostart_node: false         # Nav2's: true configures + activates at start-up (standalone); false waits for a lifecycle manager
-    bond_heartbeat_period: 0.1    # s between bond heartbeats to nav2_lifecycle_manager; <= 0: no bond
     clock: wall                   # wall (steady clock) or work (repeatable with a seed)
     seed: -1                      # OMPL seed; -1 = not seeded
     map_wait_time: 30.0           # s a request waits for the first map to be built
@@ -37,8 +35,6 @@
     normaliser: auto              # auto (cnn if models/normaliser/cnn.pt, else geodesic) | cnn cnn_net footprint_geodesic geodesic straight_line
     levels: 30                    # Q
     stop_fraction: 0.3            # the built-in 'fraction' policy's stop point
-    autostart_node: false         # as planner_node's: true loads the models and activates at start-up
-    bond_heartbeat_period: 0.1    # as planner_node's
 
 # Both nodes. Keep this section last: `--ros-args -p` values join the file's wildcard section,
 # and a section later in the file wins over an earlier one (rcl applies them in order), so with
@@ -46,6 +42,10 @@
 # node section would lose to this one: set it here).
 /**:
   ros__parameters:
+    # read-only, Nav2's lifecycle keys: true configures + activates at start-up (standalone: the
+    # demo, the launch file without managed:=true); false (Nav2's default) waits for a manager
+    autostart_node: false
+    bond_heartbeat_period: 0.1    # read-only: s between bond heartbeats to the manager; <= 0: no bond
     # read-only: the robot's footprint [x0, y0, x1, y1, ...] in metres, robot frame, every value
     # a float (the paper's L shape): the planner plans for it, the normaliser predicts its optimum
     # (or Nav2's string "[[x0, y0], [x1, y1], ...]"; footprint: "[]" with robot_radius: R for a

@@ -65,16 +65,21 @@ def nav2_map() -> Workspace:
 _TAKEN = set()
 
 
+SPARE_DOMAINS = (1, 29)  # used by no other test file: where a range runs out
+
+
 def new_domain(lo: int = 91, hi: int = 96) -> int:
-    """A domain of this module's own (91..96; test_nodes uses 30..90; the Nav2 stack tests
-    97..101), never one another stack of this run has had: two live stacks on one domain would
-    answer each other's requests."""
-    for _ in range(1000):
-        d = harness.pick_domain_id(lo, hi)
-        if d not in _TAKEN and str(d) != os.environ.get("ROS_DOMAIN_ID"):
+    """A domain of the Nav2 test files' own (91..96 and 97..101; test_nodes uses 30..90; once a
+    range is used up, 1..29), never one another stack of this run has had: two live stacks on
+    one domain would answer each other's requests."""
+    for a, b in ((lo, hi), SPARE_DOMAINS):
+        free = [d for d in range(a, b + 1)
+                if d not in _TAKEN and str(d) != os.environ.get("ROS_DOMAIN_ID")]
+        if free:
+            d = free[harness.pick_domain_id(0, len(free) - 1)]
             _TAKEN.add(d)
             return d
-    raise RuntimeError(f"no unused ROS domain id left in {lo}..{hi}")
+    raise RuntimeError(f"no unused ROS domain id left in {lo}..{hi} or {SPARE_DOMAINS}")
 
 
 class Nav2Stack:

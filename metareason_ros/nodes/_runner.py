@@ -33,8 +33,8 @@ def start_lifecycle(node, autostart: bool) -> None:
     """``autostart``: configure and activate now, as nav2_lifecycle_manager would (a failed
     configure is a StartupError: one line, exit 2); else wait in unconfigured for a manager."""
     if not autostart:
-        node.get_logger().info("unconfigured: waiting for lifecycle transitions (autostart "
-                               "is false)")
+        node.get_logger().info("unconfigured: waiting for lifecycle transitions "
+                               "(autostart_node is false)")
         return
     if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:
         raise StartupError(f"configure failed: {node.configure_error}")

@@ -346,6 +346,37 @@ def hybridization_table(r: Reports) -> str:
                    "U gained: ParallelPlan w 0.8 / dense w 0.8 / dense w 0.2"], rows)
 
 
+ROUTE_PLANNERS = {"RRTstar": "RRT\\*", "InformedRRTstar": "Informed RRT\\*",
+                  "PRMstar": "PRM\\*", "LazyPRMstar": "Lazy PRM\\*", "BITstar": "BIT\\*"}
+
+
+def bench_routes_table(r: Reports) -> str:
+    """`metareason bench routes`: per map size and planner, plain / guided."""
+    d = r["bench_routes.json"]
+    rows = []
+    for name, entry in d["maps"].items():
+        s = entry["summary"]
+        for p, label in ROUTE_PLANNERS.items():
+            off, on = s.get(f"{p}/off"), s.get(f"{p}/on")
+            if off is None or on is None:
+                continue
+
+            def f(v, spec):
+                return "n/a" if v is None else format(v, spec)
+
+            rows.append([name, label,
+                         f"{off['first_solutions']} / {on['first_solutions']} of {on['routes']}",
+                         f"{f(off['first_solution_s_median'], '.2f')} / "
+                         f"{f(on['first_solution_s_median'], '.2f')}",
+                         f"{f(off['final_over_best_known_median'], '.2f')} / "
+                         f"{f(on['final_over_best_known_median'], '.2f')}",
+                         f"{f(off['wall_over_budget_p95_s'], '+.2f')} / "
+                         f"{f(on['wall_over_budget_p95_s'], '+.2f')}"])
+    return _table(["map", "planner", "first solutions (plain / guided)",
+                   "time to first, median s", "final / best known, median",
+                   "wall - budget, p95 s"], rows)
+
+
 BLOCKS: dict[str, Callable[[Reports], str]] = {
     "table1": table1, "table2a": table2a, "table3": table3, "table3-mean-g": table3_mean_g,
     "table2b": table2b, "budget-g": budget_g_table, "budget-time": budget_time_table,
@@ -353,7 +384,7 @@ BLOCKS: dict[str, Callable[[Reports], str]] = {
     "bench-normaliser": bench_normaliser_table, "prm-profiles": prm_profiles_table,
     "hybridization": hybridization_table, "budget-instances": budget_instances_table,
     "parallel-u": parallel_u_table, "parallel-cost": parallel_cost_table,
-    "parallel-k4-training": parallel_k4_training_table,
+    "parallel-k4-training": parallel_k4_training_table, "bench-routes": bench_routes_table,
 }
 
 # ----------------------------------------------------------------------------- inline figures
