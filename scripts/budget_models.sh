@@ -4,7 +4,7 @@
 #   bash scripts/budget_models.sh [DATA_DIR] [--evaluate-only]
 # --evaluate-only scores the shipped sets on DATA_DIR's held-out profiles without training (the
 # held-out workspaces are never trained on, so a grown dataset's are a superset), and judges the
-# 5 s set through the gate (scripts/ship_models.py; outcome in reports/checks.json).
+# 5 s set through the gate (offline/evaluation/ship_models.py; outcome in reports/checks.json).
 # Trained as the 1 s set is (`metareason reproduce`: the CNN normaliser, seed 2021): DOS and the
 # model-based method, below fixed time in no cell at any budget of the budget study
 # (docs/results.md), and the fixed-time baselines. The meta-reasoner decides an episode
@@ -29,7 +29,7 @@ if [ "$TRAIN" = 1 ]; then
     --out "$CAND/policies" --no-progress
   "$MR" evaluate --data "${SETS[@]}" --models "$CAND" --normaliser cnn --normaliser-models models \
     --no-table2 --json "$CAND/table3.json" --out "$CAND/table3.md"
-  "$PY" scripts/ship_models.py --candidates "$CAND" --evaluation "$CAND/table3.json" \
+  "$PY" -m metareason_ros.offline.evaluation.ship_models --candidates "$CAND" --evaluation "$CAND/table3.json" \
     --into models/budgets/5s
 fi
 for m in models/budgets/5s models; do  # the 5 s set, then the 1 s set on the same 5 s profiles
@@ -42,4 +42,4 @@ done
   | tee reports/budget5_models.md
 # the gate on the shipped 5 s set, from its own held-out evaluation: each manifest records its
 # cells, reports/checks.json the outcome per file; exit 1 if a shipped file is below fixed time
-"$PY" scripts/ship_models.py --evaluation reports/budget5_models_5s.json --into models/budgets/5s
+"$PY" -m metareason_ros.offline.evaluation.ship_models --evaluation reports/budget5_models_5s.json --into models/budgets/5s

@@ -4,7 +4,8 @@ from __future__ import annotations
 import argparse
 import math
 
-from metareason_ros.offline.reports import dump_json, emit_json, finite  # noqa: F401 (the commands' output)
+# noqa: F401 (the commands' output)
+from metareason_ros.offline.reports import dump_json, emit_json, finite
 from metareason_ros.core import defaults
 from metareason_ros.core.planning.planner import (ANYTIME_PLANNERS, PlannerSpec, RunConfig,
                                                   guide_for)

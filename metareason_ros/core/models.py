@@ -54,6 +54,7 @@ def default_model_dir() -> str:
     """share/metareason_ros/models (ament index, then this Python prefix), else the source
     checkout's models/ (a pip -e install)."""
     try:
+        # optional: an ament install's share/
         from ament_index_python.packages import get_package_share_directory
 
         d = os.path.join(get_package_share_directory(PACKAGE), "models")

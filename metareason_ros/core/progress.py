@@ -48,7 +48,7 @@ def progress(total=None, desc: str = "", unit: str = "it", enabled: bool = True,
     if not enabled:
         return None
     if sys.stderr.isatty():
-        from tqdm import tqdm
+        from tqdm import tqdm  # tqdm: only on a terminal
 
         return tqdm(total=total, desc=desc, unit=unit, leave=leave, dynamic_ncols=True)
     return StageLine(total, desc, unit)

@@ -137,6 +137,7 @@ class ManagedNode(LifecycleNode):
             self.get_logger().info(f"no bond heartbeats: bond_heartbeat_period is {period:g}")
         if self._bond is None:
             try:
+                # optional: needs bond/msg/Status (scripts/build_msgs.py)
                 from metareason_ros.nodes.bond_heartbeat import BondHeartbeat
 
                 self._bond = BondHeartbeat(self, self.get_name(), heartbeat_period_s=period,

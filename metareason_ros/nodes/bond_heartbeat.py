@@ -45,7 +45,7 @@ DISCONNECT_TIMEOUT_S = 2.0  # bond/msg/Constants DEFAULT_DISCONNECT_TIMEOUT
 
 def _status_type():
     try:
-        from bond.msg import Status
+        from bond.msg import Status  # optional: built into the venv by scripts/build_msgs.py
     except ImportError:
         raise ImportError("bond heartbeats need bond/msg/Status, which does not import: build "
                           "the bond stand-in with `.venv/bin/python scripts/build_msgs.py` (or "

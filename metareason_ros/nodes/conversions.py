@@ -129,16 +129,21 @@ def _origin_of(pose: Pose, field: str) -> tuple[float, float]:
     return ox, oy
 
 
+def _int8s(data) -> np.ndarray:
+    """A message's int8[] field as a flat numpy array (a view where the field is a buffer)."""
+    try:
+        return np.frombuffer(data, dtype=np.int8)
+    except (TypeError, ValueError):
+        return np.asarray(data, dtype=np.int16).astype(np.int8)
+
+
 def grid_values(msg: OccupancyGrid) -> np.ndarray:
     """The (height, width) int8 values of an OccupancyGrid (row 0 at the origin); a data
     length that is not width x height raises ConversionError."""
     width, height = int(msg.info.width), int(msg.info.height)
     if width <= 0 or height <= 0:
         raise ConversionError(f"info.width/info.height: must be > 0, got {width} x {height}")
-    try:
-        flat = np.frombuffer(msg.data, dtype=np.int8)
-    except (TypeError, ValueError):
-        flat = np.asarray(msg.data, dtype=np.int16).astype(np.int8)
+    flat = _int8s(msg.data)
     if flat.size != width * height:
         raise ConversionError(f"data: length {flat.size} does not match info.width x "
                               f"info.height = {width} x {height} = {width * height}")
@@ -154,10 +159,7 @@ def apply_grid_update(values: np.ndarray, msg) -> np.ndarray:
     if x < 0 or y < 0 or pw < 0 or ph < 0 or x + pw > w or y + ph > h:
         raise ConversionError(f"x/y/width/height: the patch {pw} x {ph} at ({x}, {y}) does not "
                               f"fit the {w} x {h} map; patch refused, the map kept")
-    try:
-        data = np.frombuffer(msg.data, dtype=np.int8)
-    except (TypeError, ValueError):
-        data = np.asarray(msg.data, dtype=np.int16).astype(np.int8)
+    data = _int8s(msg.data)
     if data.size != pw * ph:
         raise ConversionError(f"data: length {data.size} does not match width x height = "
                               f"{pw} x {ph}; patch refused, the map kept")

@@ -115,7 +115,7 @@ def check_planner(name: str, params: dict, field: str = "planner_params") -> Non
     """Raise ValueError if OMPL's planner ``name`` does not take these parameters."""
     global _DUMMY_SI
     # lazy: without OMPL the node still starts far enough to say what to install (_runner.py)
-    from metareason_ros.core.planning._ompl import ob, og
+    from metareason_ros.core.planning._ompl import ob, og  # lazy: pulls ompl
 
     spec = PlannerSpec(name, params)  # raises PlanningError (a ValueError) for a bad name
     if _DUMMY_SI is None:

@@ -18,14 +18,11 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 
 from metareason_ros.nodes import conversions as conv
 from metareason_ros.nodes.planner_episode import PlanFailure
+from metareason_ros.nodes.tf_lookup import TfListener, TransformUnavailable
 
 
 def _tf_listener(node):
     """(TfListener, its TransformUnavailable) where a TF reader is importable, else Nones."""
-    try:
-        from metareason_ros.nodes.tf_lookup import TfListener, TransformUnavailable
-    except ImportError:
-        return None, None
     try:
         return TfListener(node, MutuallyExclusiveCallbackGroup()), TransformUnavailable
     except Exception as exc:  # noqa: BLE001 - no tf2_msgs here: no TF

@@ -127,8 +127,9 @@ def typed_messages():
     """The (Profile, Decision) message classes of metareason_msgs, or None where the interface
     package was not built (no C compiler at set-up): the arrays are used then."""
     try:
+        # optional: built by scripts/build_msgs.py; else the array messages
         from metareason_msgs.msg import Decision as DecisionMsg
-        from metareason_msgs.msg import Profile as ProfileMsg
+        from metareason_msgs.msg import Profile as ProfileMsg  # optional: as above
     except ImportError:
         return None
     return ProfileMsg, DecisionMsg

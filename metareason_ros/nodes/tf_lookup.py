@@ -27,6 +27,7 @@ from dataclasses import dataclass
 
 import rclpy.duration
 import rclpy.time
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 Pose2D = tuple[float, float, float]  # x, y, yaw (radians)
 TF_TOPIC = "/tf"
@@ -175,12 +176,12 @@ class TfListener:
         self._buffer = self._listener = None
         self._subs = []
         if self.backend == "tf2_ros":
-            import tf2_ros
+            import tf2_ros  # optional: tf2_ros where installed (an apt ROS), else the chain lookup
 
             self._buffer = tf2_ros.Buffer()
             self._listener = tf2_ros.TransformListener(self._buffer, node)
         elif self.backend == "tf2_msgs":
-            from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+            # optional: built into the venv by scripts/build_msgs.py
             from tf2_msgs.msg import TFMessage
 
             self._tree = TransformTree()

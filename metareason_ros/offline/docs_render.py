@@ -16,7 +16,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import difflib
-import importlib.util
 import io
 import json
 import os
@@ -26,7 +25,7 @@ import sys
 from dataclasses import dataclass
 from typing import Callable
 
-from metareason_ros.offline.evaluation import paper
+from metareason_ros.offline.evaluation import paper, table3_docs
 
 # the repository root (README.md, docs/, reports/, scripts/): two folders above this file
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
@@ -65,12 +64,9 @@ def _table(header: list, rows: list) -> str:
 
 
 def _table3_script():
-    """scripts/readme_table3.py, which prints Table III, its mean-G table and Table IIb."""
-    spec = importlib.util.spec_from_file_location(
-        "readme_table3", os.path.join(ROOT, "scripts", "readme_table3.py"))
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
+    """offline/evaluation/table3_docs.py, which prints Table III, its mean-G table and Table
+    IIb."""
+    return table3_docs
 
 
 def _printed(fn, *args) -> str:

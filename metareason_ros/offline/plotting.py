@@ -14,6 +14,7 @@ from metareason_ros.core.world.robot import Robot
 from metareason_ros.core.world.workspace import Workspace
 from metareason_ros.offline.generation import distributions
 from metareason_ros.offline.generation.datasets import derive_seed, load_dataset
+from metareason_ros.core.world.collision import interpolate_se2
 
 MAIN_ENVS = ("two_passages", "forest", "maze", "bugtrap", "rooms")
 
@@ -38,8 +39,6 @@ def draw_workspace(ax, ws: Workspace, robot: Robot | None = None, path=None, sta
     if path is not None and len(path) > 1:
         ax.plot(path[:, 0], path[:, 1], "-", color="tab:blue", lw=1.8, label="path")
         if robot is not None:
-            from metareason_ros.core.world.collision import interpolate_se2
-
             dense = np.vstack([interpolate_se2(a, b, 2.0, 0.05) for a, b in
                                zip(path[:-1], path[1:])])
             for pose in dense[np.linspace(0, len(dense) - 1, n_footprints).astype(int)]:

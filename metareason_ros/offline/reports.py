@@ -8,6 +8,9 @@ from __future__ import annotations
 import json
 import math
 
+from metareason_ros.offline.evaluation.scoring import markdown_table, markdown_table2
+from metareason_ros.offline.evaluation import paper
+
 
 def finite(o):
     """NaN/inf -> None, recursively, so the JSON is standard."""
@@ -54,7 +57,7 @@ def nulls_to_nan(o):
 # One renderer for Table III's Markdown, from an evaluation (`metareason evaluate`'s JSON, or
 # the same dict before it is written): layout "report" is table3.md (`metareason evaluate
 # --out`, `metareason reproduce`), layout "docs" the table of docs/results.md with its mean-G
-# table (scripts/readme_table3.py).
+# table (offline/evaluation/table3_docs.py).
 
 # the methods after the oracle and ``ours``, in the report's column order
 TABLE3_ORDER = ("model_based", "mlp", "rnn", "fixed_time", "best_fixed_time", "fixed_quality",
@@ -133,8 +136,6 @@ def table3_markdown(ev: dict, ours: str = "dos", layout: str = "report", data=No
     paper's value in brackets, ``ours``' G and the paper's best G) and the mean-G table below
     it, refused rows marked "not shipped".
     """
-    from metareason_ros.offline.evaluation.scoring import markdown_table, markdown_table2
-
     ev = nulls_to_nan(ev)
     apart = ev.get("not_shipped") or {}
     if layout == "docs":
@@ -175,8 +176,6 @@ def table3_markdown(ev: dict, ours: str = "dos", layout: str = "report", data=No
 
 
 def _docs_table3(ev: dict, apart: dict, ours: str) -> tuple:
-    from metareason_ros.offline.evaluation import paper
-
     t3 = with_not_shipped(ev)
     methods = [m for m in DOCS_METHODS if all(m in rows for per_w in t3.values()
                                               for rows in per_w.values())]
@@ -206,3 +205,21 @@ def _docs_table3(ev: dict, apart: dict, ours: str) -> tuple:
     lines += ["", *summary_table([(s["method"], s) for s in entries],
                                  ("G", "G_best", "G_clear_n", "below_short"))]
     return "\n".join(lines) + "\n", methods
+
+
+def read_study_json(path: str, keys, kind: str) -> dict:
+    """The JSON of an earlier ``kind`` run (`metareason <kind> --from-json`): ValueError naming
+    the file where it cannot be read, is not JSON, or lacks one of ``keys``."""
+    try:
+        with open(path, encoding="utf-8") as f:
+            study = json.load(f)
+    except OSError as exc:
+        raise ValueError(f"--from-json: cannot read {path} ({exc.strerror})") from None
+    except ValueError as exc:
+        raise ValueError(f"--from-json: {path} is not JSON ({exc})") from None
+    missing = [k for k in keys if not isinstance(study, dict) or k not in study]
+    if missing:
+        raise ValueError(f"--from-json: {path} is not a {kind} JSON (no "
+                         f"{', '.join(missing)}); give the --json file of a {kind} run")
+    return study
+

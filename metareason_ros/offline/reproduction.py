@@ -28,6 +28,17 @@ import time
 
 from metareason_ros.core import defaults
 from metareason_ros.offline.reports import dump_json, finite, nulls_to_nan, with_not_shipped
+from metareason_ros.core.planning.planner import WORK_MODEL
+from metareason_ros.offline.generation.datasets import GenerateSpec, ReferenceSpec
+from metareason_ros.offline.generation.dataset_jobs import (generate_with_report, relabel_datasets,
+                                                            rerun_datasets)
+from metareason_ros.offline.training.training_jobs import train_cnn_normaliser, train_policies
+from metareason_ros.offline.evaluation.heldout import evaluate_models, write_evaluation
+from metareason_ros.offline.evaluation.normaliser_tables import (evaluate_normalisers, markdown,
+                                                                 plot_predictions)
+from metareason_ros.offline.evaluation import paper
+from metareason_ros.offline.evaluation.scoring import summarise
+from metareason_ros.offline.evaluation.shipping import gate_in_place, record, ship
 
 TRAINING_ENVS = ("two_passages", "forest", "maze", "bugtrap", "rooms")
 PREDICTOR_ENVS = ("predictor_1", "predictor_2", "predictor_3")
@@ -66,8 +77,6 @@ def dataset_specs(root: str, s: dict, runs: int | None = None, workspaces: int |
     """([(directory, GenerateSpec)] of sizes ``s`` under ``root``, one per distribution; the
     training and the predictor dataset directories). ``runs``, ``workspaces`` and
     ``predictor_workspaces`` replace the sizes' own."""
-    from metareason_ros.core.planning.planner import WORK_MODEL
-    from metareason_ros.offline.generation.datasets import GenerateSpec, ReferenceSpec
 
     legacy = bool(s.get("legacy"))
     common = dict(seed=s["seed"], clock="work", work_model="v1" if legacy else WORK_MODEL,
@@ -97,8 +106,6 @@ def dataset_specs(root: str, s: dict, runs: int | None = None, workspaces: int |
 def spec_argv(spec, out: str, workers: int | None = None, ray: str | None = None) -> list:
     """The `metareason generate` command line of a spec of :func:`dataset_specs` (the options
     they set; the others are generate's defaults)."""
-    from metareason_ros.core.planning.planner import WORK_MODEL
-
     ref = spec.reference
     argv = ["generate", "--env", spec.env, "--planner", spec.planner, "--workspaces",
             str(spec.workspaces), "--runs-per-workspace", str(spec.runs_per_workspace),
@@ -132,9 +139,6 @@ def generate_datasets(root: str, s: dict, workers: int | None = None, ray: str |
     """Step 1: the datasets of :func:`dataset_specs` (a complete one is reused); with legacy
     sizes then the lattice optima of all and PRM*'s rerun on the training ones. Returns the
     training and predictor dataset directories."""
-    from metareason_ros.offline.generation.dataset_jobs import (generate_with_report,
-                                                              relabel_datasets, rerun_datasets)
-
     specs, train_dirs, pred_dirs = dataset_specs(root, s, runs, workspaces, predictor_workspaces)
     for out, spec in specs:
         log(f"reproduce: generate {out}")
@@ -166,9 +170,6 @@ def train_models(train_dirs, pred_dirs, models: str, quick: bool, seed: int, arg
     policies will meet it), into ``models/policies/<planner>/<method>.npz``; ``quick``: small
     networks, few epochs (as `metareason train --quick`). The manifests record ``argv`` (the
     process's command line) as their command. Returns one summary per policy file."""
-    from metareason_ros.offline.training.training_jobs import (train_cnn_normaliser,
-                                                              train_policies)
-
     command, cnn_command = _commands(argv)
     stem = os.path.join(models, "normaliser", "cnn")
     log(f"reproduce: train the CNN normaliser -> {stem}")
@@ -187,8 +188,6 @@ def train_models(train_dirs, pred_dirs, models: str, quick: bool, seed: int, arg
 def evaluate_candidates(train_dirs, candidates: str, log=_say) -> str:
     """Table III of the freshly trained files (``<candidates>/table3.json``, which the gate
     reads, and its report); returns the JSON's path."""
-    from metareason_ros.offline.evaluation.heldout import evaluate_models, write_evaluation
-
     path = os.path.join(candidates, "table3.json")
     log(f"reproduce: evaluate the candidates {candidates}")
     ev = evaluate_models(train_dirs, candidates, WS, normaliser="cnn", table2=False)
@@ -200,9 +199,6 @@ def evaluate_candidates(train_dirs, candidates: str, log=_say) -> str:
 def evaluate_set(train_dirs, pred_dirs, models: str, out: str, log=_say) -> None:
     """Step 4: Tables III and II of the set ``models`` (``<out>/table3.*``) and the
     normalisers' Tables I and II (``<out>/normaliser.*``)."""
-    from metareason_ros.offline.evaluation.heldout import evaluate_models, write_evaluation
-    from metareason_ros.offline.evaluation.normaliser_tables import (evaluate_normalisers,
-                                                                     markdown, plot_predictions)
 
     log(f"reproduce: evaluate the shipped set {models}")
     ev = evaluate_models(train_dirs, models, WS, normaliser="cnn")
@@ -273,8 +269,6 @@ def checks(out: str) -> dict:
 
 def report(out: str, meta: dict) -> str:
     """REPORT.md: our tables beside the paper's."""
-    from metareason_ros.offline.evaluation import paper
-
     lines = [f"# Reproduction report ({meta['sizes']} sizes)", "",
              meta.get("header") or
              f"Date {meta['date']}, machine: {meta['machine']}, command: `{meta['command']}`, "
@@ -379,8 +373,6 @@ def restrict_evaluation(ev: dict, shipped: dict) -> dict:
     gives. The other methods' rows move to ``not_shipped`` (``table3`` and ``summary``, merged
     with those already there): evaluated, refused by the gate, kept so that Table III still
     compares with the paper's baselines."""
-    from metareason_ros.offline.evaluation.scoring import summarise
-
     keep = lambda p, m: m in NO_FILE or m in shipped.get(p, ())  # noqa: E731
     table3 = {p: {w: {m: r for m, r in rows.items() if keep(p, m)}
                   for w, rows in per_w.items()} for p, per_w in ev["table3"].items()}
@@ -435,8 +427,6 @@ def _write_checks(out: str, result: dict) -> None:
 
 def write_table3(out: str, ev: dict) -> None:
     """``<out>/table3.json``, its report ``table3.md`` and picture ``table3.png`` from ``ev``."""
-    from metareason_ros.offline.evaluation.heldout import write_evaluation
-
     write_evaluation(ev, json_path=os.path.join(out, "table3.json"),
                      md_path=os.path.join(out, "table3.md"),
                      plot_path=os.path.join(out, "table3.png"))
@@ -445,8 +435,6 @@ def write_table3(out: str, ev: dict) -> None:
 def gate_shipped(models: str, out: str, argv: list) -> int:
     """``--only gate``: the gate on the shipped set from ``<out>/table3.json``, refused files
     removed, Table III and the report rewritten without them, checks.json with the outcome."""
-    from metareason_ros.offline.evaluation.shipping import gate_in_place, record
-
     path = os.path.join(out, "table3.json")
     outcomes = gate_in_place(models, path, remove=True)
     shipped = {}
@@ -503,8 +491,6 @@ def reproduce(sizes: str, out: str, root: str, models: str, candidates: str,
     if only in (None, "train"):
         train_models(train_dirs, pred_dirs, candidates, sizes == "quick", s["seed"], argv)
     if only in (None, "evaluate"):
-        from metareason_ros.offline.evaluation.shipping import gate_in_place, record, ship
-
         shipped, cand_eval = [], None
         if os.path.isdir(os.path.join(candidates, "policies")):
             cand_eval = evaluate_candidates(train_dirs, candidates)

@@ -33,7 +33,8 @@ def inflated_costs(occupied: np.ndarray, resolution: float, inscribed_radius: fl
                    inflation_radius: float, cost_scaling_factor: float = 3.0,
                    unknown: np.ndarray | None = None) -> np.ndarray:
     """Costs (0-255) of an inflated costmap over ``occupied`` (bool, rows from the origin)."""
-    from scipy.ndimage import distance_transform_edt  # scipy submodules: 0.2-0.6 s, only where used
+    # scipy submodules: 0.2-0.6 s, only where used
+    from scipy.ndimage import distance_transform_edt
 
     occ = np.asarray(occupied, dtype=bool)
     if occ.any():

@@ -22,7 +22,8 @@ class TfBroadcaster:
     def __init__(self, node, rate_hz: float = 20.0, lag_s: tuple = (0.0, 0.0)):
         """``lag_s``: each dynamic transform is stamped this much (uniform in the range) before
         it is sent, as a stack whose odometry arrives late."""
-        from tf2_msgs.msg import TFMessage  # optional: built into the venv by scripts/build_msgs.py where no wheel exists
+        # optional: built into the venv by scripts/build_msgs.py where no wheel exists
+        from tf2_msgs.msg import TFMessage
 
         self._node, self._TFMessage = node, TFMessage
         self._static = node.create_publisher(TFMessage, "/tf_static", QoSProfile(

@@ -28,6 +28,7 @@ import numpy as np
 from metareason_ros.core.normalise.normalisers import Geodesic, Normaliser, StraightLine
 from metareason_ros.core.world.workspace import Workspace
 from metareason_ros.core.world.robot import Robot, robot_of
+from concurrent.futures import ThreadPoolExecutor
 
 FORMAT_VERSION = 1
 INPUT = 64
@@ -88,14 +89,14 @@ def _net(hidden: int, n_scalars: int = 2):
                                       nn.ReLU(), nn.Linear(hidden, 1))
             self.scalar_head = None
             if n_scalars > 2:
-                import torch
+                import torch  # torch: ~0.9 s to import, only where a network runs
 
                 self.scalar_head = nn.Sequential(nn.Linear(n_scalars, 32), nn.ReLU(),
                                                  nn.Linear(32, 1))
                 self.register_buffer("image_weight", torch.ones(()))
 
         def image_part(self, img, scalars, z=None):
-            import torch
+            import torch  # torch: ~0.9 s to import, only where a network runs
 
             z = self.features(img).flatten(1) if z is None else z
             return self.head(torch.cat([z, scalars], 1)).squeeze(1)
@@ -242,8 +243,6 @@ class CNNNormaliser(Normaliser):
 
     def _helper(self):
         if self._pool is None:
-            from concurrent.futures import ThreadPoolExecutor
-
             self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="cnn")
         return self._pool
 

@@ -549,9 +549,9 @@ def _guided_sampler_class():
     rest, and every near / Gaussian sample, from OMPL's default sampler. Made once, as the
     motion validator class."""
     if not _SAMPLER_CLASS:
-        import random
+        import random  # with the OMPL sampler class, made once
 
-        from metareason_ros.core.planning._ompl import ob
+        from metareason_ros.core.planning._ompl import ob  # lazy: pulls ompl
 
         class GuidedSampler(ob.StateSampler):
             def __init__(self, space, route, sigma, bounds):
@@ -603,7 +603,7 @@ def _validator_class():
     sits in a reference cycle (class <-> its methods) that only the cyclic collector frees, and
     its closure would keep that context's C-space arrays (a map's worth of memory) until then."""
     if not _VALIDATOR_CLASS:
-        from metareason_ros.core.planning._ompl import ob
+        from metareason_ros.core.planning._ompl import ob  # lazy: pulls ompl
 
         class CompiledMotionValidator(ob.MotionValidator):
             def checkMotion(self, s1, s2, *last_valid):

@@ -11,6 +11,7 @@ import os
 from dataclasses import dataclass
 
 import numpy as np
+import hashlib
 
 
 class WorkspaceError(ValueError):
@@ -80,8 +81,8 @@ class Workspace:
     @classmethod
     def from_yaml(cls, path: str, *, unknown_is_occupied: bool = True) -> "Workspace":
         """Load a map_server map (YAML beside a PGM/PNG whose first row is the map's top)."""
-        import yaml
-        from PIL import Image
+        import yaml  # yaml, PIL: only for map files (PIL ~0.1 s)
+        from PIL import Image  # as above
 
         if not os.path.isfile(path):
             raise WorkspaceError(f"map yaml: file {path!r} does not exist")
@@ -141,8 +142,8 @@ class Workspace:
 
     def to_yaml(self, path: str, image_name: str | None = None) -> str:
         """Write a map_server YAML + PGM pair (0 = occupied, 254 = free); returns the YAML path."""
-        import yaml
-        from PIL import Image
+        import yaml  # yaml, PIL: only for map files (PIL ~0.1 s)
+        from PIL import Image  # as above
 
         base = os.path.splitext(path)[0]
         image_name = image_name or os.path.basename(base) + ".pgm"
@@ -197,7 +198,6 @@ class Workspace:
         Computed once (the grid is read-only), since every per-map cache looks it up."""
         fp = self.__dict__.get("_fingerprint")
         if fp is None:
-            import hashlib
             h = hashlib.sha256()
             h.update(np.packbits(self.occupied).tobytes())
             h.update(np.asarray(self.occupied.shape, dtype=np.int64).tobytes())

@@ -19,6 +19,7 @@ import numpy as np
 from metareason_ros.offline.bench.machine import machine_info
 from metareason_ros.testing import harness
 from metareason_ros.testing import nav2_costmap
+from metareason_ros.nodes import protocol as proto
 
 FOOTPRINT = "[[0.25, 0.2], [0.25, -0.2], [-0.25, -0.2], [-0.25, 0.2]]"
 INSCRIBED, INFLATION, SCALING = 0.2, 0.55, 3.0  # Nav2's defaults for such a robot
@@ -31,8 +32,6 @@ def scenario(cells: int, episodes: int, running_time: float, steps: int, rate: f
     """Run the stack; ``static_episodes`` goals on the first costmap alone (a baseline on the
     same machine, at the same time), then the republisher and ``episodes`` goals (and more until
     ``min_seconds`` have passed); the measurements as a dict."""
-    from metareason_ros.nodes import protocol as proto  # lazy: pulls rclpy and ROS messages
-
     ws, centres = nav2_costmap.rooms_map(cells)
     room = 10.0
     moving = [(cx + room / 4 * dx, cy + room / 4) for cx, cy in centres[:4]

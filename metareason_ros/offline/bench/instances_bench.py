@@ -24,6 +24,7 @@ from metareason_ros.core.world.workspace import Workspace
 from metareason_ros.data import SAMPLE_MAP
 from metareason_ros.offline.bench.machine import machine_info
 from metareason_ros.testing import harness
+from metareason_ros.nodes import protocol as proto
 
 
 def _cpu(pids) -> float:
@@ -48,8 +49,6 @@ def _children(pid: int) -> list:
 
 def _block(k: int, n: int, planner: str, policy: str, w: float, running_time: float, ws, start,
            goal, domain, log_dir) -> list:
-    from metareason_ros.nodes import protocol as proto  # lazy: pulls rclpy and ROS messages
-
     procs = [harness.start_node("planner_node", domain, {
                  "planner": planner, "running_time": running_time,
                  "instances": k, "clock": "wall"},

@@ -50,6 +50,7 @@ from metareason_ros import __version__
 from metareason_ros.core.progress import progress
 from metareason_ros.core.planning.profile import profile_from_events
 from metareason_ros.core.world.workspace import Workspace
+import importlib.metadata as md
 
 FORMAT_VERSION = 1
 OPTIMA_DIR = "optima"  # lattice optima stored beside the runs (core/relabel.py)
@@ -265,6 +266,7 @@ def run_unit(spec_dict: dict, index: int) -> dict:
     optimum = finite[0] if finite else math.nan
     converged = len(finite) >= 2 and (finite[1] - finite[0]) <= spec.reference.tolerance * finite[0]
     if spec.reference.lattice:
+        # lazy: the optimum search, only for reference runs
         from metareason_ros.offline.optimum.lattice import lattice_optimum
 
         lat = lattice_optimum(ctx, problem.start, problem.goal, RunConfig().goal_tolerance,
@@ -492,8 +494,6 @@ def write_manifest(out: str, spec: GenerateSpec, status: str, counts: dict | Non
     versions = {"metareason_ros": __version__, "python": platform.python_version(),
                 "numpy": np.__version__}
     try:
-        import importlib.metadata as md
-
         for pkg in ("ompl", "pyarrow", "numba"):
             versions[pkg] = md.version(pkg)
     except Exception:  # noqa: BLE001 - versions are informative only

@@ -732,6 +732,7 @@ def _hull_points(pts: np.ndarray) -> np.ndarray:
     if len(pts) <= 3:
         return pts
     try:
+        # scipy.spatial: ~0.2 s, only for this distribution
         from scipy.spatial import ConvexHull, QhullError
 
         try:

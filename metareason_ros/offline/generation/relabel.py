@@ -71,7 +71,8 @@ def _done(d: str, column: str = "workspace_id") -> set:
 # ----------------------------------------------------------------------------- units
 def optimum_unit(footprint, row: dict) -> dict:
     """The lattice optimum of one stored workspace (runs in a worker process)."""
-    from metareason_ros.offline.optimum.lattice import lattice_optimum  # lazy: pulls numba (~0.25 s)
+    # lazy: pulls numba (~0.25 s)
+    from metareason_ros.offline.optimum.lattice import lattice_optimum
 
     t_cpu = time.process_time()
     ctx = PlanningContext(_decode(row), D.spec_robot(footprint))

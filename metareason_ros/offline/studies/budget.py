@@ -16,6 +16,7 @@ shorter budget is measured against the same optimum.
 """
 from __future__ import annotations
 
+import json
 import math
 import sys
 import time
@@ -25,12 +26,14 @@ import numpy as np
 
 from metareason_ros.offline.evaluation.scoring import evaluate, summarise
 from metareason_ros.offline.training.policy_training import train_method
+from metareason_ros.offline.reports import read_study_json
 from metareason_ros.offline.studies.runner import (StageProgress, check_ws, dataset_records,
                                                    load_datasets, run_record, run_stages)
 from metareason_ros.offline.generation.datasets import DatasetError, ProfileDataset
 from metareason_ros.core.policies.simple import FixedTimePolicy, RandomStopPolicy
 from metareason_ros.offline.training.profilesets import planners_in, predicted_optima, profile_set
 from metareason_ros.core.policies.registry import METHODS
+from metareason_ros.offline.studies.instances import at_instances
 
 DEFAULT_BUDGETS = (1.0, 2.0, 5.0)
 DEFAULT_WS = (0.8, 0.6, 0.4, 0.2)
@@ -69,8 +72,6 @@ def _derive(parts, dataset_dirs, budget: float, instances: int = 1, max_groups: 
             raise DatasetError(f"--data: {p}: {exc}") from exc
     derived = ProfileDataset.concat(out)
     if instances > 1:
-        from metareason_ros.offline.studies.instances import at_instances
-
         if full is not None:  # the other runs' final costs at the recorded budget
             derived = dataclasses.replace(derived, final_cost=full.final_cost, ok=full.ok)
         derived = at_instances(derived, instances, max_groups, seed)[0]
@@ -114,7 +115,7 @@ def run_stage(task: dict):
     (index, evaluate's rows, training seconds per method, wall seconds)."""
     t0 = time.monotonic()
     if task.get("threads"):
-        import torch
+        import torch  # torch: ~0.9 s to import, only where a network runs
 
         torch.set_num_threads(int(task["threads"]))
     train, test, ws = task["train"], task["test"], task["ws"]
@@ -413,29 +414,13 @@ __all__ = ["budget_study", "budget_key", "check_budgets", "markdown", "plot", "p
 def read_study(path: str) -> dict:
     """The JSON of an earlier budget study (`metareason budget-study --from-json`); a file that
     cannot be read or is not one is a ValueError naming it."""
-    import json
-
-    try:
-        with open(path, encoding="utf-8") as f:
-            study = json.load(f)
-    except OSError as exc:
-        raise ValueError(f"--from-json: cannot read {path} ({exc.strerror})") from None
-    except ValueError as exc:
-        raise ValueError(f"--from-json: {path} is not JSON ({exc})") from None
-    missing = [k for k in ("budgets", "mean_G", "mean_G_best_fixed_time", "time_saved", "meta")
-               if not isinstance(study, dict) or k not in study]
-    if missing:
-        raise ValueError(f"--from-json: {path} is not a budget-study JSON (no "
-                         f"{', '.join(missing)}); give the --json file of a budget-study run")
-    return study
+    return read_study_json(path, ("budgets", "mean_G", "mean_G_best_fixed_time", "time_saved", "meta"), "budget-study")
 
 
 def write_study(study: dict, json_path: str | None = None, out: str | None = None,
                 plot_path: str | None = None) -> str:
     """The study's JSON, report (:func:`markdown`) and picture (:func:`plot`), each where a path
     is given; returns the report."""
-    import json
-
     if json_path:
         with open(json_path, "w", encoding="utf-8") as f:
             f.write(json.dumps(study, indent=1) + "\n")

@@ -40,6 +40,7 @@ from itertools import combinations
 
 import numpy as np
 
+from metareason_ros.offline.reports import read_study_json
 from metareason_ros.offline.studies.runner import (check_ws, load_datasets, run_record,
                                                    run_stages)
 from metareason_ros.offline.generation.datasets import DatasetError
@@ -50,6 +51,10 @@ from metareason_ros.core.policies.simple import OraclePolicy
 from metareason_ros.core.modelfiles import manifest_path
 from metareason_ros.offline.training.profilesets import planners_in, predicted_optima, profile_set
 from metareason_ros.offline.evaluation.gate import CellDiff
+from metareason_ros.offline.evaluation.gate import judge
+from metareason_ros.offline.evaluation.shipping import held_out_block, record
+from metareason_ros.core.modelfiles import load_model, save_model
+import tempfile
 
 DEFAULT_KS = (1, 2, 4)
 DEFAULT_WS = (0.8, 0.6, 0.4, 0.2)
@@ -258,7 +263,7 @@ def run_stage(task: dict):
 
     t0 = time.monotonic()
     if task.get("threads"):
-        import torch
+        import torch  # torch: ~0.9 s to import, only where a network runs
 
         torch.set_num_threads(int(task["threads"]))
     train, test, ws, k = task["train"], task["test"], task["ws"], task["k"]
@@ -299,7 +304,6 @@ def run_stage(task: dict):
         _, pol, tinfo = train_and_save(m, train, path, ws, seed=task["seed"],
                                        command=task.get("command"), **opts)
         if opts:  # the options the study trained with, so a resume knows the file
-            from metareason_ros.core.modelfiles import load_model, save_model
 
             man, arrays = load_model(path, method=m)
             for key in ("arrays", "arrays_sha256"):
@@ -469,8 +473,6 @@ def parallel_study(dataset_dirs, ks=DEFAULT_KS, ws=DEFAULT_WS, planners=None,
     if ck:
         models_out = os.path.join(ck, "models")
     else:
-        import tempfile
-
         models_out = tempfile.mkdtemp(prefix="parallel_models_")
     command = " ".join(argv) if argv else None
 
@@ -772,9 +774,6 @@ def ship_model_sets(study: dict, dest: str, evaluation: str, checks: str = CHECK
     ``reports/checks.json`` each file's outcome); a retrained method only where it beats the
     single-run model (else a file left from an earlier run is removed). The manifest gains
     ``instances``: k, the groups and the held-out mean U beside the single-run model's."""
-    from metareason_ros.core.modelfiles import load_model, save_model
-    from metareason_ros.offline.evaluation.gate import judge
-    from metareason_ros.offline.evaluation.shipping import held_out_block, record
 
     rows, outcomes = [], {}
     for c in ship_candidates(study):
@@ -813,19 +812,7 @@ def ship_model_sets(study: dict, dest: str, evaluation: str, checks: str = CHECK
 def read_study(path: str) -> dict:
     """The JSON of an earlier parallel study (`metareason parallel-study --from-json`); a file
     that cannot be read or is not one is a ValueError naming it."""
-    try:
-        with open(path, encoding="utf-8") as f:
-            study = json.load(f)
-    except OSError as exc:
-        raise ValueError(f"--from-json: cannot read {path} ({exc.strerror})") from None
-    except ValueError as exc:
-        raise ValueError(f"--from-json: {path} is not JSON ({exc})") from None
-    missing = [k for k in ("mean_U", "mean_G", "instances", "meta")
-               if not isinstance(study, dict) or k not in study]
-    if missing:
-        raise ValueError(f"--from-json: {path} is not a parallel-study JSON (no "
-                         f"{', '.join(missing)}); give the --json file of a parallel-study run")
-    return study
+    return read_study_json(path, ("mean_U", "mean_G", "instances", "meta"), "parallel-study")
 
 
 def write_study(study: dict, json_path: str | None = None, out: str | None = None) -> str:

@@ -147,7 +147,7 @@ THREADS = [1]  # LightGBM's threads, set from --threads
 
 def _fit(cfg: TreeConfig, X, y, sw, seed: int):
     # lightgbm: an optional dependency (requirements-analysis.txt), imported only to fit
-    import lightgbm as lgb
+    import lightgbm as lgb  # lightgbm: optional (requirements-analysis.txt)
 
     params = {"objective": "regression", "num_leaves": cfg.max_leaf_nodes,
               "learning_rate": cfg.learning_rate, "min_data_in_leaf": cfg.min_samples_leaf,
@@ -439,7 +439,7 @@ def main(argv=None) -> int:
         if not 0 < f < 1:
             raise ValueError(f"--fractions: each share must lie strictly between 0 and 1, got {f}")
     try:  # lightgbm: an optional dependency (requirements-analysis.txt), checked up front
-        import lightgbm
+        import lightgbm  # lightgbm: optional (requirements-analysis.txt)
     except ImportError as exc:
         raise SystemExit(f"stopping_analysis: {exc}; install the analysis dependencies: "
                          ".venv/bin/pip install -r requirements-analysis.txt") from exc

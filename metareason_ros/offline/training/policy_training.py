@@ -35,6 +35,7 @@ from metareason_ros.core.policies.simple import (BestFixedTimePolicy, CostConver
                                                  FixedQualityPolicy, FixedTimePolicy)
 from metareason_ros.core.progress import progress
 from metareason_ros.core.policies.registry import save_policy
+from metareason_ros.offline.generation.datasets import HELD_OUT_FRACTION
 
 DEFAULT_WS = (0.8, 0.6, 0.4, 0.2)
 ALPHAS = (1.0, 0.3, 0.1, 0.03, 0.01, 0.003, 0.001)
@@ -116,10 +117,6 @@ def train_and_save(method: str, data: ProfileSet, out: str, ws=DEFAULT_WS, seed:
                    val_fraction: float = 0.2, progress: bool = False, **opts):
     command = opts.pop("command", None)
     policy, info = train_method(method, data, ws, seed, val_fraction, progress, **opts)
-    try:
-        from metareason_ros.offline.generation.datasets import HELD_OUT_FRACTION
-    except ImportError:
-        HELD_OUT_FRACTION = None
     manifest = {"method": method, "features": info.get("features", []), "w": list(ws),
                 "planner": data.planner, "data": data.describe(), "seed": seed,
                 "validation": info["validation"],

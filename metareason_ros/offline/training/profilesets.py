@@ -197,11 +197,7 @@ def load_dataset_any(path):
     or a directory of them) where that reader is absent or does not recognise the directory."""
     npz = sorted(glob.glob(os.path.join(path, "*.npz"))) if os.path.isdir(path) else (
         [path] if str(path).endswith(".npz") else [])
-    try:
-        from metareason_ros.offline.generation.datasets import load_dataset
-    except ImportError:
-        load_dataset = None
-    if load_dataset is not None and os.path.isdir(path):
+    if os.path.isdir(path):
         try:
             return load_dataset(path)
         except Exception:

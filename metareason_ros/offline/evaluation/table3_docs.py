@@ -4,8 +4,8 @@ the shipped set, and the paper's fixed quality rule from the rows the gate refus
 shipped": `not_shipped` in the JSON); a refused method without kept rows, such as the RNN, has no
 column, and the paper's best G still counts the paper's own figures for it.
 
-    .venv/bin/python scripts/readme_table3.py [reports/table3.json]
-    .venv/bin/python scripts/readme_table3.py --table2 [reports/table3.json]   # Table IIb
+    .venv/bin/python -m metareason_ros.offline.evaluation.table3_docs [reports/table3.json]
+    .venv/bin/python -m metareason_ros.offline.evaluation.table3_docs --table2 [...]  # Table IIb
 """
 import json
 import sys
@@ -34,7 +34,13 @@ def table2(path: str, planner: str = "RRTstar") -> None:
     print(f"\nslowest estimate: {slowest[0]:.3f} s ({slowest[1]}, {slowest[2]})")
 
 
-if __name__ == "__main__":
-    args = [a for a in sys.argv[1:] if a != "--table2"]
+def cli(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = [a for a in argv if a != "--table2"]
     path = args[0] if args else "reports/table3.json"
-    table2(path) if "--table2" in sys.argv[1:] else main(path)
+    table2(path) if "--table2" in argv else main(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(cli())

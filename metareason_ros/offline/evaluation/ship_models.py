@@ -1,11 +1,11 @@
 """Ship a trained model set through the gate (offline/evaluation/gate.py), or judge a shipped one.
 
     # copy the candidates that pass into DEST (a refused one leaves DEST's file, or none):
-    .venv/bin/python scripts/ship_models.py --candidates DIR --evaluation DIR/table3.json \
+    .venv/bin/python -m metareason_ros.offline.evaluation.ship_models --candidates DIR --evaluation DIR/table3.json \
         --into DEST [--checks reports/checks.json]
     # judge DEST's own files on an evaluation of DEST (manifests get the record; exit 1 when a
     # shipped policy is below fixed time in some cell, or --remove to take it out):
-    .venv/bin/python scripts/ship_models.py --evaluation EVAL.json --into DEST [--remove]
+    .venv/bin/python -m metareason_ros.offline.evaluation.ship_models --evaluation EVAL.json --into DEST [--remove]
 
 The evaluations are `metareason evaluate --json` outputs; reports/checks.json keeps each file's
 outcome under `gate` (the entries of other sets stay).
