@@ -7,7 +7,7 @@
     planner_params: ""            # OMPL parameters, e.g. "range=100 goal_bias=0.05" (RRT* family default range = 0.2 x the map's larger side)
     running_time: 1.0             # s of phase 2 (after the first solution; shipped models: 1 s, and 5 s in models/budgets/5s)
     steps: 200                    # decision steps T (T + 1 profile samples)
-    guide: auto                   # sampling near the relaxed 2D route: auto (on beyond 512 x 512 cells) | on | off
+    guide: auto                   # sampling near the relaxed 2D route: auto (on beyond 512 x 512 cells) | on | off (YAML booleans)
     phase1_time: 5.0              # s allowed to find a first solution
     instances: 1                  # planner instances per request, a process each (read-only; > 1 needs clock: wall)
     planner_plugins: [GridBased]  # Nav2's planner ids answered as planner_id (read-only); per id:

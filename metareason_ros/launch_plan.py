@@ -29,6 +29,29 @@ LAUNCH_ARGUMENTS = (
 )
 
 
+def renamed_params(path: str, old: str, new: str) -> str:
+    """A copy of the params file ``path`` in which every section of node ``old`` (``old``,
+    ``/**/old``, ``/<ns>/old``) stands under ``new`` as well, as Nav2's RewrittenYaml does for
+    a renamed node: run as planner_server, planner_node's section still reaches it. Written
+    beside the system's temporary files; the original is left alone."""
+    import tempfile
+
+    import yaml
+
+    with open(path, encoding="utf-8") as f:
+        doc = yaml.safe_load(f) or {}
+    out = {}
+    for key, value in doc.items():
+        out[key] = value
+        parts = str(key).rsplit("/", 1)
+        if parts[-1] == old:
+            out[(parts[0] + "/" if len(parts) == 2 else "") + new] = value
+    fd, tmp = tempfile.mkstemp(prefix=f"metareason_{new}_", suffix=".yaml")
+    with open(fd, "w", encoding="utf-8") as f:
+        yaml.safe_dump(out, f, sort_keys=False)
+    return tmp
+
+
 def _true(value: str) -> bool:
     return str(value).strip().lower() in ("true", "1")
 
@@ -75,12 +98,14 @@ def node_specs(args: dict, *, bond_available: bool) -> list:
                       ("map_updates", "global_costmap/costmap_updates")]
     common = {"namespace": a["namespace"], "remappings": remappings,
               "arguments": ["--ros-args", "--log-level", a["log_level"]]}
-    planner_name = "planner_node"
+    planner_name, planner_file = "planner_node", a["params_file"]
     if _true(a["planner_server"]):
         planner_name, planner["planner_server_mode"] = "planner_server", True
+        if planner_file:  # the file's planner_node section must reach the renamed node
+            planner_file = renamed_params(planner_file, "planner_node", "planner_server")
     specs = [
         {"package": "metareason_ros", "executable": "planner_node", "name": planner_name,
-         "parameters": [a["params_file"], planner], **common},
+         "parameters": [planner_file, planner], **common},
         {"package": "metareason_ros", "executable": "metareasoner_node",
          "name": "metareasoner_node", "parameters": [a["params_file"], mr], **common},
     ]

@@ -197,7 +197,7 @@ def _spec(specs, name):
     return next(s for s in specs if s["name"] == name)
 
 
-def test_launch_plan_per_argument():
+def test_launch_plan_per_argument(tmp_path):
     from metareason_ros.launch_plan import node_specs
 
     base = node_specs({"params_file": "p.yaml"}, bond_available=True)
@@ -235,6 +235,16 @@ def test_launch_plan_per_argument():
     lm = _spec(only_map, "lifecycle_manager_metareason")["parameters"][0]
     assert lm["node_names"] == ["map_server"] and lm["bond_timeout"] == 4.0
     assert _spec(only_map, "planner_node")["parameters"][1] == {"autostart_node": True}
+    params = tmp_path / "p.yaml"
+    params.write_text("/**/planner_node:\n  ros__parameters:\n    running_time: 2.5\n"
+                      "/**:\n  ros__parameters:\n    robot_radius: 0.3\n")
+    renamed = node_specs({"planner_server": "true", "params_file": str(params)},
+                         bond_available=True)[0]["parameters"][0]
+    assert renamed != str(params)
+    doc = yaml.safe_load(open(renamed, encoding="utf-8"))
+    assert doc["/**/planner_server"] == doc["/**/planner_node"] == {
+        "ros__parameters": {"running_time": 2.5}}
+    assert doc["/**"] == {"ros__parameters": {"robot_radius": 0.3}}
     nav2 = node_specs({"planner_server": "true", "managed": "true"}, bond_available=True)
     assert [s["name"] for s in nav2] == ["planner_server", "metareasoner_node",
                                          "lifecycle_manager_metareason"]

@@ -22,6 +22,7 @@ from metareason_ros.nodes import conversions as conv
 from metareason_ros.nodes import interfaces
 from metareason_ros.nodes import protocol as proto
 from metareason_ros.nodes._runner import start_lifecycle
+from metareason_ros.nodes.bond_heartbeat import HEARTBEAT_TIMEOUT_S
 from metareason_ros.nodes.map_input import grid_workspace, image_workspace
 
 
@@ -135,6 +136,12 @@ class ManagedNode(LifecycleNode):
         if self._bond is None and period <= 0:
             self._bond = False
             self.get_logger().info(f"no bond heartbeats: bond_heartbeat_period is {period:g}")
+        if self._bond is None and period >= HEARTBEAT_TIMEOUT_S:
+            self._bond = False
+            self.get_logger().error(
+                f"no bond heartbeats: bond_heartbeat_period {period:g} s is not below the "
+                f"heartbeat timeout ({HEARTBEAT_TIMEOUT_S:g} s); set it to 0.1 (Nav2's) or 0 "
+                "for no bond")
         if self._bond is None:
             try:
                 # optional: needs bond/msg/Status (scripts/build_msgs.py)
@@ -241,8 +248,10 @@ class ManagedNode(LifecycleNode):
                                    "map_msgs/OccupancyGridUpdate does not import (build it with "
                                    "scripts/build_msgs.py); full maps only")
         else:  # Nav2's costmap publishes its patches reliable + transient local, depth 1
+            updates_qos = proto.MAP_UPDATES_QOS if qos is proto.MAP_QOS else \
+                proto.MAP_UPDATES_QOS_VOLATILE
             out.append((self.destroy_subscription, self.create_subscription(
-                update_type, proto.TOPIC_MAP_UPDATES, self._on_map_update, qos,
+                update_type, proto.TOPIC_MAP_UPDATES, self._on_map_update, updates_qos,
                 callback_group=grid_group)))
         return out
 
@@ -255,8 +264,12 @@ class ManagedNode(LifecycleNode):
             self._map_rejected(f"{proto.TOPIC_MAP}: {exc}",
                                conv.stamp_to_float(msg.header.stamp), proto.TOPIC_MAP)
             return
-        self._grid = (msg, grid)
-        self._on_any_map(msg, lambda m, v: grid_workspace(m, v, grid), proto.TOPIC_MAP)
+        def convert(m, values):
+            ws = grid_workspace(m, values, grid)
+            self._grid = (msg, grid)  # the base of later patches: only a map that converted
+            return ws
+
+        self._on_any_map(msg, convert, proto.TOPIC_MAP)
 
     def _on_map_update(self, msg) -> None:
         """A patch of the last full map (Nav2's costmap_updates): applied to it and offered as
@@ -285,6 +298,7 @@ class ManagedNode(LifecycleNode):
         self._map_received(ws, stamp, source)
 
     def _on_map_image(self, msg) -> None:
+        self._grid = None  # patches refer to a grid on map, not to an image
         self._on_any_map(msg, image_workspace, proto.TOPIC_MAP_IMAGE)
 
     def _on_any_map(self, msg, to_workspace, source: str) -> None:

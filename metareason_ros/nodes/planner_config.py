@@ -35,7 +35,8 @@ PLANNER_OPTIONS = {
     "guide": (defaults.GUIDE, "guided sampling near the relaxed 2D route from start to goal "
               "(RRT*, PRM*, Lazy PRM*): on, off, or auto (on for maps of more than 512 x 512 "
               "cells; the paper's maps and the shipped models' profiles plan unguided)",
-              {"additional_constraints": "auto, on or off"}),
+              {"additional_constraints": "auto, on or off (YAML's unquoted on / off, read as "
+               "booleans, are taken as on / off)", "dynamic_typing": True}),
     "phase1_time": (defaults.PHASE1_TIME, "seconds allowed to find a first solution (then TIMEOUT)",
                     {"floating_point_range": float_range(0.01, 3600.0)}),
     "instances": (1, "planner instances per request, each a worker process of its own (one "
@@ -198,7 +199,8 @@ def validate(values: dict) -> str | None:
                               field)
     except (ValueError, PlanningError) as exc:
         return getattr(exc, "message", None) or str(exc)
-    if values.get("guide", defaults.GUIDE) not in GUIDE_MODES:
+    guide = values.get("guide", defaults.GUIDE)
+    if not isinstance(guide, bool) and guide not in GUIDE_MODES:
         return f"guide: must be auto, on or off, got {values['guide']!r}"
     if values["clock"] not in CLOCKS:
         return f"clock: must be wall or work, got {values['clock']!r}"

@@ -318,7 +318,7 @@ class PlannerNode(ManagedNode):
         rid = self._next_request()
         if not self.serving:
             return self._fail("INACTIVE", "the node is not active (lifecycle state: activate "
-                              "it, or start it with autostart true)", source, rid)
+                              "it, or start it with autostart_node true)", source, rid)
         if not goal_msgs:
             return self._fail("NO_VIAPOINTS_GIVEN", "goals is empty: give at least one pose",
                               source, rid)

@@ -72,7 +72,11 @@ def _qos(depth: int, transient_local: bool) -> QoSProfile:
 
 
 MAP_QOS = _qos(1, True)  # map_server's latched map
-MAP_QOS_VOLATILE = _qos(1, False)  # a costmap publisher (map_subscribe_transient_local false)
+MAP_QOS_VOLATILE = _qos(1, False)
+# costmap patches: each covers only what changed since the last, so none may be dropped while a
+# map is being converted (depth 10; Nav2 publishes them reliable and transient local)
+MAP_UPDATES_QOS = _qos(10, True)
+MAP_UPDATES_QOS_VOLATILE = _qos(10, False)  # a costmap publisher (map_subscribe_transient_local false)
 PLAN_QOS = _qos(1, True)  # the last plan, for RViz joining late
 EPISODE_QOS = _qos(10, True)  # a meta-reasoner started mid-episode still learns the episode
 DIAGNOSTICS_QOS = _qos(20, True)  # compatible with volatile subscribers (aggregators, echo)

@@ -56,6 +56,8 @@ def guide_for(mode: str, workspace) -> bool:
     ``auto``: on for maps of more than GUIDE_AUTO_CELLS cells, so that the paper's maps (and
     the shipped models' profiles) plan as they were recorded, and large buildings get first
     solutions (`metareason bench routes`)."""
+    if isinstance(mode, bool):  # YAML reads an unquoted on / off as a boolean
+        mode = "on" if mode else "off"
     if mode not in GUIDE_MODES:
         raise PlanningError("INVALID_CONFIG", f"guide: must be one of {', '.join(GUIDE_MODES)}, "
                             f"got {mode!r}")
@@ -481,9 +483,9 @@ class PlanningContext:
             sys.setswitchinterval(old_interval)
             self.run_in_progress = None
         res = run.result(time.monotonic() - t_request)
-        if res.stop_reason == "phase1_timeout" and \
+        if res.stop_reason == "phase1_timeout" and guide is None and \
                 not self.reachable(start, goal, config.goal_tolerance):
-            res.stop_reason = "no_route"
+            res.stop_reason = "no_route"  # (a guided run had its route: a path may exist)
         return res
 
     def reachable(self, start, goal, tolerance: float) -> bool:

@@ -153,7 +153,7 @@ def relaxed_route(passable, res, start, goal, tol, ox, oy):
     if not (0 <= sr < h and 0 <= sc < w) or not grid[sr, sc]:
         return None
     cells = _route_astar(grid, cres, sc, sr, float(goal[0]), float(goal[1]),
-                         max(float(tol), cres), ox, oy)
+                         float(tol) + cres * math.sqrt(0.5), ox, oy)
     if not len(cells):
         return None
     pts = np.column_stack((ox + (cells[:, 1] + 0.5) * cres, oy + (cells[:, 0] + 0.5) * cres))

@@ -152,7 +152,8 @@ def native_iterations_per_s(cspace, start, goal, planners=("RRTstar", "PRMstar",
             _write_problem(Path(tmp), cspace, start, goal)
             for name in planners:
                 side = max(cspace.occupied.shape) * float(cspace.resolution)
-                merged = {**default_params(name, side), **dict((params or {}).get(name, {}))}
+                merged = {**default_params(name, side, float(cspace.resolution)),
+                          **dict((params or {}).get(name, {}))}
                 args = [f"{k}={v}" for k, v in merged.items()]
                 for seed in seeds:
                     cmd = [str(binary), tmp, name, repr(float(seconds)), str(int(seed)), *args]

@@ -109,7 +109,8 @@ def make_planner(ctx: PlanningContext, spec: PlannerSpec, pdef):
 
     pl = getattr(og, spec.name)(ctx.si)
     params = pl.params()
-    for key, value in {**default_params(spec.name, max(ctx.workspace.size_m)),
+    for key, value in {**default_params(spec.name, max(ctx.workspace.size_m),
+                                          ctx.workspace.resolution),
                        **spec.params}.items():
         if not (params.hasParam(key) and params.setParam(key, str(value))):
             raise ValueError(f"{spec.name}: cannot set parameter {key!r} = {value!r}")
