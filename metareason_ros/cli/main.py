@@ -1,4 +1,9 @@
-"""The `metareason` command: one entry point, one subcommand per offline tool."""
+"""The `metareason` command: one entry point, one subcommand per offline tool.
+
+Each cli module imports the library inside its run function, not at its top: `metareason --help`
+builds every subcommand's parser, which takes 0.33 s so; importing the core and offline
+libraries first takes 1.28 s (measured 2026-12-25 on the 2-core VM, `/usr/bin/time`).
+"""
 from __future__ import annotations
 
 import argparse
