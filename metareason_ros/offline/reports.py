@@ -223,3 +223,16 @@ def read_study_json(path: str, keys, kind: str) -> dict:
                          f"{', '.join(missing)}); give the --json file of a {kind} run")
     return study
 
+
+def write_study_files(study: dict, report: str, json_path: str | None = None,
+                      out: str | None = None) -> str:
+    """A study's JSON (indented) and its markdown report, each where a path is given; returns
+    the report."""
+    if json_path:
+        with open(json_path, "w", encoding="utf-8") as f:
+            f.write(json.dumps(study, indent=1) + "\n")
+    if out:
+        with open(out, "w", encoding="utf-8") as f:
+            f.write(report + "\n")
+    return report
+

@@ -38,8 +38,9 @@ RES = 0.05
 
 def routes_on(ctx: PlanningContext, n: int, seed: int, lo: float = 10.0,
               hi: float = 140.0) -> list:
-    """``n`` seeded (start, goal, straight-line distance) with both poses free and the distance
-    uniform in [lo, min(hi, 0.9 x the map's diagonal)]."""
+    """``n`` seeded (start, goal, straight-line distance, relaxed route length) with both poses
+    free, a relaxed route between them, and the distance uniform in [lo, min(hi, 0.9 x the
+    map's diagonal)]."""
     rng = np.random.default_rng(seed)
     xmin, ymin, xmax, ymax = ctx.workspace.bounds
     hi = min(hi, 0.9 * math.hypot(xmax - xmin, ymax - ymin))
@@ -59,15 +60,11 @@ def routes_on(ctx: PlanningContext, n: int, seed: int, lo: float = 10.0,
             ctx.check_pose(goal, "goal")
         except ValueError:
             continue
-        if ctx.route(start, goal, 1.0) is None:  # walled in: no path can exist
+        pts = ctx.route(start, goal, 1.0)
+        if pts is None:  # walled in: no path can exist
             continue
-        out.append((start, goal, float(want)))
+        out.append((start, goal, float(want), float(np.sum(np.hypot(*np.diff(pts, axis=0).T)))))
     return out
-
-
-def _route_length(ctx, start, goal) -> float:
-    pts = ctx.route(start, goal, 1.0)
-    return float(np.sum(np.hypot(*np.diff(pts, axis=0).T))) if pts is not None else math.inf
 
 
 def _median(v):
@@ -122,8 +119,9 @@ def routes_bench(sizes=SIZES_M, planners=PLANNERS, routes: int = 20, seed: int =
         ctx = PlanningContext(ws, robot)
         ctx.cspace.passable()
         build_s = time.monotonic() - t0
-        pairs = routes_on(ctx, routes, seed)
-        relaxed = [_route_length(ctx, s, g) for s, g, _ in pairs]
+        found = routes_on(ctx, routes, seed)
+        pairs = [(s, g, d) for s, g, d, _ in found]
+        relaxed = [length for *_, length in found]
         runs = {}
         total = len(planners) * len(guides) * len(pairs)
         bar = progress(total=total, desc=f"routes {size:g} M cells", enabled=show_progress)

@@ -16,7 +16,6 @@ shorter budget is measured against the same optimum.
 """
 from __future__ import annotations
 
-import json
 import math
 import sys
 import time
@@ -26,7 +25,7 @@ import numpy as np
 
 from metareason_ros.offline.evaluation.scoring import evaluate, summarise
 from metareason_ros.offline.training.policy_training import train_method
-from metareason_ros.offline.reports import read_study_json
+from metareason_ros.offline.reports import read_study_json, write_study_files
 from metareason_ros.offline.studies.runner import (StageProgress, check_ws, dataset_records,
                                                    load_datasets, run_record, run_stages)
 from metareason_ros.offline.generation.datasets import DatasetError, ProfileDataset
@@ -414,20 +413,15 @@ __all__ = ["budget_study", "budget_key", "check_budgets", "markdown", "plot", "p
 def read_study(path: str) -> dict:
     """The JSON of an earlier budget study (`metareason budget-study --from-json`); a file that
     cannot be read or is not one is a ValueError naming it."""
-    return read_study_json(path, ("budgets", "mean_G", "mean_G_best_fixed_time", "time_saved", "meta"), "budget-study")
+    return read_study_json(path, ("budgets", "mean_G", "mean_G_best_fixed_time", "time_saved",
+                                  "meta"), "budget-study")
 
 
 def write_study(study: dict, json_path: str | None = None, out: str | None = None,
                 plot_path: str | None = None) -> str:
     """The study's JSON, report (:func:`markdown`) and picture (:func:`plot`), each where a path
     is given; returns the report."""
-    if json_path:
-        with open(json_path, "w", encoding="utf-8") as f:
-            f.write(json.dumps(study, indent=1) + "\n")
-    report = markdown(study)
-    if out:
-        with open(out, "w", encoding="utf-8") as f:
-            f.write(report + "\n")
+    report = write_study_files(study, markdown(study), json_path, out)
     if plot_path:
         plot(study, plot_path)
     return report

@@ -40,7 +40,7 @@ from itertools import combinations
 
 import numpy as np
 
-from metareason_ros.offline.reports import read_study_json
+from metareason_ros.offline.reports import read_study_json, write_study_files
 from metareason_ros.offline.studies.runner import (check_ws, load_datasets, run_record,
                                                    run_stages)
 from metareason_ros.offline.generation.datasets import DatasetError
@@ -818,14 +818,7 @@ def read_study(path: str) -> dict:
 def write_study(study: dict, json_path: str | None = None, out: str | None = None) -> str:
     """The study's JSON and report (:func:`markdown`), each where a path is given; returns the
     report."""
-    if json_path:
-        with open(json_path, "w", encoding="utf-8") as f:
-            f.write(json.dumps(study, indent=1) + "\n")
-    report = markdown(study)
-    if out:
-        with open(out, "w", encoding="utf-8") as f:
-            f.write(report + "\n")
-    return report
+    return write_study_files(study, markdown(study), json_path, out)
 
 
 __all__ += ["ship_model_sets", "read_study", "write_study", "CHECKS"]
